@@ -1,0 +1,91 @@
+"""Autonomous grasping and camera-centring control (seed Section 3.1, eq 14)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controller.decomposition import quotient_distribution, shape_jacobian, shape_map
+from controller.gains import SymmetricGain
+from controller.kinematics import Vector
+
+
+def grasp_potential(h1: float, h2: float, K: SymmetricGain) -> float:
+    r"""Potential :math:`\varphi_h(h) = \tfrac12 h^T K h` in the units of ``K`` times m^2.
+
+    Positive definite (zero if and only if ``h = 0``) because ``K`` is.
+    """
+    g1, g2 = K.apply(h1, h2)
+    return 0.5 * (h1 * g1 + h2 * g2)
+
+
+def grasping_control_trig(
+    h1: float,
+    h2: float,
+    c1: float,
+    s1: float,
+    c2: float,
+    s2: float,
+    ca: float,
+    sa: float,
+    K: SymmetricGain,
+    L: float,
+) -> tuple[float, float]:
+    r"""Quotient command :math:`u_C` of eq 14 from ``h`` and precomputed sines and cosines.
+
+    Notes
+    -----
+    With :math:`g = K h = (\partial\varphi_h/\partial h)^T`,
+
+    .. math:: u_C = -D_c^T(q)\,\Big[\frac{\partial h}{\partial q}\Big]^T g
+
+    expands to :math:`u_C^1 = -(g\cdot e_1 + \cos a\,(g\cdot e_2) - L^2 \sin a\,(g\times e_2))`
+    and :math:`u_C^2 = \sin a\,(g\cdot e_2) + L^2\cos a\,(g\times e_2)` with the headings
+    :math:`e_i = (\cos\phi_i, \sin\phi_i)` and :math:`g\times e_2 = g_1\sin\phi_2 -
+    g_2\cos\phi_2`. Along the closed loop :math:`\dot\varphi_h = -\|u_C\|^2`.
+
+    Parameters
+    ----------
+    h1, h2 : grasp shape error of eq 4, m
+    c1, s1, c2, s2 : cos and sin of phi1 and phi2
+    ca, sa : cos and sin of ``phi1 - phi2``
+    K : potential gain, SPD
+    L : squeezing distance, m
+    """
+    g1, g2 = K.apply(h1, h2)
+    along2 = c2 * g1 + s2 * g2
+    cross2 = s2 * g1 - c2 * g2
+    LL = L * L
+    return (
+        -(c1 * g1 + s1 * g2 + ca * along2 - LL * sa * cross2),
+        sa * along2 + LL * ca * cross2,
+    )
+
+
+def grasping_control(
+    q: Vector | tuple[float, ...], K: SymmetricGain, L: float
+) -> tuple[float, float]:
+    """Quotient command ``uC`` of eq 14 at ``q`` (see :func:`grasping_control_trig`)."""
+    h1, h2 = shape_map(q, L)
+    p1, p2 = q[2], q[5]
+    a = p1 - p2
+    return grasping_control_trig(
+        h1,
+        h2,
+        math.cos(p1),
+        math.sin(p1),
+        math.cos(p2),
+        math.sin(p2),
+        math.cos(a),
+        math.sin(a),
+        K,
+        L,
+    )
+
+
+def grasping_control_matrix(q: Vector, K: SymmetricGain, L: float) -> Vector:
+    """Eq 14 evaluated literally with numpy matrices (reference for tests and benchmarks)."""
+    h = np.array(shape_map(q, L))
+    grad = K.matrix() @ h
+    return np.asarray(-quotient_distribution(q, L).T @ shape_jacobian(q, L).T @ grad)

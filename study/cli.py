@@ -1,0 +1,79 @@
+"""The ``study`` command line."""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import typer
+from typer.exceptions import TyperException
+
+from study import __version__
+
+app = typer.Typer(
+    name="study",
+    help="Run, log and analyse human-subject studies of semi-autonomous teleoperation.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"teleop-study {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Run, log and analyse human-subject studies of semi-autonomous teleoperation."""
+
+
+def _fail(message: str) -> typer.Exit:
+    typer.echo(f"error: {message}", err=True)
+    return typer.Exit(code=1)
+
+
+@app.command()
+def demo(
+    *,
+    seconds: Annotated[float, typer.Option(help="Length of the run, s.")] = 30.0,
+    degrade_at: Annotated[
+        float, typer.Option(help="Time the tracking gain starts to degrade, s.")
+    ] = 15.0,
+    kh: Annotated[float, typer.Option(help="Haptic gain of eq 24, N/m.")] = 52.0,
+) -> None:
+    """Drive the seed's controller on the exact kinematics and print Table 1 metrics."""
+    from study.demo import format_demo, run_demo
+
+    try:
+        result = run_demo(seconds, degrade_at, kh)
+    except ValueError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(format_demo(result))
+
+
+def main() -> None:
+    """Console-script entry point: usage errors become one line on stderr and exit code 2."""
+    try:
+        rc = app(standalone_mode=False)
+    except TyperException as exc:
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            typer.echo(ctx.get_help())
+            sys.exit(0)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        typer.echo("error: aborted", err=True)
+        sys.exit(130)
+    sys.exit(rc if isinstance(rc, int) else 0)

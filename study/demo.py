@@ -1,0 +1,92 @@
+"""The closed-loop example: the seed's controller on the exact kinematics, scripted command.
+
+Until the simulated lab exists this is the quickest way to see the controller work: a driver
+holds the handle forward and weaves left and right, the tracking gain degrades at a chosen time
+as at line 2 of the seed's course (Section 4.3), and the Table 1 metrics are reported for the
+part before and after the degradation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller import ControllerConfig, SymmetricGain, TrackingGains, gain_schedule
+from controller.closed_loop import ClosedLoopResult, closed_loop, rest_pose
+from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
+
+#: Chosen example gains (1/s); the protocols of later issues hold the study's own values.
+HIGH_GAIN = SymmetricGain(10.0, 0.0, 10.0)
+LOW_GAIN = SymmetricGain(2.0, 0.0, 2.0)
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """The run and its metrics before and after the gain degradation."""
+
+    run: ClosedLoopResult
+    degrade_at: float
+    before: TrialMetrics
+    after: TrialMetrics
+
+
+def weaving_command(t: np.ndarray) -> np.ndarray:
+    """Master positions (xh, yh) in m: forward at 5 cm, weaving +-2 cm with a 6 s period."""
+    ramp = np.clip(t / 1.0, 0.0, 1.0)
+    return np.column_stack([0.02 * np.sin(2 * math.pi * t / 6.0) * ramp, 0.05 * ramp])
+
+
+def run_demo(seconds: float = 30.0, degrade_at: float = 15.0, kh: float = 52.0) -> DemoResult:
+    """Run the example; ValueError for a non-positive duration or a degradation outside it."""
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"seconds: must be positive, got {seconds}")
+    if not (0.0 <= degrade_at < seconds):
+        raise ValueError(f"degrade-at: must be in [0, {seconds}) s, got {degrade_at}")
+    config = ControllerConfig()
+    n = round(seconds / config.dt)
+    t = np.arange(n) * config.dt
+
+    def gains_at(time: float) -> TrackingGains:
+        lam, ff = gain_schedule(time - degrade_at, HIGH_GAIN, LOW_GAIN)
+        return TrackingGains(lam, ff, kh)
+
+    run = closed_loop(rest_pose(L=config.L), weaving_command(t), gains_at, config)
+    q = run.q[:-1]
+    eL = grasp_distance_error(q[:, 0], q[:, 1], q[:, 3], q[:, 4], config.L)
+    d = np.hypot(run.d[:, 0], run.d[:, 1])
+    split = t >= degrade_at
+
+    def metrics(mask: np.ndarray) -> TrialMetrics:
+        return trial_metrics(eL[mask], run.ev[mask], run.ew[mask], d[mask])
+
+    return DemoResult(run, degrade_at, metrics(~split), metrics(split))
+
+
+def format_demo(result: DemoResult) -> str:
+    """Table 1-style text for a demo run."""
+    rows = [
+        ("|eL| RMS (m)", "eL_rms"),
+        ("|eL| MAX (m)", "eL_max"),
+        ("|ev| RMS (m/s)", "ev_rms"),
+        ("|ev| MAX (m/s)", "ev_max"),
+        ("|ew| RMS (rad/s)", "ew_rms"),
+        ("|ew| MAX (rad/s)", "ew_max"),
+        ("||d|| RMS (m)", "d_rms"),
+        ("||d|| MAX (m)", "d_max"),
+    ]
+    run = result.run
+    dist = float(np.sum(np.hypot(np.diff(run.q[:, 3]), np.diff(run.q[:, 4]))))
+    lines = [
+        f"closed loop on the exact kinematics: {run.t.size * (run.t[1] - run.t[0]):.1f} s "
+        f"at {1 / (run.t[1] - run.t[0]):.0f} Hz, camera robot drove {dist:.2f} m",
+        f"gain degraded at {result.degrade_at:.1f} s (Lambda_HG -> Lambda_LG within 1.5 s)",
+        "",
+        f"{'criterion':<18}{'Lambda_HG':>12}{'Lambda_LG':>12}",
+    ]
+    for label, key in rows:
+        lines.append(
+            f"{label:<18}{getattr(result.before, key):>12.6f}{getattr(result.after, key):>12.6f}"
+        )
+    return "\n".join(lines)

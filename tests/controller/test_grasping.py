@@ -1,0 +1,65 @@
+"""Grasping and camera-centring control (eq 14)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given
+
+from controller.decomposition import decode, shape_jacobian, shape_map
+from controller.gains import SymmetricGain
+from controller.grasping import grasp_potential, grasping_control, grasping_control_matrix
+from controller.kinematics import product_velocity
+from tests.strategies import configurations, lengths, spd_gains, speeds
+
+
+@given(spd_gains(), speeds, speeds)
+def test_potential_is_positive_definite(K: SymmetricGain, h1: float, h2: float) -> None:
+    value = grasp_potential(h1, h2, K)
+    # Bounded below by the smallest eigenvalue: zero only at h = 0.
+    assert value >= 0.5 * K.min_eigenvalue() * (h1 * h1 + h2 * h2) * (1 - 1e-9)
+    assert grasp_potential(0.0, 0.0, K) == 0.0
+
+
+@given(configurations, spd_gains(), lengths)
+def test_closed_form_matches_eq_14_as_written(
+    q: tuple[float, ...], K: SymmetricGain, L: float
+) -> None:
+    np.testing.assert_allclose(
+        grasping_control(q, K, L),
+        grasping_control_matrix(np.array(q), K, L),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+
+
+@given(configurations, spd_gains(), lengths, speeds, speeds)
+def test_potential_decreases_at_rate_uC_squared_whatever_uL(
+    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float
+) -> None:
+    qa = np.array(q)
+    uC = grasping_control(q, K, L)
+    a = q[2] - q[5]
+    u = decode(uL1, uL2, uC[0], uC[1], math.cos(a), math.sin(a), L)
+    qdot = product_velocity(qa, np.array(u))
+    # Chain rule with the analytic gradient ...
+    grad = K.matrix() @ np.array(shape_map(q, L))
+    rate = float(grad @ shape_jacobian(qa, L) @ qdot)
+    expected = -(uC[0] ** 2 + uC[1] ** 2)
+    assert math.isclose(rate, expected, rel_tol=1e-9, abs_tol=1e-9)
+    # ... and by differentiating phi_h(q(t)) numerically along qdot.
+    eps = 1e-6
+
+    def phi(x: np.ndarray) -> float:
+        return grasp_potential(*shape_map(x, L), K)
+
+    numeric = (phi(qa + eps * qdot) - phi(qa - eps * qdot)) / (2 * eps)
+    assert math.isclose(numeric, expected, rel_tol=1e-5, abs_tol=1e-5)
+
+
+@given(configurations, spd_gains(), lengths)
+def test_no_grasp_error_no_grasp_command(q: tuple[float, ...], K: SymmetricGain, L: float) -> None:
+    x2, y2, p2 = q[3], q[4], q[5]
+    on_shape = (x2 + L * math.cos(p2), y2 + L * math.sin(p2), q[2], x2, y2, p2)
+    assert np.allclose(grasping_control(on_shape, K, L), 0.0, atol=1e-9)
