@@ -1,0 +1,84 @@
+"""The ``study`` command line through its real entry point (a subprocess)."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from study import __version__
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def study(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "study", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_version() -> None:
+    result = study("--version")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == f"teleop-study {__version__}"
+    assert re.fullmatch(r"\d+\.\d+\.\d+.*", __version__)
+
+
+def test_help_lists_the_commands() -> None:
+    for args in (("--help",), ()):
+        result = study(*args)
+        assert result.returncode == 0, result.stderr
+        assert "Usage" in result.stdout
+        assert "demo" in result.stdout
+
+
+def test_demo_prints_table_1_metrics_and_the_degradation_shows() -> None:
+    result = study("demo", "--seconds", "12", "--degrade-at", "6")
+    assert result.returncode == 0, result.stderr
+    rows = {}
+    for line in result.stdout.splitlines():
+        m = re.match(r"(\S.*?\))\s+([0-9.]+)\s+([0-9.]+)$", line)
+        if m:
+            rows[m.group(1)] = (float(m.group(2)), float(m.group(3)))
+    assert len(rows) == 8, result.stdout
+    high, low = rows["|ew| RMS (rad/s)"]
+    assert low > 10 * high  # degrading the gain and dropping the feedforward costs tracking
+    assert rows["|eL| MAX (m)"][1] < 0.01  # the grasp holds (seed: below 1 cm)
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "message"),
+    [
+        (("demo", "--seconds", "abc"), 2, "Invalid value for '--seconds'"),
+        (("demo", "--bogus"), 2, "No such option: --bogus"),
+        (("nope",), 2, "No such command 'nope'"),
+        (("demo", "--seconds", "0"), 1, "seconds: must be positive"),
+        (("demo", "--seconds", "5", "--degrade-at", "9"), 1, "degrade-at: must be in"),
+    ],
+)
+def test_bad_input_is_one_line_and_non_zero(args: tuple[str, ...], code: int, message: str) -> None:
+    result = study(*args)
+    assert result.returncode == code
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: ")
+    assert message in lines[0]
+    assert "Traceback" not in result.stderr + result.stdout
+
+
+def test_ci_runs_exactly_the_readme_test_command() -> None:
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```sh\n(.*?)\n```", readme, flags=re.S)
+    assert len(blocks) >= 2
+    assert "study demo" in blocks[0]
+    test_command = blocks[1].strip()
+    assert "pytest" in test_command
+    ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
+    assert ci[-1] == test_command
