@@ -63,3 +63,37 @@ def test_no_grasp_error_no_grasp_command(q: tuple[float, ...], K: SymmetricGain,
     x2, y2, p2 = q[3], q[4], q[5]
     on_shape = (x2 + L * math.cos(p2), y2 + L * math.sin(p2), q[2], x2, y2, p2)
     assert np.allclose(grasping_control(on_shape, K, L), 0.0, atol=1e-9)
+
+
+@given(configurations, spd_gains(1.0, 20.0), lengths, speeds, speeds)
+def test_potential_decrease_along_a_continuous_trajectory(
+    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float
+) -> None:
+    """phi_h(t) - phi_h(0) = -int |uC|^2 dt along qdot = D_A decode(uL, uC(q)), integrated
+    finely with RK4 (continuous time, no zero-order hold), for a constant locked command."""
+    x2, y2, p2 = q[3], q[4], q[5]
+    start = np.array(
+        [x2 + L * math.cos(p2) + 0.01, y2 + L * math.sin(p2) - 0.005, q[2], x2, y2, p2]
+    )
+
+    def rates(s: np.ndarray) -> tuple[np.ndarray, float]:
+        uC = grasping_control(s, K, L)
+        a = s[2] - s[5]
+        u = decode(uL1, uL2, uC[0], uC[1], math.cos(a), math.sin(a), L)
+        return product_velocity(s, np.array(u)), uC[0] ** 2 + uC[1] ** 2
+
+    def phi(s: np.ndarray) -> float:
+        return grasp_potential(*shape_map(s, L), K)
+
+    s = start
+    h = 2e-4
+    integral = 0.0
+    for _ in range(1000):  # 0.2 s
+        k1, p1 = rates(s)
+        k2, p2_ = rates(s + 0.5 * h * k1)
+        k3, p3 = rates(s + 0.5 * h * k2)
+        k4, p4 = rates(s + h * k3)
+        s = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        integral += h / 6 * (p1 + 2 * p2_ + 2 * p3 + p4)
+    assert phi(s) <= phi(start)
+    assert math.isclose(phi(s) - phi(start), -integral, rel_tol=1e-5, abs_tol=1e-10)
