@@ -53,7 +53,7 @@ class ControllerConfig:
     L: float = 0.575
     eta1: float = 4.0
     eta2: float = 12.0
-    grasp_gain: SymmetricGain = field(default_factory=lambda: SymmetricGain(30.0, 0.0, 30.0))
+    grasp_gain: SymmetricGain = field(default_factory=lambda: SymmetricGain(6.0, 0.0, 6.0))
     dt: float = 0.002
     force_limit: float = 12.0
     bootstrap_eps: float = 1e-3

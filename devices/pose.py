@@ -1,0 +1,125 @@
+"""The pose pipeline: motion-capture frames in, a smooth estimate of both robots out.
+
+The seed "implement[s] some simple estimation and low-pass filtering algorithms to address sudden
+occasional data missing from the MOCAP system" (Section 4.1). Here that is, per robot and per
+coordinate (x, y, unwrapped yaw), a critically damped alpha-beta tracker that coasts on its velocity
+through missing frames, with a first-order low-pass filter on the velocity it reports. Queries
+extrapolate to the asking time, which also makes up for the motion-capture latency. The same
+pipeline serves the simulated and the real motion capture.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from devices.interfaces import PoseFrame
+
+
+@dataclass(frozen=True, slots=True)
+class PoseFilterConfig:
+    """Tracker gains and limits.
+
+    alpha : position correction per frame (beta follows as alpha^2 / (2 - alpha), the
+        critically damped choice)
+    velocity_cutoff_hz : cut-off of the low-pass filter on the reported velocity
+    max_coast_s : after this long without a valid frame the estimate is declared stale
+    """
+
+    alpha: float = 0.5
+    velocity_cutoff_hz: float = 20.0
+    max_coast_s: float = 0.25
+
+
+class _Track:
+    __slots__ = ("missing_since", "t", "v", "vf", "x")
+
+    def __init__(self) -> None:
+        self.t = -1  # ns of the last frame, -1 before the first valid frame
+        self.x = [0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0]
+        self.vf = [0.0, 0.0, 0.0]
+        self.missing_since = -1
+
+
+class PoseEstimator:
+    """Estimates of robots 1 and 2 from their frames (fed in time order, per robot)."""
+
+    def __init__(self, config: PoseFilterConfig | None = None) -> None:
+        self.config = config or PoseFilterConfig()
+        a = self.config.alpha
+        self._alpha = a
+        self._beta = a * a / (2.0 - a)
+        self._tracks = {1: _Track(), 2: _Track()}
+        self.frames_seen = 0
+        self.frames_missing = 0
+
+    def update(self, frame: PoseFrame) -> None:
+        """Take one frame (valid or dropped)."""
+        tr = self._tracks[frame.robot]
+        self.frames_seen += 1
+        if not frame.valid:
+            self.frames_missing += 1
+            if tr.t >= 0 and tr.missing_since < 0:
+                tr.missing_since = frame.t_ns
+            return
+        if tr.t < 0:
+            tr.t = frame.t_ns
+            tr.x = [frame.x, frame.y, frame.yaw]
+            tr.missing_since = -1
+            return
+        dt = (frame.t_ns - tr.t) * 1e-9
+        if dt <= 0.0:
+            return
+        alpha, beta = self._alpha, self._beta
+        gain = 1.0 - math.exp(-2.0 * math.pi * self.config.velocity_cutoff_hz * dt)
+        x, v, vf = tr.x, tr.v, tr.vf
+        # x, y, then yaw (measured wrapped, estimated unwrapped), written out for speed.
+        pred = x[0] + v[0] * dt
+        r = frame.x - pred
+        x[0] = pred + alpha * r
+        v[0] += beta * r / dt
+        vf[0] += gain * (v[0] - vf[0])
+        pred = x[1] + v[1] * dt
+        r = frame.y - pred
+        x[1] = pred + alpha * r
+        v[1] += beta * r / dt
+        vf[1] += gain * (v[1] - vf[1])
+        pred = x[2] + v[2] * dt
+        r = (frame.yaw - pred + math.pi) % (2.0 * math.pi) - math.pi
+        x[2] = pred + alpha * r
+        v[2] += beta * r / dt
+        vf[2] += gain * (v[2] - vf[2])
+        tr.t = frame.t_ns
+        tr.missing_since = -1
+
+    def ready(self) -> bool:
+        """True once both robots have been seen."""
+        return self._tracks[1].t >= 0 and self._tracks[2].t >= 0
+
+    def stale(self, now_ns: int) -> bool:
+        """True if either robot has been missing for longer than ``max_coast_s``."""
+        limit = int(self.config.max_coast_s * 1e9)
+        return any(tr.t < 0 or now_ns - tr.t > limit for tr in self._tracks.values())
+
+    def pose(self, robot: int, now_ns: int) -> tuple[float, float, float]:
+        """(x m, y m, yaw rad, unwrapped) of a robot extrapolated to ``now_ns``."""
+        tr = self._tracks[robot]
+        dt = (now_ns - tr.t) * 1e-9 if tr.t >= 0 else 0.0
+        x, v = tr.x, tr.vf
+        return x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt
+
+    def rates(self, robot: int) -> tuple[float, float, float]:
+        """Filtered (vx m/s, vy m/s, yaw rate rad/s) of a robot."""
+        return tuple(self._tracks[robot].vf)  # type: ignore[return-value]
+
+    def configuration(self, now_ns: int) -> tuple[float, float, float, float, float, float]:
+        """The controller's q = (x1, y1, phi1, x2, y2, phi2) at ``now_ns``."""
+        a, b = self._tracks[1], self._tracks[2]
+        da = (now_ns - a.t) * 1e-9
+        db = (now_ns - b.t) * 1e-9
+        xa, va, xb, vb = a.x, a.vf, b.x, b.vf
+        return (
+            xa[0] + va[0] * da, xa[1] + va[1] * da, xa[2] + va[2] * da,
+            xb[0] + vb[0] * db, xb[1] + vb[1] * db, xb[2] + vb[2] * db,
+        )  # fmt: skip

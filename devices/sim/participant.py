@@ -1,0 +1,194 @@
+"""A synthetic participant: a first-person-view driver with a hand on the master device.
+
+Vision (30 Hz, the camera's rate): the two-point visual control model of steering (Salvucci and
+Gray 2004). The driver looks along the camera robot's heading with the camera's limited field of
+view, picks a near point and a far point on the route ahead, and changes its turning command as
+
+    d wd / dt = k_far * d(theta_far)/dt + k_near * d(theta_near)/dt + k_int * theta_near
+
+where theta are the points' visual angles (a far point outside the field of view is seen at its
+edge). The handle's sideways position commands the turning rate (eq 15), so it plays the part of
+the steering-wheel angle of the original model. Speed: the preferred speed, slowed when the far
+point swings off-centre (a bend ahead).
+
+Action: what the driver decides reaches the hand after a reaction delay (McRuer's crossover model
+puts the effective delay of human tracking near 0.2 s), with motor noise. The hand holds the
+handle through an impedance (stiffness, damping), so the device's haptic force moves it; in
+haptic conditions the driver also yields to the force by a personal degree, and in visual
+conditions it moves its command toward the feasible line it sees (10 Hz cue) by another.
+
+Parameters are drawn per participant (:meth:`ParticipantParams.draw`) from ranges documented in
+docs/simulated-lab.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.feedback import feasible_direction, mismatch
+
+#: Logitech C170: 58 degrees diagonal, 4:3 picture, so 2 atan(tan(29 deg) * 4/5) = 47.8 degrees.
+C170_HORIZONTAL_FOV = 2.0 * math.atan(math.tan(math.radians(29.0)) * 0.8)
+
+
+@dataclass(frozen=True)
+class ParticipantParams:
+    """One synthetic participant. Units: s, m, m/s, N/m, N s/m; gains as in the module docs."""
+
+    reaction_delay: float
+    preferred_speed: float
+    near_distance: float
+    far_distance: float
+    k_far: float
+    k_near: float
+    k_int: float
+    bend_slowdown: float  #: relative slowdown when the far point is at the edge of view
+    motor_noise: float  #: std of the hand target per vision update, m
+    hand_stiffness: float
+    hand_damping: float
+    haptic_yield: float  #: 0..1, how far the driver follows the haptic force on purpose
+    visual_compliance: float  #: 1/s, how fast it moves its command onto the feasible line it sees
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> ParticipantParams:
+        """A participant drawn from the population ranges."""
+        skill = float(np.exp(rng.normal(0.0, 0.15)))
+        return cls(
+            reaction_delay=float(np.clip(rng.normal(0.20, 0.03), 0.12, 0.30)),
+            preferred_speed=float(rng.uniform(0.13, 0.20)),
+            near_distance=float(rng.uniform(0.30, 0.45)),
+            far_distance=float(rng.uniform(1.2, 1.8)),
+            k_far=1.2 * skill,
+            k_near=2.0 * skill,
+            k_int=1.5 * skill,
+            bend_slowdown=float(rng.uniform(0.2, 0.5)),
+            motor_noise=float(rng.uniform(0.0005, 0.002)),
+            hand_stiffness=float(rng.uniform(150.0, 400.0)),
+            hand_damping=float(rng.uniform(4.0, 10.0)),
+            haptic_yield=float(rng.uniform(0.2, 0.8)),
+            visual_compliance=float(rng.uniform(1.0, 4.0)),
+        )
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain dict, for logs and JSON."""
+        return asdict(self)
+
+
+class SyntheticParticipant:
+    """Drives the route; :meth:`see` at the camera rate, :meth:`cue` at the visual-cue rate,
+    :meth:`hand_force` at the device rate."""
+
+    def __init__(
+        self,
+        params: ParticipantParams,
+        route: NDArray[np.float64],
+        eta1: float,
+        eta2: float,
+        L: float,
+        haptic: bool,
+        visual: bool,
+        rng: np.random.Generator,
+        fov: float = C170_HORIZONTAL_FOV,
+    ) -> None:
+        self.p = params
+        self._route = route.tolist()
+        seg = np.hypot(*np.diff(route, axis=0).T)
+        self._spacing = float(np.mean(seg)) if seg.size else 0.02
+        self.eta1, self.eta2, self.L = eta1, eta2, L
+        self.haptic, self.visual = haptic, visual
+        self.half_fov = 0.5 * fov
+        self._rng = rng
+        self._index = 0
+        self._wd = 0.0
+        self._theta_near = 0.0
+        self._theta_far = 0.0
+        self._primed = False
+        self._last_ns = 0
+        self._queue: deque[tuple[int, float, float]] = deque()
+        self._delay_ns = round(params.reaction_delay * 1e9)
+        self.target = (0.0, 0.0)  # hand target on the handle (xh, yh), m
+        self._cue: tuple[float, float] | None = None  # feasible direction seen on the screen
+        self._felt = (0.0, 0.0)
+
+    # Vision
+    def _ahead(self, x: float, y: float) -> int:
+        route = self._route
+        best, best_d = self._index, math.inf
+        window = int(1.5 / self._spacing)
+        for i in range(self._index, min(len(route), self._index + window)):
+            rx, ry = route[i]
+            d = (rx - x) ** 2 + (ry - y) ** 2
+            if d < best_d:
+                best, best_d = i, d
+        self._index = best
+        return best
+
+    def _angle(self, i: int, x: float, y: float, heading: float) -> float:
+        route = self._route
+        rx, ry = route[min(i, len(route) - 1)]
+        a = math.atan2(ry - y, rx - x) - heading
+        return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+    def see(self, now_ns: int, camera: tuple[float, float, float]) -> None:
+        """Look through the camera (x, y, heading of the camera robot) and decide."""
+        p = self.p
+        x, y, heading = camera
+        i = self._ahead(x, y)
+        near = self._angle(i + int(p.near_distance / self._spacing), x, y, heading)
+        far = self._angle(i + int(p.far_distance / self._spacing), x, y, heading)
+        hf = self.half_fov
+        near = max(-hf, min(hf, near))
+        far = max(-hf, min(hf, far))
+        dt = (now_ns - self._last_ns) * 1e-9 if self._primed else 0.0
+        if self._primed:
+            self._wd += p.k_far * (far - self._theta_far) + p.k_near * (near - self._theta_near)
+            self._wd += p.k_int * near * dt
+        self._theta_near, self._theta_far = near, far
+        self._primed = True
+        self._last_ns = now_ns
+        speed = p.preferred_speed * (1.0 - p.bend_slowdown * abs(far) / hf)
+        if i >= len(self._route) - 2:
+            speed = 0.0
+        xh = self._wd / self.eta2
+        yh = speed / self.eta1
+        if self.visual and self._cue is not None:
+            dx, dy = mismatch(xh, yh, *self._cue)
+            c = min(1.0, p.visual_compliance * dt)
+            xh, yh = xh - c * dx, yh - c * dy
+        if self.haptic:
+            fx, fy = self._felt
+            k = p.haptic_yield / p.hand_stiffness
+            xh, yh = xh + k * fx, yh + k * fy
+        # The compromise becomes the driver's intention: knowing the robots cannot follow the
+        # infeasible part yet, it does not keep pushing it (no wind-up of the turning command).
+        self._wd = xh * self.eta2
+        noise = self._rng.normal(0.0, p.motor_noise, size=2)
+        self._queue.append((now_ns + self._delay_ns, xh + float(noise[0]), yh + float(noise[1])))
+
+    def cue(self, now_ns: int, a: float) -> None:
+        """See the visual cue (the feasible line for relative heading ``a``), when shown."""
+        if self.visual:
+            self._cue = feasible_direction(math.cos(a), math.sin(a), self.eta1, self.eta2, self.L)
+
+    # Hand
+    def hand_force(
+        self, now_ns: int, x: float, y: float, vx: float, vy: float, fx: float, fy: float
+    ) -> tuple[float, float]:
+        """The hand's force on the handle at position (x, y) and velocity (vx, vy); ``(fx, fy)``
+        is the device's force the hand feels."""
+        queue = self._queue
+        while queue and queue[0][0] <= now_ns:
+            _, tx, ty = queue.popleft()
+            self.target = (tx, ty)
+        self._felt = (fx, fy)
+        p = self.p
+        tx, ty = self.target
+        return (
+            p.hand_stiffness * (tx - x) - p.hand_damping * vx,
+            p.hand_stiffness * (ty - y) - p.hand_damping * vy,
+        )

@@ -1,0 +1,133 @@
+"""Parameter profiles of the simulated lab: ``ideal`` and ``lab``.
+
+``lab`` resembles the seed's hardware (Section 4.1): differential-drive robots with Maxon BLDC
+motors and 18:1 gearboxes in velocity mode, commanded by PWM from an Arduino Uno over XBee at
+57600 baud and about 500 Hz; VICON at 240 Hz with sub-millimetre resolution; an Omega 3. The
+seed gives no wheel, motor or noise figures, so every number below is chosen and says why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """One robot's drive."""
+
+    wheel_radius: float  #: m
+    track: float  #: m, distance between the wheels
+    wheel_speed_limit: float  #: rad/s at the wheel
+    motor_time_constant: float  #: s, first-order lag of the velocity loop (0: none)
+    pwm_levels: int  #: distinct speed commands from -limit to +limit (0: not quantised)
+    radio_latency: float  #: s from the controller to the wheels
+    slip_std: float  #: relative std of wheel slip per millisecond (0: none)
+    footprint_radius: float  #: m, disc that covers the robot (for collisions)
+
+
+@dataclass(frozen=True)
+class MocapProfile:
+    """Motion capture."""
+
+    rate_hz: int  #: frames per second
+    position_noise: float  #: m, std per coordinate
+    yaw_noise: float  #: rad, std
+    latency: float  #: s from capture to delivery
+    drop_probability: float  #: per frame and robot, single-frame dropouts
+    burst_probability: float  #: per frame and robot, start of a burst of dropouts
+    burst_max: float  #: s, longest burst
+
+
+@dataclass(frozen=True)
+class MasterProfile:
+    """The master device's horizontal plane."""
+
+    mass: float  #: kg, moving mass at the handle
+    damping: float  #: N s/m, viscous damping of the mechanism
+    workspace_radius: float  #: m, the handle's reach from the centre
+    wall_stiffness: float  #: N/m, the mechanical stop at the workspace edge
+    force_limit: float  #: N, largest force the device gives
+    resolution: float  #: m, encoder quantisation of the reported position (0: none)
+
+
+@dataclass(frozen=True)
+class LabProfile:
+    """A whole simulated lab."""
+
+    name: str
+    robot: RobotProfile
+    mocap: MocapProfile
+    master: MasterProfile
+    plant_rate_hz: int = 1000  #: integration rate of the robots
+    object_half_length: float = 0.15  #: m, the squeezed sponge along the robots' axis
+    object_half_width: float = 0.10  #: m, across it
+    notes: dict[str, str] = field(default_factory=dict)
+
+
+# Omega 3 (Force Dimension data sheet): translation workspace 160 mm diameter x 110 mm, 12 N
+# continuous force, resolution below 0.01 mm. Moving mass and damping are not published: chosen.
+_OMEGA3 = MasterProfile(
+    mass=0.25,
+    damping=2.0,
+    workspace_radius=0.08,
+    wall_stiffness=3000.0,
+    force_limit=12.0,
+    resolution=1e-5,
+)
+
+LAB = LabProfile(
+    name="lab",
+    robot=RobotProfile(
+        # 35 mm wheels and a 0.22 m track: a robot of about 0.26 m diameter ("similar size" robots
+        # holding a sponge 57.5 cm apart). 18:1 gearboxes on Maxon flat BLDC motors run the
+        # wheels up to about 14 rad/s (134 rpm, 0.49 m/s).
+        wheel_radius=0.035,
+        track=0.22,
+        wheel_speed_limit=14.0,
+        # Velocity-mode servo amplifiers settle in tens of ms: 25 ms.
+        motor_time_constant=0.025,
+        # Arduino analogWrite is 8-bit; amplifiers map 10-90 % duty to -max..+max: 205 levels.
+        pwm_levels=205,
+        # XBee PRO at 57600 baud: ~10-byte packets take 1.7 ms on air, plus buffering: 4 ms.
+        radio_latency=0.004,
+        # High floor friction (the seed neglects slip): 0.5 % per millisecond, random.
+        slip_std=0.005,
+        footprint_radius=0.13,
+    ),
+    mocap=MocapProfile(
+        rate_hz=240,
+        position_noise=0.0002,  # VICON: sub-millimetre
+        yaw_noise=0.002,
+        latency=0.005,
+        drop_probability=0.01,
+        burst_probability=0.002,  # about one burst every 2 s per robot
+        burst_max=0.1,
+    ),
+    master=_OMEGA3,
+)
+
+IDEAL = LabProfile(
+    name="ideal",
+    robot=RobotProfile(
+        wheel_radius=0.035,
+        track=0.22,
+        wheel_speed_limit=1e6,
+        motor_time_constant=0.0,
+        pwm_levels=0,
+        radio_latency=0.0,
+        slip_std=0.0,
+        footprint_radius=0.13,
+    ),
+    mocap=MocapProfile(
+        rate_hz=240,
+        position_noise=0.0,
+        yaw_noise=0.0,
+        latency=0.0,
+        drop_probability=0.0,
+        burst_probability=0.0,
+        burst_max=0.0,
+    ),
+    master=_OMEGA3,
+)
+
+PROFILES = {"ideal": IDEAL, "lab": LAB}

@@ -1,0 +1,124 @@
+"""Simulated robots: the true kinematics of both robots from wheel-level commands."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from devices.robot_model import DriveGeometry
+from devices.sim.profiles import RobotProfile
+
+Pose6 = tuple[float, float, float, float, float, float]
+
+
+class SimRobots:
+    """Both robots, integrated at the plant rate.
+
+    A command (v, w) per robot becomes wheel speeds (clipped to the limit), is quantised like a
+    PWM duty cycle, reaches the wheels after the radio latency, and the wheels follow it with a
+    first-order lag. Wheel slip scales each wheel's ground speed by a random factor. Between plant
+    steps each robot moves along the exact arc of its wheel speeds.
+    """
+
+    def __init__(
+        self,
+        profile: RobotProfile,
+        q0: Pose6,
+        rate_hz: int,
+        rng: np.random.Generator,
+        duration_s: float,
+    ) -> None:
+        self.profile = profile
+        self.geometry = DriveGeometry(
+            profile.wheel_radius, profile.track, profile.wheel_speed_limit
+        )
+        self.q: list[float] = [float(v) for v in q0]
+        self.dt = 1.0 / rate_hz
+        tau = profile.motor_time_constant
+        self._lag = 1.0 - math.exp(-self.dt / tau) if tau > 0 else 1.0
+        self.wheels = [0.0, 0.0, 0.0, 0.0]  # actual (l1, r1, l2, r2), rad/s
+        self._target = [0.0, 0.0, 0.0, 0.0]
+        self._latency_ns = round(profile.radio_latency * 1e9)
+        self._pending: deque[tuple[int, list[float]]] = deque()
+        n = int(duration_s * rate_hz) + 2
+        self._slip = (
+            (1.0 - np.abs(rng.normal(0.0, profile.slip_std, size=(n, 4)))).tolist()
+            if profile.slip_std > 0
+            else None
+        )
+        self._k = 0
+        self._wheel = (profile.wheel_radius, 0.5 * profile.track, profile.wheel_speed_limit)
+        levels = profile.pwm_levels
+        self._pwm_step = 2.0 * profile.wheel_speed_limit / (levels - 1) if levels >= 2 else 0.0
+
+    # RobotDrive
+    def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
+        """Command (v1, w1, v2, w2); delivered after the radio latency."""
+        r, half, lim = self._wheel
+        v1, w1, v2, w2 = u
+        target = [
+            (v1 - half * w1) / r,
+            (v1 + half * w1) / r,
+            (v2 - half * w2) / r,
+            (v2 + half * w2) / r,
+        ]
+        step = self._pwm_step
+        for i in range(4):
+            w = target[i]
+            w = lim if w > lim else -lim if w < -lim else w  # the amplifier's speed limit
+            if step:  # the PWM duty cycle's steps (quantise() written out)
+                w = int((w + lim) / step + 0.5) * step - lim
+            target[i] = w
+        if self._latency_ns:
+            self._pending.append((now_ns + self._latency_ns, target))
+        else:
+            self._target = target
+
+    def stop(self, now_ns: int) -> None:
+        """Both robots to standstill (after the radio latency, like any command)."""
+        self.send(now_ns, (0.0, 0.0, 0.0, 0.0))
+
+    # Plant
+    def advance(self, now_ns: int) -> None:
+        """One plant step of ``dt`` s from ``now_ns`` (the hot loop: written out by hand)."""
+        pending = self._pending
+        while pending and pending[0][0] <= now_ns:
+            self._target = pending.popleft()[1]
+        lag = self._lag
+        w = self.wheels
+        t = self._target
+        w[0] += lag * (t[0] - w[0])
+        w[1] += lag * (t[1] - w[1])
+        w[2] += lag * (t[2] - w[2])
+        w[3] += lag * (t[3] - w[3])
+        l1, r1, l2, r2 = w
+        slip = self._slip
+        if slip is not None and self._k < len(slip):
+            s = slip[self._k]
+            l1, r1, l2, r2 = l1 * s[0], r1 * s[1], l2 * s[2], r2 * s[3]
+        self._k += 1
+        g = self.geometry
+        rad = 0.5 * g.wheel_radius
+        turn = g.wheel_radius / g.track
+        q = self.q
+        dt = self.dt
+        # controller.kinematics.unicycle_step for both robots, written out (the plant's hot loop;
+        # tests/devices/test_sim_robots.py checks the two agree).
+        for base, v, rate in (
+            (0, rad * (l1 + r1), turn * (r1 - l1)),
+            (3, rad * (l2 + r2), turn * (r2 - l2)),
+        ):
+            half = 0.5 * rate * dt
+            sinc = 1.0 - half * half / 6.0 if -1e-4 < half < 1e-4 else math.sin(half) / half
+            chord = v * dt * sinc
+            mid = q[base + 2] + half
+            q[base] += chord * math.cos(mid)
+            q[base + 1] += chord * math.sin(mid)
+            q[base + 2] += rate * dt
+
+    def pose(self) -> Pose6:
+        """The true configuration."""
+        q = self.q
+        return (q[0], q[1], q[2], q[3], q[4], q[5])

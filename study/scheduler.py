@@ -1,0 +1,99 @@
+"""One scheduler, one clock: tasks at several integer rates driven from a common base tick.
+
+The base tick is the least common multiple of the rates (6 kHz for 1000, 500, 240, 30 and 10 Hz),
+so every task fires on exact ticks and nothing drifts. The firing pattern repeats every
+``cycle`` ticks (0.1 s for those rates) and is computed once, so running the schedule costs one
+list lookup per firing instant, not one test per task per tick.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+Task = Callable[[int], None]  # called with the current time in integer nanoseconds
+
+
+@dataclass(frozen=True)
+class Rate:
+    """A task and the rate it runs at, in Hz (a positive integer)."""
+
+    name: str
+    hz: int
+    task: Task
+
+
+class ScheduleError(ValueError):
+    """A rate that the scheduler cannot place on a common tick."""
+
+
+class Schedule:
+    """The fixed firing pattern of a set of tasks.
+
+    Tasks due at the same instant run in the order they were given, so that order is the data
+    flow of one instant (for example: read the master device, then run the controller).
+    """
+
+    def __init__(self, rates: Sequence[Rate]) -> None:
+        if not rates:
+            raise ScheduleError("schedule: no tasks")
+        for r in rates:
+            if not (isinstance(r.hz, int) and r.hz > 0):
+                raise ScheduleError(
+                    f"{r.name}: rate must be a positive integer number of Hz, got {r.hz}"
+                )
+        self.rates = tuple(rates)
+        self.base_hz = math.lcm(*(r.hz for r in rates))
+        strides = [self.base_hz // r.hz for r in rates]
+        self.cycle = math.lcm(*strides)
+        pattern: list[tuple[int, tuple[Task, ...]]] = []
+        for tick in range(self.cycle):
+            due = tuple(r.task for r, s in zip(rates, strides, strict=True) if tick % s == 0)
+            if due:
+                pattern.append((tick, due))
+        self.pattern = tuple(pattern)
+
+    def timed(self) -> tuple[Schedule, dict[str, float]]:
+        """A copy whose tasks add their wall time (s) to the returned dict, by task name."""
+        import time
+
+        spent = {r.name: 0.0 for r in self.rates}
+        clock = time.perf_counter
+
+        def wrap(r: Rate) -> Rate:
+            task, name = r.task, r.name
+
+            def timed_task(now: int) -> None:
+                t0 = clock()
+                task(now)
+                spent[name] += clock() - t0
+
+            return Rate(name, r.hz, timed_task)
+
+        return Schedule([wrap(r) for r in self.rates]), spent
+
+    def tick_ns(self, tick: int) -> int:
+        """Time in integer nanoseconds of a base tick (rounded to the nearest nanosecond)."""
+        return (tick * 1_000_000_000 + self.base_hz // 2) // self.base_hz
+
+    def run(self, stop: Callable[[], bool], until_ns: int | None = None) -> int:
+        """Run on a virtual clock, as fast as the CPU allows, until ``stop()`` is true after an
+        instant or the clock passes ``until_ns``. Returns the time of the last instant run."""
+        base = self.base_hz
+        pattern = self.pattern
+        cycle = self.cycle
+        start = 0
+        last = 0
+        while True:
+            for offset, tasks in pattern:
+                tick = start + offset
+                now = (tick * 1_000_000_000 + base // 2) // base
+                if until_ns is not None and now > until_ns:
+                    return last
+                for task in tasks:
+                    task(now)
+                last = now
+                if stop():
+                    return last
+            start += cycle

@@ -1,0 +1,297 @@
+"""One trial: the multi-rate loop that joins the controller, the devices and the task.
+
+Rates (seed Section 4.1): master device and haptic cue 1 kHz, controller and robot commands
+500 Hz, motion capture 240 Hz, camera 30 Hz, visual cue 10 Hz; the course monitor (collisions,
+lines) runs at 100 Hz and the simulated robots are integrated at the plant rate (1 kHz). All run
+from one :class:`study.scheduler.Schedule` on one clock.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+from array import array
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller import (
+    ControllerConfig,
+    ControllerState,
+    SymmetricGain,
+    TrackingGains,
+    controller_step,
+)
+from controller.feedback import feasible_direction, haptic_cue, mismatch
+from controller.gains import gain_schedule
+from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
+from devices.pose import PoseEstimator
+from devices.sim.master import SimMaster
+from devices.sim.mocap import SimMocap
+from devices.sim.participant import ParticipantParams, SyntheticParticipant
+from devices.sim.profiles import PROFILES, LabProfile
+from devices.sim.robots import SimRobots
+from study.course import Course, default_course, footprint_points
+from study.scheduler import Rate, Schedule
+
+CONDITIONS = {
+    "NH/NV": (False, False),
+    "H/NV": (True, False),
+    "NH/V": (False, True),
+    "H/V": (True, True),
+}
+
+
+class TrialError(ValueError):
+    """Options that do not make a trial."""
+
+
+def parse_condition(text: str) -> tuple[bool, bool]:
+    """(haptic, visual) for a condition name such as ``H/V``."""
+    key = text.strip().upper()
+    if key not in CONDITIONS:
+        raise TrialError(f"condition: must be one of {', '.join(CONDITIONS)}, got {text!r}")
+    return CONDITIONS[key]
+
+
+@dataclass(frozen=True)
+class TrialSetup:
+    """Everything a simulated trial depends on (and nothing else).
+
+    The tracking gains are chosen (the seed gives none): the high gain tracks to a few mm/s, the
+    low one leaves a visible lag, as in the seed's Tables 1 and 2.
+    """
+
+    condition: str = "H/V"
+    seed: int = 1
+    participant: int = 1
+    profile: str = "lab"
+    course: Course = field(default_factory=default_course)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    high_gain: SymmetricGain = SymmetricGain(10.0, 0.0, 10.0)
+    low_gain: SymmetricGain = SymmetricGain(4.0, 0.0, 4.0)
+    degrade: bool = True
+    window: float = 1.5
+    kh: float = 52.0
+    time_limit: float = 100.0
+    participant_params: ParticipantParams | None = None
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """How a trial ended and what it measured."""
+
+    outcome: str  #: success, collision, timeout or abort
+    reason: str
+    time: float  #: s from the start to the end
+    line2_time: float | None  #: s at which robot 1 crossed line 2 (gain degradation start)
+    metrics: TrialMetrics  #: whole trial
+    metrics_degraded: TrialMetrics | None  #: from line 2 on
+    participant: ParticipantParams
+    signals: dict[str, NDArray[np.float64]]  #: controller-rate samples
+
+    def summary(self) -> dict[str, Any]:
+        """Plain, deterministic summary (JSON-ready)."""
+
+        def m(x: TrialMetrics | None) -> dict[str, float] | None:
+            return None if x is None else {k: float(v) for k, v in x._asdict().items()}
+
+        return {
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "time_s": self.time,
+            "line2_time_s": self.line2_time,
+            "metrics": m(self.metrics),
+            "metrics_degraded": m(self.metrics_degraded),
+            "participant": self.participant.as_dict(),
+        }
+
+
+def participant_params(seed: int, participant: int) -> ParticipantParams:
+    """The parameters of synthetic participant ``participant`` in the study seeded ``seed``."""
+    return ParticipantParams.draw(np.random.default_rng([seed, participant, 0]))
+
+
+def start_pose(course: Course, L: float) -> tuple[float, float, float, float, float, float]:
+    """Robot 2 at the start station facing along the corridor, robot 1 L ahead: h(q) = 0."""
+    x2, y2, heading = course.pose_at(course.start_station)
+    return (x2 + L * math.cos(heading), y2 + L * math.sin(heading), heading, x2, y2, heading)
+
+
+# Row layout of the recorded controller-rate signals.
+SIGNALS = (
+    "t", "x1", "y1", "phi1", "x2", "y2", "phi2",
+    "x1_est", "y1_est", "phi1_est", "x2_est", "y2_est", "phi2_est", "phi2_rate_est",
+    "xh", "yh", "v1", "w1", "v2", "w2", "u1L", "u2L", "u1C", "u2C", "ev", "ew", "dx", "dy",
+    "lam11", "lam12", "lam22", "feedforward", "mode",
+)  # fmt: skip
+
+
+def run_trial(
+    setup: TrialSetup,
+    abort: Callable[[], bool] | None = None,
+    timings: dict[str, float] | None = None,
+) -> TrialResult:
+    """Run one trial on the simulated lab; deterministic for a given ``setup``.
+
+    ``abort`` is polled at the monitor rate; ``timings``, if given, receives the wall time spent
+    in each task (s), for the benchmark.
+    """
+    haptic, visual = parse_condition(setup.condition)
+    profile: LabProfile = PROFILES.get(setup.profile)  # type: ignore[assignment]
+    if profile is None:
+        raise TrialError(f"profile: must be one of {', '.join(PROFILES)}, got {setup.profile!r}")
+    cfg = setup.controller
+    course = setup.course
+    root = np.random.SeedSequence([setup.seed, setup.participant, 1])
+    rng_robots, rng_mocap, rng_person = (np.random.default_rng(s) for s in root.spawn(3))
+    params = setup.participant_params or participant_params(setup.seed, setup.participant)
+    duration = setup.time_limit + 1.0
+
+    robots = SimRobots(
+        profile.robot, start_pose(course, cfg.L), profile.plant_rate_hz, rng_robots, duration
+    )
+    mocap = SimMocap(profile.mocap, robots.pose, rng_mocap, duration)
+    master = SimMaster(profile.master, 1000)
+    person = SyntheticParticipant(
+        params, course.route(), cfg.eta1, cfg.eta2, cfg.L, haptic, visual, rng_person
+    )
+    estimator = PoseEstimator()
+
+    rows = array("d")  # flat controller-rate record, SIGNALS per step
+    state = ControllerState()
+    line2_ns = -1
+    end: list[tuple[str, str, int]] = []
+    a_est = 0.0
+    kh = setup.kh if haptic else 0.0
+    high, low, window = setup.high_gain, setup.low_gain, setup.window
+    limit_ns = int(setup.time_limit * 1e9)
+    radius = profile.robot.footprint_radius
+    half_len, half_wid = profile.object_half_length, profile.object_half_width
+
+    ef = [0.0, 1.0]  # feasible direction for the latest estimate of a (set by the controller)
+
+    def device(now: int) -> None:
+        if kh > 0.0:
+            x, y = master.read(now)
+            d1, d2 = mismatch(x, y, ef[0], ef[1])
+            f1, f2 = haptic_cue(d1, d2, kh, master.force_limit)
+            master.apply_force(now, f1, f2)
+        hx, hy = person.hand_force(
+            now, master.x, master.y, master.vx, master.vy, master.fx, master.fy
+        )
+        master.advance(hx, hy)
+
+    gains_high = TrackingGains(high, True, kh)
+    gains_low = TrackingGains(low, False, kh)
+    window_ns = int(window * 1e9)
+    ready = [False]
+
+    def control(now: int) -> None:
+        nonlocal state, a_est
+        for frame in mocap.poll(now):
+            estimator.update(frame)
+        if not ready[0]:
+            if not estimator.ready():
+                robots.send(now, (0.0, 0.0, 0.0, 0.0))
+                return
+            ready[0] = True
+        q = estimator.configuration(now)
+        rate2 = estimator.rates(2)[2]
+        xh, yh = master.read(now)
+        if not setup.degrade or line2_ns < 0:
+            gains = gains_high
+        elif now - line2_ns >= window_ns:
+            gains = gains_low
+        else:
+            lam_t, ff_t = gain_schedule((now - line2_ns) * 1e-9, high, low, window)
+            gains = TrackingGains(lam_t, ff_t, kh)
+        lam, ff = gains.lam, gains.feedforward
+        out = controller_step(q, rate2, xh, yh, gains, cfg, state)
+        state = out.state
+        robots.send(now, out.u)
+        a_est = q[2] - q[5]
+        ef[0], ef[1] = feasible_direction(
+            math.cos(a_est), math.sin(a_est), cfg.eta1, cfg.eta2, cfg.L
+        )
+        qt = robots.q
+        rows.extend(
+            (now * 1e-9, *qt, *q, rate2, xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d,
+             *lam, float(ff), float(out.mode))
+        )  # fmt: skip
+
+    def vision(now: int) -> None:
+        q = robots.q
+        person.see(now, (q[3], q[4], q[5]))
+
+    def cue(now: int) -> None:
+        person.cue(now, a_est)
+
+    hint = [course.piece_index(course.start_station)] * 2  # pieces of robots 1 and 2
+
+    def monitor(now: int) -> None:
+        nonlocal line2_ns
+        q = robots.q
+        for k, (what, x, y, r) in enumerate(footprint_points(q, radius, half_len, half_wid)):
+            hit = course.circle_hit(x, y, r, hint[0] if k == 0 else hint[1])
+            if hit is not None:
+                end.append(("collision", f"{what} hit {hit}", now))
+                return
+        s1, _ = course.locate(q[0], q[1], hint[0])
+        s2, _ = course.locate(q[3], q[4], hint[1])
+        hint[0], hint[1] = course.piece_index(s1), course.piece_index(s2)
+        if line2_ns < 0 and s1 >= course.line2_station:
+            line2_ns = now
+        if s1 >= course.finish_station:
+            end.append(("success", "robot 1 crossed the finish line", now))
+        elif now >= limit_ns:
+            end.append(("timeout", f"over the {setup.time_limit:g} s limit", now))
+        elif abort is not None and abort():
+            end.append(("abort", "aborted", now))
+
+    schedule = Schedule(
+        [
+            Rate("plant", profile.plant_rate_hz, robots.advance),
+            Rate("mocap", profile.mocap.rate_hz, mocap.capture),
+            Rate("device", 1000, device),
+            Rate("vision", 30, vision),
+            Rate("cue", 10, cue),
+            Rate("controller", round(1.0 / cfg.dt), control),
+            Rate("monitor", 100, monitor),
+        ]
+    )
+    if timings is not None:
+        schedule, spent = schedule.timed()
+    # The loop allocates many small tuples and no reference cycles: the cyclic garbage collector
+    # would only stall it (about 8 % of the run time), so it is paused for the trial.
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        schedule.run(lambda: bool(end))
+    except KeyboardInterrupt:
+        end.append(("abort", "interrupted", int(rows[-len(SIGNALS)] * 1e9) if rows else 0))
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    robots.stop(0)
+    if timings is not None:
+        timings.update(spent)
+    outcome, reason, end_ns = end[0]
+    data = np.frombuffer(rows, dtype=np.float64).reshape(-1, len(SIGNALS)).copy()
+    signals = {name: data[:, i] for i, name in enumerate(SIGNALS)}
+    eL = grasp_distance_error(
+        signals["x1_est"], signals["y1_est"], signals["x2_est"], signals["y2_est"], cfg.L
+    )
+    dn = np.hypot(signals["dx"], signals["dy"])
+    metrics = trial_metrics(eL, signals["ev"], signals["ew"], dn)
+    degraded = None
+    line2_time = line2_ns * 1e-9 if line2_ns >= 0 else None
+    if line2_time is not None:
+        mask = signals["t"] >= line2_time
+        degraded = trial_metrics(eL[mask], signals["ev"][mask], signals["ew"][mask], dn[mask])
+    return TrialResult(
+        outcome, reason, end_ns * 1e-9, line2_time, metrics, degraded, params, signals
+    )
