@@ -19,7 +19,7 @@ from controller.tracking import coupling_matrix
 class ReferenceOutput:
     """Output of :func:`reference_step`; arrays instead of tuples."""
 
-    __slots__ = ("d", "ev", "ew", "mode", "state", "tau_h", "u", "uC", "uL")
+    __slots__ = ("d", "ef", "ev", "ew", "mode", "state", "tau_h", "u", "uC", "uL")
 
     def __init__(
         self,
@@ -29,12 +29,13 @@ class ReferenceOutput:
         ev: float,
         ew: float,
         d: Vector,
+        ef: Vector,
         tau_h: Vector,
         mode: Mode,
         state: ControllerState,
     ) -> None:
         self.u, self.uL, self.uC, self.ev, self.ew = u, uL, uC, ev, ew
-        self.d, self.tau_h, self.mode, self.state = d, tau_h, mode, state
+        self.d, self.ef, self.tau_h, self.mode, self.state = d, ef, tau_h, mode, state
 
 
 def reference_step(
@@ -99,6 +100,7 @@ def reference_step(
         float(e[0]),
         float(e[1]),
         d,
+        ef,
         tau,
         mode,
         ControllerState(u1L_next, vd, wd, True),

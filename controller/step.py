@@ -53,7 +53,7 @@ class ControllerConfig:
     L: float = 0.575
     eta1: float = 4.0
     eta2: float = 12.0
-    grasp_gain: SymmetricGain = field(default_factory=lambda: SymmetricGain(6.0, 0.0, 6.0))
+    grasp_gain: SymmetricGain = field(default_factory=lambda: SymmetricGain(10.0, 0.0, 10.0))
     dt: float = 0.002
     force_limit: float = 12.0
     bootstrap_eps: float = 1e-3
@@ -121,6 +121,7 @@ class ControllerOutput(NamedTuple):
     ev: float  #: forward tracking error, m/s
     ew: float  #: turning tracking error, rad/s
     d: tuple[float, float]  #: mismatch of eq 23 in the device space, m
+    ef: tuple[float, float]  #: unit feasible direction in the device space (the visual cue's line)
     tau_h: tuple[float, float]  #: haptic cue of eq 24, N (to apply when the haptic cue is on)
     mode: Mode
     state: ControllerState  #: state for the next step
@@ -230,6 +231,7 @@ def controller_step(
         ev,
         ew,
         d,
+        (fx, fy),
         tau,
         mode,
         ControllerState(u1L_next, vd, wd, True),

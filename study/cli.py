@@ -61,6 +61,27 @@ def demo(
     typer.echo(format_demo(result))
 
 
+@app.command()
+def sim(
+    *,
+    condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.")] = "H/V",
+    seed: Annotated[int, typer.Option(help="Seed of the simulated study (>= 0).")] = 1,
+    profile: Annotated[str, typer.Option(help="Simulated hardware: lab or ideal.")] = "lab",
+    participant: Annotated[int, typer.Option(help="Synthetic participant number (>= 1).")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Run one trial on the simulated lab and print its outcome and Table 1 metrics."""
+    from study.course import CourseError
+    from study.sim import format_text, report, simulate, to_json
+    from study.trial import TrialError
+
+    try:
+        setup, result = simulate(condition, seed, profile, participant)
+    except (TrialError, CourseError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(to_json(report(setup, result)) if as_json else format_text(setup, result))
+
+
 def main() -> None:
     """Console-script entry point: usage errors become one line on stderr and exit code 2."""
     try:

@@ -28,6 +28,10 @@ class ScheduleError(ValueError):
     """A rate that the scheduler cannot place on a common tick."""
 
 
+class StopSchedule(Exception):  # noqa: N818 (a signal, not an error)
+    """Raised by a task to end the run after the current instant's remaining tasks are skipped."""
+
+
 class Schedule:
     """The fixed firing pattern of a set of tasks.
 
@@ -77,23 +81,33 @@ class Schedule:
         """Time in integer nanoseconds of a base tick (rounded to the nearest nanosecond)."""
         return (tick * 1_000_000_000 + self.base_hz // 2) // self.base_hz
 
-    def run(self, stop: Callable[[], bool], until_ns: int | None = None) -> int:
-        """Run on a virtual clock, as fast as the CPU allows, until ``stop()`` is true after an
-        instant or the clock passes ``until_ns``. Returns the time of the last instant run."""
+    def run(self, stop: Callable[[], bool] | None = None, until_ns: int | None = None) -> int:
+        """Run on a virtual clock, as fast as the CPU allows, until a task raises
+        :class:`StopSchedule`, ``stop()`` is true after an instant, or the clock passes
+        ``until_ns``. Returns the time of the last instant run (the one that stopped it)."""
         base = self.base_hz
-        pattern = self.pattern
         cycle = self.cycle
-        start = 0
+        limit = until_ns if until_ns is not None else -1
+        # Instants as nanosecond offsets within a cycle; exact whenever a cycle is a whole
+        # number of nanoseconds (0.1 s for the trial's rates), else computed tick by tick.
+        whole = (cycle * 1_000_000_000) % base == 0
+        cycle_ns = cycle * 1_000_000_000 // base
+        pattern = [(self.tick_ns(tick), tick, tasks) for tick, tasks in self.pattern]
+        start_tick = 0
+        start_ns = 0
         last = 0
         while True:
-            for offset, tasks in pattern:
-                tick = start + offset
-                now = (tick * 1_000_000_000 + base // 2) // base
-                if until_ns is not None and now > until_ns:
+            for offset_ns, offset, tasks in pattern:
+                now = start_ns + offset_ns if whole else self.tick_ns(start_tick + offset)
+                if limit >= 0 and now > limit:
                     return last
-                for task in tasks:
-                    task(now)
+                try:
+                    for task in tasks:
+                        task(now)
+                except StopSchedule:
+                    return now
                 last = now
-                if stop():
+                if stop is not None and stop():
                     return last
-            start += cycle
+            start_tick += cycle
+            start_ns += cycle_ns

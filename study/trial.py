@@ -25,17 +25,18 @@ from controller import (
     TrackingGains,
     controller_step,
 )
-from controller.feedback import feasible_direction, haptic_cue, mismatch
+from controller.feedback import haptic_cue, mismatch
 from controller.gains import gain_schedule
 from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
 from devices.pose import PoseEstimator
+from devices.sim.camera import SimCamera
 from devices.sim.master import SimMaster
 from devices.sim.mocap import SimMocap
 from devices.sim.participant import ParticipantParams, SyntheticParticipant
 from devices.sim.profiles import PROFILES, LabProfile
 from devices.sim.robots import SimRobots
 from study.course import Course, default_course, footprint_points
-from study.scheduler import Rate, Schedule
+from study.scheduler import Rate, Schedule, StopSchedule
 
 CONDITIONS = {
     "NH/NV": (False, False),
@@ -159,6 +160,7 @@ def run_trial(
     person = SyntheticParticipant(
         params, course.route(), cfg.eta1, cfg.eta2, cfg.L, haptic, visual, rng_person
     )
+    camera = SimCamera(robots.pose)
     estimator = PoseEstimator()
 
     rows = array("d")  # flat controller-rate record, SIGNALS per step
@@ -214,9 +216,7 @@ def run_trial(
         state = out.state
         robots.send(now, out.u)
         a_est = q[2] - q[5]
-        ef[0], ef[1] = feasible_direction(
-            math.cos(a_est), math.sin(a_est), cfg.eta1, cfg.eta2, cfg.L
-        )
+        ef[0], ef[1] = out.ef
         qt = robots.q
         rows.extend(
             (now * 1e-9, *qt, *q, rate2, xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d,
@@ -224,8 +224,8 @@ def run_trial(
         )  # fmt: skip
 
     def vision(now: int) -> None:
-        q = robots.q
-        person.see(now, (q[3], q[4], q[5]))
+        view = camera.frame(now)
+        person.see(now, (view.x, view.y, view.heading))
 
     def cue(now: int) -> None:
         person.cue(now, a_est)
@@ -239,7 +239,7 @@ def run_trial(
             hit = course.circle_hit(x, y, r, hint[0] if k == 0 else hint[1])
             if hit is not None:
                 end.append(("collision", f"{what} hit {hit}", now))
-                return
+                raise StopSchedule
         s1, _ = course.locate(q[0], q[1], hint[0])
         s2, _ = course.locate(q[3], q[4], hint[1])
         hint[0], hint[1] = course.piece_index(s1), course.piece_index(s2)
@@ -251,13 +251,15 @@ def run_trial(
             end.append(("timeout", f"over the {setup.time_limit:g} s limit", now))
         elif abort is not None and abort():
             end.append(("abort", "aborted", now))
+        if end:
+            raise StopSchedule
 
     schedule = Schedule(
         [
             Rate("plant", profile.plant_rate_hz, robots.advance),
             Rate("mocap", profile.mocap.rate_hz, mocap.capture),
             Rate("device", 1000, device),
-            Rate("vision", 30, vision),
+            Rate("vision", camera.rate_hz, vision),
             Rate("cue", 10, cue),
             Rate("controller", round(1.0 / cfg.dt), control),
             Rate("monitor", 100, monitor),
@@ -270,7 +272,7 @@ def run_trial(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        schedule.run(lambda: bool(end))
+        schedule.run()
     except KeyboardInterrupt:
         end.append(("abort", "interrupted", int(rows[-len(SIGNALS)] * 1e9) if rows else 0))
     finally:

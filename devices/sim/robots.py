@@ -106,17 +106,25 @@ class SimRobots:
         dt = self.dt
         # controller.kinematics.unicycle_step for both robots, written out (the plant's hot loop;
         # tests/devices/test_sim_robots.py checks the two agree).
-        for base, v, rate in (
-            (0, rad * (l1 + r1), turn * (r1 - l1)),
-            (3, rad * (l2 + r2), turn * (r2 - l2)),
-        ):
-            half = 0.5 * rate * dt
-            sinc = 1.0 - half * half / 6.0 if -1e-4 < half < 1e-4 else math.sin(half) / half
-            chord = v * dt * sinc
-            mid = q[base + 2] + half
-            q[base] += chord * math.cos(mid)
-            q[base + 1] += chord * math.sin(mid)
-            q[base + 2] += rate * dt
+        sin, cos = math.sin, math.cos
+        v = rad * (l1 + r1)
+        rate = turn * (r1 - l1)
+        half = 0.5 * rate * dt
+        sinc = 1.0 - half * half / 6.0 if -1e-4 < half < 1e-4 else sin(half) / half
+        chord = v * dt * sinc
+        mid = q[2] + half
+        q[0] += chord * cos(mid)
+        q[1] += chord * sin(mid)
+        q[2] += rate * dt
+        v = rad * (l2 + r2)
+        rate = turn * (r2 - l2)
+        half = 0.5 * rate * dt
+        sinc = 1.0 - half * half / 6.0 if -1e-4 < half < 1e-4 else sin(half) / half
+        chord = v * dt * sinc
+        mid = q[5] + half
+        q[3] += chord * cos(mid)
+        q[4] += chord * sin(mid)
+        q[5] += rate * dt
 
     def pose(self) -> Pose6:
         """The true configuration."""

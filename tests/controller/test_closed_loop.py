@@ -101,7 +101,7 @@ def test_grasp_potential_never_grows_beyond_the_discretisation_bound(
             assert np.all(growth <= bound + 1e-15), (kind, seed, float(np.max(growth - bound)))
             worst_growth = max(worst_growth, float(np.max(phi - phi[0])))
     # Stated figure: over 15 s of any of these commands phi_h never exceeds its start by more
-    # than 1e-6 (K = 30 1/s: an |h| of 0.26 mm), measured at about 7e-7.
+    # than 1e-6 (K = 10 1/s: an |h| of 0.45 mm), measured at about 6e-7.
     assert worst_growth < 1e-6
 
 

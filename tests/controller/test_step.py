@@ -62,6 +62,7 @@ def test_fast_step_equals_the_matrix_version(
         (fast.u, ref.u),
         ((fast.ev, fast.ew), (ref.ev, ref.ew)),
         (fast.d, ref.d),
+        (fast.ef, ref.ef),
         (fast.tau_h, ref.tau_h),
         (fast.state[:3], ref.state[:3]),
     ]

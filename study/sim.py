@@ -1,0 +1,73 @@
+"""``study sim``: one trial on the simulated lab, reported as text or JSON."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from controller.metrics import TrialMetrics
+from study.trial import CONDITIONS, TrialError, TrialResult, TrialSetup, parse_condition, run_trial
+
+_ROWS = (
+    ("|eL| RMS (m)", "eL_rms"),
+    ("|eL| MAX (m)", "eL_max"),
+    ("|ev| RMS (m/s)", "ev_rms"),
+    ("|ev| MAX (m/s)", "ev_max"),
+    ("|ew| RMS (rad/s)", "ew_rms"),
+    ("|ew| MAX (rad/s)", "ew_max"),
+    ("||d|| RMS (m)", "d_rms"),
+    ("||d|| MAX (m)", "d_max"),
+)
+
+
+def simulate(
+    condition: str, seed: int, profile: str, participant: int
+) -> tuple[TrialSetup, TrialResult]:
+    """Validate the options and run the trial; :class:`TrialError` for bad options."""
+    parse_condition(condition)
+    if seed < 0:
+        raise TrialError(f"seed: must be >= 0, got {seed}")
+    if participant < 1:
+        raise TrialError(f"participant: must be >= 1, got {participant}")
+    setup = TrialSetup(
+        condition=condition.strip().upper(), seed=seed, participant=participant, profile=profile
+    )
+    return setup, run_trial(setup)
+
+
+def report(setup: TrialSetup, result: TrialResult) -> dict[str, Any]:
+    """The JSON report: inputs and outcome; nothing that depends on the wall clock."""
+    return {
+        "condition": setup.condition,
+        "seed": setup.seed,
+        "participant": setup.participant,
+        "profile": setup.profile,
+        "course": {"name": setup.course.name, "sha256": setup.course.sha256},
+        **result.summary(),
+    }
+
+
+def format_text(setup: TrialSetup, result: TrialResult) -> str:
+    """Table 1-style text."""
+    head = [
+        f"condition {setup.condition}, seed {setup.seed}, synthetic participant "
+        f"{setup.participant}, profile {setup.profile}, course {setup.course.name}",
+        f"outcome: {result.outcome} ({result.reason}) at {result.time:.2f} s",
+    ]
+    if result.line2_time is not None:
+        head.append(f"line 2 crossed at {result.line2_time:.2f} s (gain degradation starts)")
+    cols: list[tuple[str, TrialMetrics]] = [("whole trial", result.metrics)]
+    if result.metrics_degraded is not None:
+        cols.append(("after line 2", result.metrics_degraded))
+    lines = [*head, "", f"{'criterion':<18}" + "".join(f"{name:>14}" for name, _ in cols)]
+    for label, key in _ROWS:
+        lines.append(f"{label:<18}" + "".join(f"{getattr(m, key):>14.6f}" for _, m in cols))
+    return "\n".join(lines)
+
+
+def to_json(data: dict[str, Any]) -> str:
+    """Stable JSON text (sorted keys)."""
+    return json.dumps(data, sort_keys=True)
+
+
+__all__ = ["CONDITIONS", "format_text", "report", "simulate", "to_json"]

@@ -1,0 +1,134 @@
+"""The simulated robots, motion capture and master device."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from controller.kinematics import product_step
+from devices.robot_model import DriveGeometry, quantise
+from devices.sim.master import SimMaster
+from devices.sim.mocap import SimMocap, dropout_mask
+from devices.sim.profiles import IDEAL, LAB
+from devices.sim.robots import SimRobots
+
+Q0 = (0.575, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _robots(profile=IDEAL.robot, seed: int = 0) -> SimRobots:  # type: ignore[no-untyped-def]
+    return SimRobots(profile, Q0, 1000, np.random.default_rng(seed), 5.0)
+
+
+def test_ideal_robots_follow_the_exact_arcs() -> None:
+    robots = _robots()
+    u = (0.2, 0.5, 0.15, -0.3)
+    robots.send(0, u)
+    q = Q0
+    for k in range(2000):
+        robots.advance(k * 1_000_000)
+        q = product_step(q, u, 0.001)
+    np.testing.assert_allclose(robots.pose(), q, atol=1e-12)
+
+
+def test_wheel_speed_limit_and_pwm_quantisation() -> None:
+    g = DriveGeometry(0.035, 0.22, 14.0)
+    assert g.wheel_speeds(10.0, 0.0) == (14.0, 14.0)  # clipped
+    left, right = g.wheel_speeds(0.1, 1.0)
+    assert g.body_speeds(left, right) == pytest.approx((0.1, 1.0))
+    levels = LAB.robot.pwm_levels
+    step = 28.0 / (levels - 1)
+    for w in (-14.0, -3.3, 0.0, 0.07, 13.99, 14.0):
+        qv = quantise(w, 14.0, levels)
+        assert abs(qv - w) <= step / 2 + 1e-12
+        assert ((qv + 14.0) / step) == pytest.approx(round((qv + 14.0) / step))
+    assert g.max_speed == pytest.approx(0.49)
+
+
+def test_motor_lag_and_radio_latency() -> None:
+    profile = dataclasses.replace(LAB.robot, slip_std=0.0, pwm_levels=0)
+    robots = _robots(profile)
+    robots.send(0, (0.35, 0.0, 0.35, 0.0))
+    target = 0.35 / profile.wheel_radius
+    lat_ms = round(profile.radio_latency * 1000)
+    tau_ms = round(profile.motor_time_constant * 1000)
+    speeds = []
+    for k in range(200):
+        robots.advance(k * 1_000_000)
+        speeds.append(robots.wheels[0])
+    assert speeds[lat_ms - 1] == 0.0  # nothing before the radio delivers
+    assert speeds[lat_ms] > 0.0
+    # First-order lag: 1 - 1/e of the step one time constant after delivery.
+    assert speeds[lat_ms + tau_ms - 1] / target == pytest.approx(1 - math.exp(-1), abs=0.02)
+    assert speeds[-1] / target == pytest.approx(1.0, abs=1e-3)
+
+
+def test_robots_are_seeded() -> None:
+    runs = []
+    for _ in range(2):
+        robots = _robots(LAB.robot, seed=5)
+        robots.send(0, (0.2, 0.3, 0.2, 0.1))
+        for k in range(500):
+            robots.advance(k * 1_000_000)
+        runs.append(robots.pose())
+    assert runs[0] == runs[1]
+    other = _robots(LAB.robot, seed=6)
+    other.send(0, (0.2, 0.3, 0.2, 0.1))
+    for k in range(500):
+        other.advance(k * 1_000_000)
+    assert other.pose() != runs[0]  # slip differs
+
+
+def test_dropout_mask_statistics() -> None:
+    p = LAB.mocap
+    mask = dropout_mask(p, 240 * 600, np.random.default_rng(1))
+    # Runs of dropped frames never exceed the 100 ms burst limit (plus a coinciding single).
+    runs, n = [], 0
+    for m in mask.tolist():
+        if m:
+            n += 1
+        elif n:
+            runs.append(n)
+            n = 0
+    assert max(runs) <= int(p.burst_max * p.rate_hz) + 2
+    assert 0.01 < mask.mean() < 0.06
+    assert sum(r >= 10 for r in runs) > 10  # real bursts happen
+
+
+def test_mocap_noise_latency_and_rate() -> None:
+    q = (1.0, 2.0, 3.0, 4.0, 5.0, -3.1)
+    mocap = SimMocap(LAB.mocap, lambda: q, np.random.default_rng(2), 20.0)
+    lat = round(LAB.mocap.latency * 1e9)
+    frames = []
+    for k in range(240 * 10):
+        t = round(k * 1e9 / 240)
+        mocap.capture(t)
+        got = mocap.poll(t + lat - 1)
+        frames.extend(mocap.poll(t + lat))
+        assert all(f.t_ns + lat <= t + lat - 1 for f in got)
+    assert len(frames) == 2 * 2400
+    xs = np.array([f.x for f in frames if f.robot == 1 and f.valid])
+    assert np.std(xs) == pytest.approx(LAB.mocap.position_noise, rel=0.1)
+    assert np.mean(xs) == pytest.approx(1.0, abs=1e-4)
+    yaws = np.array([f.yaw for f in frames if f.robot == 2])
+    assert np.all((yaws >= -math.pi) & (yaws < math.pi))  # wrapped, like VICON
+
+
+def test_master_device_mass_damping_wall_and_force_limit() -> None:
+    m = SimMaster(LAB.master, 1000)
+    m.apply_force(0, 100.0, 0.0)
+    assert math.hypot(m.fx, m.fy) == pytest.approx(LAB.master.force_limit)
+    # A hand spring of 200 N/m holding the handle at the centre against 2 N: 1 cm deflection.
+    m.apply_force(0, 2.0, 0.0)
+    for _ in range(5000):
+        m.advance(-200.0 * m.x - 5.0 * m.vx, -200.0 * m.y - 5.0 * m.vy)
+    assert m.x == pytest.approx(0.01, abs=1e-5)
+    # Pushed hard outward, the handle stops at the workspace edge (stiff spring).
+    m.apply_force(0, 12.0, 0.0)
+    for _ in range(5000):
+        m.advance(0.0, 0.0)
+    assert LAB.master.workspace_radius < m.x < LAB.master.workspace_radius + 0.005
+    x, _ = m.read(0)
+    assert x == pytest.approx(m.x, abs=LAB.master.resolution)

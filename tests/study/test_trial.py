@@ -1,0 +1,117 @@
+"""The trial loop on the simulated lab: determinism, outcomes, lines, and a synthetic study."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from multiprocessing import get_context
+
+import numpy as np
+import pytest
+
+from study.course import default_course
+from study.trial import CONDITIONS, TrialError, TrialSetup, participant_params, run_trial
+
+COURSE = default_course()
+
+
+def test_same_seed_same_trial_bit_for_bit() -> None:
+    setup = TrialSetup(condition="H/V", seed=4, participant=2, time_limit=20.0)
+    a, b = run_trial(setup), run_trial(setup)
+    assert a.summary() == b.summary()
+    for name in a.signals:
+        assert np.array_equal(a.signals[name], b.signals[name]), name
+    c = run_trial(dataclasses.replace(setup, seed=5))
+    assert not np.array_equal(a.signals["x1"], c.signals["x1"])
+
+
+def test_success_crosses_line2_and_the_finish_where_they_are() -> None:
+    r = run_trial(TrialSetup(condition="H/V", seed=1, participant=1, profile="ideal"))
+    assert r.outcome == "success"
+    s = r.signals
+    # Robot 1 (true pose) reaches line 2 at the recorded time, within one monitor period (10 ms).
+    k = int(np.searchsorted(s["t"], r.line2_time))
+    station, _ = COURSE.locate(s["x1"][k], s["y1"][k])
+    assert COURSE.line2_station <= station < COURSE.line2_station + 0.01
+    before, _ = COURSE.locate(s["x1"][k - 10], s["y1"][k - 10])
+    assert before < COURSE.line2_station
+    station_end, _ = COURSE.locate(s["x1"][-1], s["y1"][-1])
+    assert COURSE.finish_station <= station_end < COURSE.finish_station + 0.01
+    # The gain starts to fall at line 2 and is the low gain 1.5 s later, feedforward off.
+    after = s["t"] >= r.line2_time + 1.5
+    assert np.all(s["lam11"][after] == 4.0)  # the low gain, 1/s
+    assert np.all(s["feedforward"][after] == 0.0)
+    assert np.all(s["lam11"][s["t"] < r.line2_time] == 10.0)
+    assert 58.0 < r.time < 100.0
+
+
+def test_collision_is_detected_and_named() -> None:
+    # A driver that does not steer runs into the outer wall of the first turn.
+    p = dataclasses.replace(participant_params(1, 1), k_far=0.0, k_near=0.0, k_int=0.0)
+    r = run_trial(TrialSetup(condition="NH/NV", participant_params=p))
+    assert r.outcome == "collision"
+    assert "hit wall" in r.reason
+    q = r.signals
+    x, y = q["x1"][-1], q["y1"][-1]
+    _station, lat = COURSE.locate(x, y)
+    assert abs(lat) > 0.55 - 0.13 - 0.02  # where the footprint meets the wall
+
+
+def test_timeout_and_abort() -> None:
+    r = run_trial(TrialSetup(condition="NH/NV", time_limit=5.0))
+    assert (r.outcome, r.time) == ("timeout", 5.0)
+    calls = []
+    r = run_trial(
+        TrialSetup(condition="NH/NV"), abort=lambda: len(calls) > 99 or bool(calls.append(1))
+    )
+    assert r.outcome == "abort"
+    assert r.time == pytest.approx(1.0, abs=0.011)
+
+
+def test_conditions_switch_the_cues() -> None:
+    base = TrialSetup(seed=2, time_limit=15.0)
+    h = run_trial(dataclasses.replace(base, condition="H/NV"))
+    nh = run_trial(dataclasses.replace(base, condition="NH/NV"))
+    # Same participant and seed: only the haptic cue differs, so the commands differ.
+    assert not np.array_equal(h.signals["xh"], nh.signals["xh"])
+    with pytest.raises(TrialError, match="condition: must be one of"):
+        run_trial(dataclasses.replace(base, condition="H/X"))
+    with pytest.raises(TrialError, match="profile: must be one of"):
+        run_trial(dataclasses.replace(base, profile="mars"))
+
+
+def _one(args: tuple[int, str]) -> tuple[str, int, str, float, float, float]:
+    seed, condition = args
+    r = run_trial(TrialSetup(condition=condition, seed=seed, participant=1, profile="lab"))
+    part = r.metrics_degraded or r.metrics
+    return condition, seed, r.outcome, r.time, r.metrics.eL_max, part.d_rms
+
+
+SEEDS = range(1, 21)
+
+
+@pytest.fixture(scope="module")
+def study() -> list[tuple[str, int, str, float, float, float]]:
+    jobs = [(s, c) for s in SEEDS for c in CONDITIONS]
+    with get_context("fork").Pool(2) as pool:
+        return pool.map(_one, jobs)
+
+
+def test_synthetic_participants_finish_most_of_the_time(study) -> None:  # type: ignore[no-untyped-def]
+    for condition in CONDITIONS:
+        rows = [r for r in study if r[0] == condition]
+        successes = [r for r in rows if r[2] == "success"]
+        assert len(successes) >= 0.7 * len(rows), (condition, [r[2] for r in rows])
+        times = [r[3] for r in successes]
+        assert min(times) > 50.0
+        assert max(times) < 100.0
+
+
+def test_grasp_error_stays_below_a_centimetre(study) -> None:  # type: ignore[no-untyped-def]
+    assert max(r[4] for r in study) < 0.01
+
+
+def test_cues_reduce_the_mismatch(study) -> None:  # type: ignore[no-untyped-def]
+    mean = {c: float(np.mean([r[5] for r in study if r[0] == c])) for c in CONDITIONS}
+    assert mean["NH/NV"] > mean["H/V"]
+    assert math.isfinite(mean["NH/V"])
