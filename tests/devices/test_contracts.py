@@ -21,8 +21,20 @@ from devices.sim.robots import SimRobots
 Q0 = (0.575, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-def _sim_robots() -> SimRobots:
-    return SimRobots(LAB.robot, Q0, 1000, np.random.default_rng(0), 10.0)
+class DriveHarness:
+    """A drive and the means to watch it: ``advance`` lets time pass for the device (the plant of
+    a simulated drive; for a real driver, reading what it sent), ``moving`` says whether the
+    wheels are commanded or seen to turn."""
+
+    def __init__(
+        self, drive: RobotDrive, advance: Callable[[int], None], moving: Callable[[], bool]
+    ):
+        self.drive, self.advance, self.moving = drive, advance, moving
+
+
+def _sim_robots() -> DriveHarness:
+    robots = SimRobots(LAB.robot, Q0, 1000, np.random.default_rng(0), 10.0)
+    return DriveHarness(robots, robots.advance, lambda: any(abs(w) > 1e-9 for w in robots.wheels))
 
 
 def _sim_mocap() -> tuple[SimMocap, Callable[[int], None]]:
@@ -53,16 +65,16 @@ def test_motion_capture_contract(make) -> None:  # type: ignore[no-untyped-def]
 
 @pytest.mark.parametrize("make", DRIVES)
 def test_robot_drive_contract(make) -> None:  # type: ignore[no-untyped-def]
-    drive = make()
-    assert isinstance(drive, RobotDrive)
-    drive.send(0, (0.2, 0.0, 0.2, 0.0))
-    drive.stop(1_000_000)
-    for k in range(1000):
-        drive.advance(k * 1_000_000)
-    before = drive.pose()
-    for k in range(1000, 1100):
-        drive.advance(k * 1_000_000)
-    assert np.allclose(drive.pose(), before, atol=1e-9)  # stopped stays stopped
+    h = make()
+    assert isinstance(h.drive, RobotDrive)
+    h.drive.send(0, (0.2, 0.0, 0.2, 0.0))
+    for k in range(100):
+        h.advance(k * 1_000_000)
+    assert h.moving()
+    h.drive.stop(100_000_000)
+    for k in range(100, 1000):
+        h.advance(k * 1_000_000)
+    assert not h.moving()  # stopped within 0.9 s
 
 
 @pytest.mark.parametrize("make", MASTERS)

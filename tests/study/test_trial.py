@@ -28,6 +28,7 @@ def test_same_seed_same_trial_bit_for_bit() -> None:
 def test_success_crosses_line2_and_the_finish_where_they_are() -> None:
     r = run_trial(TrialSetup(condition="H/V", seed=1, participant=1, profile="ideal"))
     assert r.outcome == "success"
+    assert r.line2_time is not None
     s = r.signals
     # Robot 1 (true pose) reaches line 2 at the recorded time, within one monitor period (10 ms).
     k = int(np.searchsorted(s["t"], r.line2_time))
@@ -60,10 +61,13 @@ def test_collision_is_detected_and_named() -> None:
 def test_timeout_and_abort() -> None:
     r = run_trial(TrialSetup(condition="NH/NV", time_limit=5.0))
     assert (r.outcome, r.time) == ("timeout", 5.0)
-    calls = []
-    r = run_trial(
-        TrialSetup(condition="NH/NV"), abort=lambda: len(calls) > 99 or bool(calls.append(1))
-    )
+    calls: list[int] = []
+
+    def abort() -> bool:  # polled at 100 Hz: aborts on the 100th poll
+        calls.append(1)
+        return len(calls) >= 100
+
+    r = run_trial(TrialSetup(condition="NH/NV"), abort=abort)
     assert r.outcome == "abort"
     assert r.time == pytest.approx(1.0, abs=0.011)
 
