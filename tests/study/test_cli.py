@@ -82,3 +82,59 @@ def test_ci_runs_exactly_the_readme_test_command() -> None:
     assert "pytest" in test_command
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == test_command
+
+
+def test_sim_prints_outcome_and_table_1_metrics() -> None:
+    result = study("sim", "--condition", "H/V", "--seed", "1")
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert "outcome: success" in out
+    assert "||d|| MAX (m)" in out
+    assert "after line 2" in out
+
+
+def test_sim_json_depends_only_on_the_inputs() -> None:
+    import json
+
+    args = (
+        "sim",
+        "--condition",
+        "nh/nv",
+        "--seed",
+        "3",
+        "--participant",
+        "2",
+        "--profile",
+        "lab",
+        "--json",
+    )
+    first, second = study(*args), study(*args)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout == second.stdout
+    data = json.loads(first.stdout)
+    assert data["condition"] == "NH/NV"
+    assert data["outcome"] in {"success", "collision", "timeout"}
+    assert set(data["metrics"]) == {
+        "eL_rms", "eL_max", "ev_rms", "ev_max", "ew_rms", "ew_max", "d_rms", "d_max"
+    }  # fmt: skip
+    assert 0 < data["time_s"] <= 100.0
+    other = study("sim", "--condition", "nh/nv", "--seed", "4", "--participant", "2", "--json")
+    assert json.loads(other.stdout)["metrics"] != data["metrics"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("sim", "--condition", "HV"), "condition: must be one of NH/NV, H/NV, NH/V, H/V"),
+        (("sim", "--profile", "moon"), "profile: must be one of ideal, lab"),
+        (("sim", "--seed", "-1"), "seed: must be >= 0"),
+        (("sim", "--participant", "0"), "participant: must be >= 1"),
+        (("sim", "--seed", "x"), "Invalid value for '--seed'"),
+    ],
+)
+def test_sim_bad_options(args: tuple[str, ...], message: str) -> None:
+    result = study(*args)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert message in lines[0]
