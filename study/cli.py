@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -69,17 +73,87 @@ def sim(
     profile: Annotated[str, typer.Option(help="Simulated hardware: lab or ideal.")] = "lab",
     participant: Annotated[int, typer.Option(help="Synthetic participant number (>= 1).")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="Record the trial to this MCAP file (never overwritten).")
+    ] = None,
 ) -> None:
     """Run one trial on the simulated lab and print its outcome and Table 1 metrics."""
     from study.course import CourseError
+    from study.log import LogError
     from study.sim import format_text, report, simulate, to_json
     from study.trial import TrialError
 
     try:
-        setup, result = simulate(condition, seed, profile, participant)
-    except (TrialError, CourseError) as exc:
+        with _terminate_as_interrupt():
+            setup, result = simulate(condition, seed, profile, participant, out)
+    except (TrialError, CourseError, LogError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(to_json(report(setup, result)) if as_json else format_text(setup, result))
+
+
+@app.command()
+def recover(
+    file: Annotated[Path, typer.Argument(help="An MCAP log cut off by a crash.")],
+    *,
+    out: Annotated[
+        Path | None, typer.Option(help="Where to write (default FILE.recovered.mcap).")
+    ] = None,
+) -> None:
+    """Rewrite a log cut off by a crash into a complete, indexed file."""
+    from study.log import LogError
+    from study.record import recover as do_recover
+
+    try:
+        dst, count = do_recover(file, out)
+    except LogError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"recovered {count} messages into {dst}")
+
+
+@app.command()
+def replay(
+    file: Annotated[Path, typer.Argument(help="A trial log (MCAP).")],
+    *,
+    verify: Annotated[
+        bool,
+        typer.Option(
+            "--verify", help="Re-run the recorded inputs and compare; exit 1 on any difference."
+        ),
+    ] = False,
+) -> None:
+    """Look at a logged trial, or prove it complete with --verify."""
+    from study.log import LogError
+    from study.record import verify as do_verify
+
+    if not verify:
+        raise _fail("replay: the viewer is not built yet; use --verify")
+    try:
+        v = do_verify(file)
+    except LogError as exc:
+        raise _fail(str(exc)) from None
+    traj = "n/a (hardware)" if v.max_trajectory_diff is None else f"{v.max_trajectory_diff:.3g}"
+    typer.echo(
+        f"{file}: {v.kind} log, {v.steps} controller steps re-run; "
+        f"largest difference: trajectory {traj}, controller outputs {v.max_command_diff:.3g}"
+    )
+    if not v.ok:
+        typer.echo("error: the log does not reproduce", err=True)
+        raise typer.Exit(code=1)
+    typer.echo("verified: identical")
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM behaves like Ctrl-C while a trial runs, so the log is finished either way."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def main() -> None:

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 from controller.metrics import TrialMetrics
+from devices.sim.profiles import PROFILES
 from study.trial import CONDITIONS, TrialError, TrialResult, TrialSetup, parse_condition, run_trial
 
 _ROWS = (
@@ -21,9 +23,10 @@ _ROWS = (
 
 
 def simulate(
-    condition: str, seed: int, profile: str, participant: int
+    condition: str, seed: int, profile: str, participant: int, out: Path | None = None
 ) -> tuple[TrialSetup, TrialResult]:
-    """Validate the options and run the trial; :class:`TrialError` for bad options."""
+    """Validate the options and run the trial (recording it to ``out`` if given);
+    :class:`TrialError` for bad options."""
     parse_condition(condition)
     if seed < 0:
         raise TrialError(f"seed: must be >= 0, got {seed}")
@@ -32,7 +35,13 @@ def simulate(
     setup = TrialSetup(
         condition=condition.strip().upper(), seed=seed, participant=participant, profile=profile
     )
-    return setup, run_trial(setup)
+    if profile not in PROFILES:
+        raise TrialError(f"profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
+    if out is None:
+        return setup, run_trial(setup)
+    from study.record import record_trial
+
+    return setup, record_trial(setup, out)
 
 
 def report(setup: TrialSetup, result: TrialResult) -> dict[str, Any]:

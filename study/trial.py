@@ -11,7 +11,7 @@ from __future__ import annotations
 import gc
 import math
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -36,6 +36,8 @@ from devices.sim.participant import ParticipantParams, SyntheticParticipant
 from devices.sim.profiles import PROFILES, LabProfile
 from devices.sim.robots import SimRobots
 from study.course import Course, default_course, footprint_points
+from study.log import TrialLog
+from study.logformat import SCENE_TOPIC, TF_RATE_HZ, TF_TOPIC, frame_transforms, scene_update
 from study.scheduler import Rate, Schedule, StopSchedule
 
 CONDITIONS = {
@@ -135,11 +137,15 @@ def run_trial(
     setup: TrialSetup,
     abort: Callable[[], bool] | None = None,
     timings: dict[str, float] | None = None,
+    log: TrialLog | None = None,
+    replay_master: Sequence[tuple[float, float]] | None = None,
 ) -> TrialResult:
     """Run one trial on the simulated lab; deterministic for a given ``setup``.
 
     ``abort`` is polled at the monitor rate; ``timings``, if given, receives the wall time spent
-    in each task (s), for the benchmark.
+    in each task (s), for the benchmark; ``log`` records every signal at its own rate.
+    ``replay_master`` replaces the participant: the controller reads these master positions, one
+    per controller step, as recorded (for ``study replay --verify``).
     """
     haptic, visual = parse_condition(setup.condition)
     profile: LabProfile = PROFILES.get(setup.profile)  # type: ignore[assignment]
@@ -191,6 +197,9 @@ def run_trial(
     gains_low = TrackingGains(low, False, kh)
     window_ns = int(window * 1e9)
     ready = [False]
+    replay = list(replay_master) if replay_master is not None else None
+    replay_k = [0]
+    replay_end = [False]
 
     def control(now: int) -> None:
         nonlocal state, a_est
@@ -203,7 +212,15 @@ def run_trial(
             ready[0] = True
         q = estimator.configuration(now)
         rate2 = estimator.rates(2)[2]
-        xh, yh = master.read(now)
+        if replay is None:
+            xh, yh = master.read(now)
+        else:
+            k = replay_k[0]
+            if k >= len(replay):
+                replay_end[0] = True
+                raise StopSchedule
+            xh, yh = replay[k]
+            replay_k[0] = k + 1
         if not setup.degrade or line2_ns < 0:
             gains = gains_high
         elif now - line2_ns >= window_ns:
@@ -222,6 +239,15 @@ def run_trial(
             (now * 1e-9, *qt, *q, rate2, xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d,
              *lam, float(ff), float(out.mode))
         )  # fmt: skip
+        if log is not None:
+            st = out.state
+            log.signal("/estimate", now, (*q, rate2))
+            log.signal(
+                "/controller", now,
+                (xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d, *out.ef, *out.tau_h,
+                 *lam, float(ff), gains.kh, float(out.mode), st.u1L, st.vd_prev, st.wd_prev,
+                 float(st.primed)),
+            )  # fmt: skip
 
     def vision(now: int) -> None:
         view = camera.frame(now)
@@ -245,6 +271,8 @@ def run_trial(
         hint[0], hint[1] = course.piece_index(s1), course.piece_index(s2)
         if line2_ns < 0 and s1 >= course.line2_station:
             line2_ns = now
+            if log is not None:
+                log.event(now, "line2", "robot 1 crossed line 2: gain degradation starts")
         if s1 >= course.finish_station:
             end.append(("success", "robot 1 crossed the finish line", now))
         elif now >= limit_ns:
@@ -254,17 +282,60 @@ def run_trial(
         if end:
             raise StopSchedule
 
-    schedule = Schedule(
-        [
-            Rate("plant", profile.plant_rate_hz, robots.advance),
-            Rate("mocap", profile.mocap.rate_hz, mocap.capture),
-            Rate("device", 1000, device),
+    plant_task: Callable[[int], None] = robots.advance
+    mocap_task: Callable[[int], None] = mocap.capture
+    device_task, cue_task = device, cue
+    extra: list[Rate] = []
+    if log is not None:
+        plant_dt_ns = round(1e9 / profile.plant_rate_hz)
+        queue = mocap._queue
+        instants = [0]
+
+        def plant_task(now: int) -> None:
+            robots.advance(now)
+            log.signal("/sim/truth", now + plant_dt_ns, robots.pose())
+
+        def mocap_task(now: int) -> None:
+            mocap.capture(now)
+            for f in (queue[-2], queue[-1]):
+                log.signal(
+                    "/mocap/frame", f.t_ns, (float(f.robot), f.x, f.y, f.yaw, float(f.valid))
+                )
+
+        def device_task(now: int) -> None:
+            device(now)
+            x, y = master.read(now)
+            hx, hy = person.hand_force_last
+            log.signal("/master", now, (x, y, master.fx, master.fy, hx, hy))
+
+        def cue_task(now: int) -> None:
+            cue(now)
+            x, y = master.read(now)
+            log.signal("/cue", now, (ef[0], ef[1], x, y, 1.0 if visual else 0.0))
+
+        def tf_task(now: int) -> None:
+            log.json(TF_TOPIC, now, frame_transforms(now, robots.pose()))
+
+        def timing_task(now: int) -> None:
+            log.signal("/timing", now, (float(instants[0]), 0.0, 0.0, 0.0, 0.0, 1.0))
+
+        extra = [Rate("tf", TF_RATE_HZ, tf_task), Rate("timing", 1, timing_task)]
+        log.json(SCENE_TOPIC, 0, scene_update(course, radius))
+        log.event(
+            0, "start", f"{setup.condition} seed {setup.seed} participant {setup.participant}"
+        )
+    tasks = [
+        Rate("plant", profile.plant_rate_hz, plant_task),
+        Rate("mocap", profile.mocap.rate_hz, mocap_task),
+    ]
+    if replay is None:
+        tasks += [
+            Rate("device", 1000, device_task),
             Rate("vision", camera.rate_hz, vision),
-            Rate("cue", 10, cue),
-            Rate("controller", round(1.0 / cfg.dt), control),
-            Rate("monitor", 100, monitor),
+            Rate("cue", 10, cue_task),
         ]
-    )
+    tasks += [Rate("controller", round(1.0 / cfg.dt), control), Rate("monitor", 100, monitor)]
+    schedule = Schedule(tasks + extra)
     if timings is not None:
         schedule, spent = schedule.timed()
     # The loop allocates many small tuples and no reference cycles: the cyclic garbage collector
@@ -281,7 +352,11 @@ def run_trial(
     robots.stop(0)
     if timings is not None:
         timings.update(spent)
+    if not end and replay_end[0]:
+        end.append(("abort", "replay: recorded inputs ended", int(rows[-len(SIGNALS)] * 1e9)))
     outcome, reason, end_ns = end[0]
+    if log is not None:
+        log.event(end_ns, outcome, reason)
     data = np.frombuffer(rows, dtype=np.float64).reshape(-1, len(SIGNALS)).copy()
     signals = {name: data[:, i] for i, name in enumerate(SIGNALS)}
     eL = grasp_distance_error(

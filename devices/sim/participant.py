@@ -114,6 +114,7 @@ class SyntheticParticipant:
         self.target = (0.0, 0.0)  # hand target on the handle (xh, yh), m
         self._cue: tuple[float, float] | None = None  # feasible direction seen on the screen
         self._felt = (0.0, 0.0)
+        self.hand_force_last = (0.0, 0.0)  #: the force of the last :meth:`hand_force`, N
 
     # Vision
     def _ahead(self, x: float, y: float) -> int:
@@ -188,7 +189,9 @@ class SyntheticParticipant:
         self._felt = (fx, fy)
         p = self.p
         tx, ty = self.target
-        return (
+        force = (
             p.hand_stiffness * (tx - x) - p.hand_damping * vx,
             p.hand_stiffness * (ty - y) - p.hand_damping * vy,
         )
+        self.hand_force_last = force
+        return force

@@ -1,0 +1,167 @@
+"""Writing a trial to MCAP: one file per attempt, off the loop's thread, crash tolerant.
+
+The loop calls :meth:`TrialLog.signal` (and :meth:`event`, :meth:`transforms`); those only pack
+bytes and append them to a list. Full batches go through a queue to a writer thread that owns the
+``mcap`` writer, so chunk compression never runs inside a loop task. The writer thread flushes a
+chunk to disk at least once a second (and fsyncs it), so a file cut off by a crash still reads up
+to its last flushed chunk (``study recover`` rewrites such a file into a complete one).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from study.logformat import (
+    CDR_LE,
+    EVENT_SCHEMA,
+    EVENTS_TOPIC,
+    PROFILE,
+    SCENE_SCHEMA,
+    SCENE_TOPIC,
+    SIGNALS,
+    TF_SCHEMA,
+    TF_TOPIC,
+)
+
+_BATCH = 512  # messages per hand-over to the writer thread
+_FLUSH_S = 1.0  # the writer flushes a chunk at least this often (wall clock)
+
+
+class LogError(OSError):
+    """A log file that cannot be written or read."""
+
+
+class TrialLog:
+    """An MCAP file being written. Use as a context manager or call :meth:`close`."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: dict[str, str],
+        *,
+        flush_s: float = _FLUSH_S,
+        on_flush: Callable[[int], None] | None = None,
+    ) -> None:
+        """Create ``path`` (never overwriting) and start the writer thread.
+
+        ``flush_s``: longest wall time between flushes to disk; ``on_flush`` is called from the
+        writer thread with the number of messages on disk after each flush.
+        """
+        self.path = Path(path)
+        if self.path.exists():
+            raise LogError(f"{self.path}: already exists (logs are never overwritten)")
+        try:
+            self._file = open(self.path, "xb")  # noqa: SIM115 (owned by the writer thread)
+        except OSError as exc:
+            raise LogError(f"{self.path}: cannot create ({exc.strerror})") from None
+        w = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=512 * 1024)
+        w.start(profile=PROFILE, library="teleop-study")
+        self._ids: dict[str, int] = {}
+        self._packers = {}
+        for topic, ch in SIGNALS.items():
+            sid = w.register_schema(ch.schema, "ros2msg", ch.schema_text)
+            self._ids[topic] = w.register_channel(topic, "cdr", sid)
+            self._packers[topic] = ch.packer().pack
+        for topic, name, schema in (
+            (EVENTS_TOPIC, "teleop_study.Event", EVENT_SCHEMA),
+            (SCENE_TOPIC, "foxglove.SceneUpdate", SCENE_SCHEMA),
+            (TF_TOPIC, "foxglove.FrameTransforms", TF_SCHEMA),
+        ):
+            sid = w.register_schema(name, "jsonschema", schema)
+            self._ids[topic] = w.register_channel(topic, "json", sid)
+        w.add_metadata("trial", metadata)
+        w.flush()
+        self._writer = w
+        self._pending: list[tuple[int, int, bytes]] = []
+        self._queue: queue.SimpleQueue[list[tuple[int, int, bytes]] | None] = queue.SimpleQueue()
+        self._error: BaseException | None = None
+        self._flush_s = flush_s
+        self._on_flush = on_flush
+        self.messages = 0
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="mcap-writer", daemon=True)
+        self._thread.start()
+
+    # --- loop side: cheap -------------------------------------------------------------------
+    def signal(self, topic: str, t_ns: int, values: tuple[float, ...]) -> None:
+        """One fixed-layout record (see :data:`study.logformat.SIGNALS`)."""
+        pending = self._pending
+        pending.append((self._ids[topic], t_ns, CDR_LE + self._packers[topic](*values)))
+        if len(pending) >= _BATCH:
+            self._hand_over()
+
+    def json(self, topic: str, t_ns: int, data: dict[str, Any]) -> None:
+        """One JSON message (events, scene, transforms)."""
+        self._pending.append(
+            (self._ids[topic], t_ns, json.dumps(data, separators=(",", ":")).encode())
+        )
+        if len(self._pending) >= _BATCH:
+            self._hand_over()
+
+    def event(self, t_ns: int, event: str, detail: str = "") -> None:
+        """A task event (start, line2, success, collision, ...); handed over at once."""
+        self.json(EVENTS_TOPIC, t_ns, {"event": event, "detail": detail})
+        self._hand_over()
+
+    def _hand_over(self) -> None:
+        if self._pending:
+            self._queue.put(self._pending)
+            self._pending = []
+
+    # --- writer thread ------------------------------------------------------------------------
+    def _run(self) -> None:
+        w = self._writer
+        last_flush = time.monotonic()
+        try:
+            while True:
+                try:
+                    batch = self._queue.get(timeout=self._flush_s / 2)
+                except queue.Empty:
+                    batch = []
+                if batch is None:
+                    return
+                for cid, t_ns, data in batch:
+                    w.add_message(cid, t_ns, data, t_ns)
+                self.messages += len(batch)
+                now = time.monotonic()
+                if now - last_flush >= self._flush_s:
+                    w.flush()
+                    os.fsync(self._file.fileno())
+                    last_flush = now
+                    if self._on_flush is not None:
+                        self._on_flush(self.messages)
+        except BaseException as exc:  # surfaced by close()
+            self._error = exc
+
+    def close(self) -> None:
+        """Write what is pending, the summary and the indexes; the file is then complete."""
+        if self._closed:
+            return
+        self._closed = True
+        self._hand_over()
+        self._queue.put(None)
+        self._thread.join()
+        try:
+            if self._error is None:
+                self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+        finally:
+            self._file.close()
+        if self._error is not None:
+            raise LogError(f"{self.path}: writing failed: {self._error}") from self._error
+
+    def __enter__(self) -> TrialLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

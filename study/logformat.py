@@ -1,0 +1,250 @@
+"""The trial log's channels: names, schemas and how their messages are encoded.
+
+High-rate signals are fixed-layout records of float64 in CDR (schema encoding ``ros2msg``): the
+Foxglove app decodes them natively and plots every field, and the project's reader decodes a
+whole channel at once with numpy, because every message of a channel has the same layout. Events
+and the 3D scene are JSON with the Foxglove schema names the app recognises. See
+docs/log-format.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from dataclasses import dataclass
+from typing import Any
+
+#: CDR encapsulation header, little-endian (the 4 bytes before every CDR payload).
+CDR_LE = b"\x00\x01\x00\x00"
+
+PROFILE = "teleop-study"  #: MCAP header profile
+
+
+@dataclass(frozen=True)
+class SignalChannel:
+    """A channel of fixed-layout float64 records."""
+
+    topic: str
+    schema: str  #: ros2msg type name
+    fields: tuple[str, ...]
+    rate: str  #: documentation: how often it is written
+    doc: str
+
+    @property
+    def schema_text(self) -> bytes:
+        """The ros2msg definition: one float64 per field."""
+        return "".join(f"float64 {f}\n" for f in self.fields).encode()
+
+    @property
+    def size(self) -> int:
+        """Payload size in bytes (header included)."""
+        return 4 + 8 * len(self.fields)
+
+    def packer(self) -> struct.Struct:
+        """A struct that packs the fields after the CDR header."""
+        return struct.Struct("<" + "d" * len(self.fields))
+
+
+SIGNALS: dict[str, SignalChannel] = {
+    c.topic: c
+    for c in (
+        SignalChannel(
+            "/sim/truth",
+            "teleop_study/msg/TruePoses",
+            ("x1", "y1", "phi1", "x2", "y2", "phi2"),
+            "plant rate (1 kHz), simulation only",
+            "true configuration of both robots (m, rad, unwrapped yaw)",
+        ),
+        SignalChannel(
+            "/mocap/frame",
+            "teleop_study/msg/MocapFrame",
+            ("robot", "x", "y", "yaw", "valid"),
+            "240 Hz per robot; log time = capture time",
+            "one motion-capture frame as delivered (valid 0 for a dropped frame)",
+        ),
+        SignalChannel(
+            "/estimate",
+            "teleop_study/msg/PoseEstimate",
+            ("x1", "y1", "phi1", "x2", "y2", "phi2", "phi2_rate"),
+            "controller rate (500 Hz)",
+            "the pose pipeline's estimate the controller used (m, rad, rad/s)",
+        ),
+        SignalChannel(
+            "/controller",
+            "teleop_study/msg/ControllerStep",
+            (
+                "xh",
+                "yh",
+                "v1",
+                "w1",
+                "v2",
+                "w2",
+                "u1L",
+                "u2L",
+                "u1C",
+                "u2C",
+                "ev",
+                "ew",
+                "dx",
+                "dy",
+                "efx",
+                "efy",
+                "tau_x",
+                "tau_y",
+                "lam11",
+                "lam12",
+                "lam22",
+                "feedforward",
+                "kh",
+                "mode",
+                "next_u1L",
+                "next_vd",
+                "next_wd",
+                "next_primed",
+            ),
+            "controller rate (500 Hz)",
+            "inputs read by and outputs of controller_step, the gains in force, its next state",
+        ),
+        SignalChannel(
+            "/master",
+            "teleop_study/msg/MasterDevice",
+            ("xh", "yh", "fx", "fy", "hand_fx", "hand_fy"),
+            "1 kHz",
+            "handle position as read (m), device force applied (N), hand force (N, simulation)",
+        ),
+        SignalChannel(
+            "/cue",
+            "teleop_study/msg/VisualCue",
+            ("efx", "efy", "xh", "yh", "shown"),
+            "10 Hz",
+            "the visual cue: feasible direction and command point (shown 1 in V conditions)",
+        ),
+        SignalChannel(
+            "/timing",
+            "teleop_study/msg/LoopTiming",
+            ("instants", "late", "missed", "max_lateness_s", "p99_lateness_s", "virtual"),
+            "1 Hz",
+            "scheduler instants in the last second, misses and lateness (0 on a virtual clock)",
+        ),
+    )
+}
+
+EVENTS_TOPIC = "/events"
+SCENE_TOPIC = "/foxglove/scene"
+TF_TOPIC = "/tf"
+TF_RATE_HZ = 50
+
+EVENT_SCHEMA = json.dumps(
+    {
+        "title": "teleop_study.Event",
+        "type": "object",
+        "properties": {"event": {"type": "string"}, "detail": {"type": "string"}},
+    }
+).encode()
+
+
+def _time(t_ns: int) -> dict[str, int]:
+    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+
+
+def _vector(x: float, y: float, z: float = 0.0) -> dict[str, float]:
+    return {"x": x, "y": y, "z": z}
+
+
+def _yaw_quaternion(yaw: float) -> dict[str, float]:
+    return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
+
+
+_OBJECT = {"type": "object"}
+SCENE_SCHEMA = json.dumps({"title": "foxglove.SceneUpdate", **_OBJECT}).encode()
+TF_SCHEMA = json.dumps({"title": "foxglove.FrameTransforms", **_OBJECT}).encode()
+
+
+def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, Any]:
+    """A foxglove.SceneUpdate with the corridor walls, the boxes, line 2 and the finish line in
+    the ``world`` frame, and a cylinder for each robot in its own frame (``robot1``, ``robot2``)."""
+    left, right = course.walls()
+
+    def line(
+        points: list[tuple[float, float]], rgba: tuple[float, ...], loop: bool = False
+    ) -> dict[str, Any]:
+        return {
+            "type": 1 if loop else 0,
+            "pose": {"position": _vector(0, 0), "orientation": _yaw_quaternion(0.0)},
+            "thickness": 0.02,
+            "scale_invariant": False,
+            "points": [_vector(x, y) for x, y in points],
+            "color": dict(zip("rgba", rgba, strict=True)),
+        }
+
+    grey, red, green = (0.6, 0.6, 0.6, 1.0), (0.9, 0.1, 0.1, 1.0), (0.1, 0.8, 0.2, 1.0)
+    lines = [line(left.tolist(), grey), line(right.tolist(), grey)]
+    lines += [line(list(ob.vertices), grey, loop=True) for ob in course.obstacles]
+    lines.append(line(list(course.line_segment(course.line2_station)), red))
+    lines.append(line(list(course.line_segment(course.finish_station)), green))
+    entities: list[dict[str, Any]] = [
+        {
+            "timestamp": _time(t_ns),
+            "frame_id": "world",
+            "id": "course",
+            "lifetime": {"sec": 0, "nsec": 0},
+            "frame_locked": False,
+            "metadata": [{"key": "course", "value": course.name}],
+            "lines": lines,
+        }
+    ]
+    for name, rgba in (("robot1", (0.2, 0.4, 0.9, 1.0)), ("robot2", (0.9, 0.6, 0.1, 1.0))):
+        entities.append(
+            {
+                "timestamp": _time(t_ns),
+                "frame_id": name,
+                "id": name,
+                "lifetime": {"sec": 0, "nsec": 0},
+                "frame_locked": True,
+                "metadata": [],
+                "cylinders": [
+                    {
+                        "pose": {
+                            "position": _vector(0, 0, 0.05),
+                            "orientation": _yaw_quaternion(0.0),
+                        },
+                        "size": _vector(2 * robot_radius, 2 * robot_radius, 0.1),
+                        "bottom_scale": 1.0,
+                        "top_scale": 1.0,
+                        "color": dict(zip("rgba", rgba, strict=True)),
+                    }
+                ],
+                "arrows": [
+                    {
+                        "pose": {
+                            "position": _vector(0, 0, 0.12),
+                            "orientation": _yaw_quaternion(0.0),
+                        },
+                        "shaft_length": robot_radius,
+                        "shaft_diameter": 0.02,
+                        "head_length": 0.05,
+                        "head_diameter": 0.05,
+                        "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+                    }
+                ],
+            }
+        )
+    return {"deletions": [], "entities": entities}
+
+
+def frame_transforms(t_ns: int, q: tuple[float, ...]) -> dict[str, Any]:
+    """A foxglove.FrameTransforms placing ``robot1`` and ``robot2`` in ``world``."""
+    stamp = _time(t_ns)
+    return {
+        "transforms": [
+            {
+                "timestamp": stamp,
+                "parent_frame_id": "world",
+                "child_frame_id": f"robot{i + 1}",
+                "translation": _vector(q[3 * i], q[3 * i + 1]),
+                "rotation": _yaw_quaternion(q[3 * i + 2]),
+            }
+            for i in range(2)
+        ]
+    }

@@ -1,0 +1,254 @@
+"""Recording, recovering and re-checking trial logs."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import struct
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from controller import (
+    ControllerConfig,
+    ControllerState,
+    Mode,
+    SymmetricGain,
+    TrackingGains,
+    controller_step,
+)
+from study import __version__
+from study.course import parse_course
+from study.log import LogError, TrialLog
+from study.logformat import PROFILE
+from study.logread import LogData, read_log
+from study.trial import TrialResult, TrialSetup, participant_params, run_trial
+
+
+def trial_metadata(
+    setup: TrialSetup, subject: str = "synthetic", attempt: int = 1
+) -> dict[str, str]:
+    """The log's ``trial`` metadata record: everything needed to re-run the trial."""
+    params = setup.participant_params or participant_params(setup.seed, setup.participant)
+    cfg = dataclasses.asdict(setup.controller)
+    return {
+        "kind": "simulation",
+        "subject": subject,
+        "condition": setup.condition,
+        "attempt": str(attempt),
+        "seed": str(setup.seed),
+        "participant": str(setup.participant),
+        "profile": setup.profile,
+        "time_limit_s": repr(setup.time_limit),
+        "degrade": json.dumps(setup.degrade),
+        "window_s": repr(setup.window),
+        "kh": repr(setup.kh),
+        "high_gain": json.dumps(list(setup.high_gain)),
+        "low_gain": json.dumps(list(setup.low_gain)),
+        "controller": json.dumps(cfg),
+        "participant_params": json.dumps(params.as_dict()),
+        "course_name": setup.course.name,
+        "course_sha256": setup.course.sha256,
+        "course": setup.course.source_text,
+        "protocol": "",
+        "protocol_sha256": "",
+        "software_version": __version__,
+    }
+
+
+def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
+    """Rebuild the :class:`TrialSetup` a log was recorded with."""
+    try:
+        cfg = json.loads(meta["controller"])
+        cfg["grasp_gain"] = SymmetricGain(*cfg["grasp_gain"])
+        from devices.sim.participant import ParticipantParams
+
+        return TrialSetup(
+            condition=meta["condition"],
+            seed=int(meta["seed"]),
+            participant=int(meta["participant"]),
+            profile=meta["profile"],
+            course=parse_course(meta["course"]),
+            controller=ControllerConfig(**cfg),
+            high_gain=SymmetricGain(*json.loads(meta["high_gain"])),
+            low_gain=SymmetricGain(*json.loads(meta["low_gain"])),
+            degrade=json.loads(meta["degrade"]),
+            window=float(meta["window_s"]),
+            kh=float(meta["kh"]),
+            time_limit=float(meta["time_limit_s"]),
+            participant_params=ParticipantParams(**json.loads(meta["participant_params"])),
+        )
+    except (KeyError, ValueError, TypeError) as exc:
+        raise LogError(f"trial metadata incomplete or invalid: {exc}") from None
+
+
+def record_trial(setup: TrialSetup, path: str | Path, **log_options: Any) -> TrialResult:
+    """Run a trial and record it to ``path``; the file is finished even on Ctrl-C/SIGTERM."""
+    with TrialLog(path, trial_metadata(setup), **log_options) as log:
+        return run_trial(setup, log=log)
+
+
+def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:
+    """Rewrite a log cut off by a crash into a complete, indexed file; returns (path, messages).
+
+    Everything up to the last complete record is kept; the original is left untouched.
+    """
+    src = Path(path)
+    dst = Path(out) if out is not None else src.with_name(src.stem + ".recovered.mcap")
+    if dst.exists():
+        raise LogError(f"{dst}: already exists (logs are never overwritten)")
+    try:
+        data = src.open("rb")
+    except OSError as exc:
+        raise LogError(f"{src}: cannot read ({exc.strerror})") from None
+    count = 0
+    with data, dst.open("xb") as fout:
+        w = Writer(fout, compression=CompressionType.ZSTD)
+        started = False
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        try:
+            for rec in StreamReader(data, skip_magic=False, emit_chunks=False).records:
+                if isinstance(rec, Header):
+                    w.start(profile=rec.profile or PROFILE, library=rec.library)
+                    started = True
+                elif isinstance(rec, Schema) and rec.id not in schemas:
+                    schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+                elif isinstance(rec, Channel) and rec.id not in channels:
+                    channels[rec.id] = w.register_channel(
+                        rec.topic, rec.message_encoding, schemas.get(rec.schema_id, 0), rec.metadata
+                    )
+                elif isinstance(rec, Message) and rec.channel_id in channels:
+                    cid = channels[rec.channel_id]
+                    w.add_message(cid, rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                    count += 1
+                elif isinstance(rec, Metadata):
+                    w.add_metadata(rec.name, rec.metadata)
+                elif isinstance(rec, DataEnd):
+                    break
+        except (McapError, EOFError, ValueError, struct.error):
+            pass  # the cut: keep everything read so far
+        if not started:
+            dst.unlink()
+            raise LogError(f"{src}: no MCAP header: nothing to recover")
+        w.finish()
+    return dst, count
+
+
+@dataclasses.dataclass(frozen=True)
+class Verification:
+    """What :func:`verify` found."""
+
+    kind: str  #: simulation or hardware
+    steps: int  #: controller steps compared
+    max_trajectory_diff: float | None  #: largest |re-run - recorded| of the true poses (simulation)
+    max_command_diff: float  #: largest |re-run - recorded| of the controller outputs
+
+    @property
+    def ok(self) -> bool:
+        return self.max_command_diff == 0.0 and (self.max_trajectory_diff in (None, 0.0))
+
+
+#: Channels a simulated re-run must reproduce exactly (the master device and the cue are the
+#: participant's side, which the re-run replaces by the recorded master positions).
+_COMPARED = ("/sim/truth", "/mocap/frame", "/estimate", "/controller")
+
+_OUT = ("v1", "w1", "v2", "w2", "u1L", "u2L", "u1C", "u2C", "ev", "ew", "dx", "dy", "efx", "efy",
+        "tau_x", "tau_y", "next_u1L", "next_vd", "next_wd")  # fmt: skip
+
+
+def recheck_controller(log: LogData, config: ControllerConfig) -> tuple[int, float]:
+    """Re-run ``controller_step`` on the recorded measurements, inputs, gains and states and
+    return (steps, largest difference from the recorded outputs)."""
+    est = log.signal("/estimate")
+    ctl = log.signal("/controller")
+    n = len(ctl)
+    if len(est) != n:
+        raise LogError(
+            f"{log.path}: /estimate and /controller differ in length ({len(est)} vs {n})"
+        )
+    e = np.column_stack(
+        [est[f] for f in ("x1", "y1", "phi1", "x2", "y2", "phi2", "phi2_rate")]
+    ).tolist()
+    c = {f: ctl[f].tolist() for f in ctl.fields}
+    state = ControllerState()
+    worst = 0.0
+    for k in range(n):
+        q = tuple(e[k][:6])
+        gains = TrackingGains(
+            SymmetricGain(c["lam11"][k], c["lam12"][k], c["lam22"][k]),
+            bool(c["feedforward"][k]),
+            c["kh"][k],
+        )
+        out = controller_step(q, e[k][6], c["xh"][k], c["yh"][k], gains, config, state)
+        got = (
+            *out.u,
+            *out.uL,
+            *out.uC,
+            out.ev,
+            out.ew,
+            *out.d,
+            *out.ef,
+            *out.tau_h,
+            *out.state[:3],
+        )
+        for name, value in zip(_OUT, got, strict=True):
+            diff = abs(value - c[name][k])
+            if diff > worst or diff != diff:
+                worst = diff if diff == diff else float("inf")
+        if int(out.mode) != int(c["mode"][k]):
+            worst = float("inf")
+        state = out.state
+    return n, worst
+
+
+def verify(path: str | Path) -> Verification:
+    """Prove a log complete: re-run it and compare (see docs/log-format.md)."""
+    log = read_log(path)
+    meta = log.metadata.get("trial")
+    if meta is None:
+        raise LogError(f"{path}: no trial metadata record")
+    if meta.get("kind") == "simulation":
+        setup = setup_from_metadata(meta)
+        steps, command_diff = recheck_controller(log, setup.controller)
+        ctl = log.signal("/controller")
+        replay = list(zip(ctl["xh"].tolist(), ctl["yh"].tolist(), strict=True))
+        with tempfile.TemporaryDirectory() as tmp:
+            again = Path(tmp) / "rerun.mcap"
+            with TrialLog(again, meta) as rerun_log:
+                run_trial(setup, log=rerun_log, replay_master=replay)
+            new = read_log(again, _COMPARED)
+        traj = 0.0
+        for topic in _COMPARED:
+            a, b = log.signal(topic), new.signal(topic)
+            if len(a) != len(b) or not np.array_equal(a.t_ns, b.t_ns):
+                return Verification("simulation", steps, float("inf"), command_diff)
+            for name in a.fields:
+                if len(a):
+                    traj = max(traj, float(np.max(np.abs(a[name] - b[name]))))
+        return Verification("simulation", steps, traj, command_diff)
+    steps, command_diff = recheck_controller(log, ControllerConfig(**_controller_dict(meta)))
+    return Verification(meta.get("kind", "hardware"), steps, None, command_diff)
+
+
+def _controller_dict(meta: dict[str, str]) -> dict[str, Any]:
+    cfg: dict[str, Any] = json.loads(meta["controller"])
+    cfg["grasp_gain"] = SymmetricGain(*cfg["grasp_gain"])
+    return cfg
+
+
+__all__ = [
+    "Mode",
+    "Verification",
+    "record_trial",
+    "recover",
+    "setup_from_metadata",
+    "trial_metadata",
+    "verify",
+]
