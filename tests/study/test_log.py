@@ -1,0 +1,274 @@
+"""Trial logs: round trip, writer thread, flushing, crashes, recovery and verification."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import struct
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.records import Channel, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+
+from study.log import LogError, TrialLog
+from study.logformat import SIGNALS
+from study.logread import read_log
+from study.record import record_trial, recover, trial_metadata, verify
+from study.trial import TrialSetup
+
+SETUP = TrialSetup(condition="H/V", seed=2, participant=1, time_limit=4.0)
+
+
+@pytest.fixture(scope="module")
+def logged(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
+    path = tmp_path_factory.mktemp("log") / "trial.mcap"
+    result = record_trial(SETUP, path)
+    return path, result
+
+
+def _official(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+    """Every message through the mcap package's own seeking reader (independent of ours)."""
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with path.open("rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time, message.data))
+    return out
+
+
+def test_every_channel_round_trips(logged) -> None:  # type: ignore[no-untyped-def]
+    path, result = logged
+    data = read_log(path)
+    assert data.complete
+    official = _official(path)
+    for topic, spec in SIGNALS.items():
+        sig = data.signal(topic)
+        ref = official.get(topic, [])
+        assert len(sig) == len(ref), topic
+        if not ref:
+            continue
+        assert sig.t_ns.tolist() == [t for t, _ in ref]
+        values = np.array([struct.unpack("<" + "d" * len(spec.fields), d[4:]) for _, d in ref])
+        assert all(d[:4] == b"\x00\x01\x00\x00" for _, d in ref)  # CDR little-endian header
+        for i, name in enumerate(spec.fields):
+            assert np.array_equal(sig[name], values[:, i]), (topic, name)
+    # The controller channel holds exactly what the trial computed.
+    ctl, s = data.signal("/controller"), result.signals
+    for name in ("xh", "yh", "v1", "w1", "v2", "w2", "ev", "ew", "dx", "dy", "lam11", "mode"):
+        assert np.array_equal(ctl[name], s[name]), name
+    assert np.array_equal(ctl.t_ns, np.round(s["t"] * 1e9).astype(np.int64))
+    assert len(data.signal("/sim/truth")) == round(result.time * 1000) + 1
+    assert len(data.signal("/mocap/frame")) == 2 * (round(result.time * 240) + 1)
+    # Events, scene, transforms and metadata.
+    assert [e[1] for e in data.events()] == ["start", "timeout"]
+    scene = data.messages["/foxglove/scene"][0][1]
+    assert {e["id"] for e in scene["entities"]} == {"course", "robot1", "robot2"}
+    tf = data.messages["/tf"]
+    assert len(tf) == round(result.time * 50)  # the monitor ends the last instant before /tf
+    assert tf[-1][1]["transforms"][1]["child_frame_id"] == "robot2"
+    assert data.topics["/foxglove/scene"] == "foxglove.SceneUpdate"
+    assert data.topics["/tf"] == "foxglove.FrameTransforms"
+    meta = data.metadata["trial"]
+    assert meta == trial_metadata(SETUP)
+    assert meta["course_sha256"] == SETUP.course.sha256
+
+
+def test_chosen_channels_only(logged) -> None:  # type: ignore[no-untyped-def]
+    path, _ = logged
+    data = read_log(path, ["/controller"])
+    assert set(data.signals) == {"/controller"}
+    with pytest.raises(LogError, match="no channel /estimate"):
+        data.signal("/estimate")
+
+
+def test_writing_happens_off_the_callers_thread(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    threads: set[str] = set()
+    original = Writer.add_message
+
+    def spy(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        threads.add(threading.current_thread().name)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Writer, "add_message", spy)
+    with TrialLog(tmp_path / "a.mcap", {"k": "v"}) as log:
+        for k in range(2000):
+            log.signal("/timing", k, (1.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+    assert threads == {"mcap-writer"}
+
+
+def test_flushed_at_least_once_a_second(tmp_path: Path) -> None:
+    path = tmp_path / "slow.mcap"
+    log = TrialLog(path, {"k": "v"})
+    try:
+        for k in range(30):  # 1.5 s of slow writing, small batches
+            log.signal("/timing", k * 50_000_000, (float(k), 0, 0, 0, 0, 1))
+            log.event(k * 50_000_000, "tick")
+            time.sleep(0.05)
+        on_disk = read_log(path)  # while still open
+        assert not on_disk.complete
+        assert len(on_disk.signal("/timing")) >= 10  # everything older than ~1 s is on disk
+    finally:
+        log.close()
+    assert read_log(path).complete
+
+
+def test_logs_are_never_overwritten(logged) -> None:  # type: ignore[no-untyped-def]
+    path, _ = logged
+    before = path.read_bytes()
+    with pytest.raises(LogError, match="already exists"):
+        TrialLog(path, {})
+    assert path.read_bytes() == before
+
+
+CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from study.log import TrialLog
+    log = TrialLog(sys.argv[1], {"kind": "test"}, flush_s=0.05,
+                   on_flush=lambda n: print(n, flush=True))
+    k = 0
+    while True:
+        log.signal("/timing", k, (float(k), 0.0, 0.0, 0.0, 0.0, 1.0))
+        k += 1
+        if k % 200 == 0:
+            time.sleep(0.002)
+    """
+)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sigkill_leaves_a_readable_prefix_that_recover_completes(tmp_path: Path, seed: int) -> None:
+    rng = random.Random(seed)
+    path = tmp_path / "killed.mcap"
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, text=True
+    )
+    assert child.stdout is not None
+    flushed = 0
+    deadline = time.monotonic() + rng.uniform(0.3, 1.5)
+    while time.monotonic() < deadline:
+        line = child.stdout.readline()
+        if line:
+            flushed = int(line)
+    os.kill(child.pid, signal.SIGKILL)
+    child.wait()
+    assert flushed > 0
+    partial = read_log(path)
+    assert not partial.complete
+    values = partial.signal("/timing")["instants"]
+    assert len(values) >= flushed  # at least everything acknowledged as flushed
+    assert np.array_equal(values, np.arange(len(values), dtype=float))  # a clean prefix
+    fixed, count = recover(path)
+    assert count == len(values)
+    again = read_log(fixed)
+    assert again.complete
+    assert np.array_equal(again.signal("/timing")["instants"], values)
+    assert again.metadata["trial"] == {"kind": "test"}
+    with fixed.open("rb") as f:  # the seeking reader accepts the recovered file (it has a summary)
+        summary = make_reader(f).get_summary()
+        assert summary is not None
+        assert summary.statistics is not None
+        assert summary.statistics.message_count == count
+    with pytest.raises(LogError, match="already exists"):
+        recover(path)
+
+
+def test_recover_refuses_what_is_not_mcap(tmp_path: Path) -> None:
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"hello")
+    with pytest.raises(LogError, match="nothing to recover"):
+        recover(bad)
+    assert not (tmp_path / "x.recovered.mcap").exists()
+
+
+def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "term.mcap"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    child = subprocess.Popen(
+        [sys.executable, "-m", "study", "sim", "--seed", "1", "--out", str(path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    while not path.exists() or path.stat().st_size < 20_000:
+        time.sleep(0.02)
+        assert child.poll() is None, child.communicate()
+    child.send_signal(signal.SIGTERM)
+    out, err = child.communicate(timeout=60)
+    assert "Traceback" not in err
+    data = read_log(path)
+    assert data.complete  # finished, with its summary and indexes
+    assert data.events()[-1][1] == "abort"
+    assert "outcome: abort" in out
+
+
+def _alter_one_command(src: Path, dst: Path) -> None:
+    """Copy a log, changing the recorded xh of one /controller message by 1 micrometre."""
+    with src.open("rb") as f, dst.open("wb") as g:
+        w = Writer(g)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        topics: dict[int, str] = {}
+        done = False
+        for rec in StreamReader(f).records:
+            if isinstance(rec, Header):
+                w.start(rec.profile, rec.library)
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel):
+                channels[rec.id] = w.register_channel(
+                    rec.topic, rec.message_encoding, schemas[rec.schema_id]
+                )
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, rec.metadata)
+            elif isinstance(rec, Message):
+                data = rec.data
+                if not done and topics[rec.channel_id] == "/controller" and rec.log_time > 10**9:
+                    xh = struct.unpack_from("<d", data, 4)[0]  # xh is the first field
+                    data = data[:4] + struct.pack("<d", xh + 1e-6) + data[12:]
+                    done = True
+                w.add_message(channels[rec.channel_id], rec.log_time, data, rec.publish_time)
+        w.finish()
+    assert done
+
+
+def test_verify_passes_on_a_simulated_trial_and_fails_on_an_altered_command(
+    logged: tuple[Path, object], tmp_path: Path
+) -> None:
+    path, _ = logged
+    good = verify(path)
+    assert good.ok
+    assert good.max_trajectory_diff == 0.0
+    assert good.max_command_diff == 0.0
+    assert good.steps > 1000
+    altered = tmp_path / "altered.mcap"
+    _alter_one_command(path, altered)
+    bad = verify(altered)
+    assert not bad.ok
+    assert bad.max_command_diff > 0.0
+    cli = subprocess.run(
+        [sys.executable, "-m", "study", "replay", str(altered), "--verify"],
+        capture_output=True,
+        text=True,
+    )
+    assert cli.returncode == 1
+    assert "does not reproduce" in cli.stderr
+    cli = subprocess.run(
+        [sys.executable, "-m", "study", "replay", str(path), "--verify"],
+        capture_output=True,
+        text=True,
+    )
+    assert cli.returncode == 0, cli.stderr
+    assert "verified: identical" in cli.stdout
+    json.dumps(good.__dict__)  # plain data
