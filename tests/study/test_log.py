@@ -200,7 +200,7 @@ def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
         [sys.executable, "-m", "study", "sim", "--seed", "1", "--out", str(path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
-    while not path.exists() or path.stat().st_size < 20_000:
+    while not path.exists():  # created when the trial starts; the trial takes ~1.5 s more
         time.sleep(0.02)
         assert child.poll() is None, child.communicate()
     child.send_signal(signal.SIGTERM)
