@@ -91,7 +91,11 @@ def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
 def record_trial(setup: TrialSetup, path: str | Path, **log_options: Any) -> TrialResult:
     """Run a trial and record it to ``path``; the file is finished even on Ctrl-C/SIGTERM."""
     with TrialLog(path, trial_metadata(setup), **log_options) as log:
-        return run_trial(setup, log=log)
+        try:
+            return run_trial(setup, log=log)
+        except KeyboardInterrupt:  # before the loop started (the loop handles its own)
+            log.event(0, "abort", "interrupted before the trial started")
+            raise
 
 
 def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:

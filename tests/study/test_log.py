@@ -200,9 +200,10 @@ def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
         [sys.executable, "-m", "study", "sim", "--seed", "1", "--out", str(path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
-    while not path.exists():  # created when the trial starts; the trial takes ~1.5 s more
+    while not path.exists():  # created just before the trial starts, which then takes ~1.5 s
         time.sleep(0.02)
         assert child.poll() is None, child.communicate()
+    time.sleep(0.3)
     child.send_signal(signal.SIGTERM)
     out, err = child.communicate(timeout=60)
     assert "Traceback" not in err
