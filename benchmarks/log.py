@@ -1,0 +1,81 @@
+"""Speed and size of trial logs (prints figures; asserts nothing).
+
+Run: ``.venv/bin/python benchmarks/log.py``. Records one simulated trial, then prints: the
+write rate (messages per second through ``TrialLog``, loop side and until the file is finished),
+bytes per message, and the read rate of ``study.logread.read_log`` next to the plain ``mcap``
+reader decoding each message with the standard library (``struct``) in the same run.
+"""
+
+from __future__ import annotations
+
+import statistics
+import struct
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+_here = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
+
+from mcap.reader import make_reader  # noqa: E402
+
+from study.log import TrialLog  # noqa: E402
+from study.logformat import SIGNALS  # noqa: E402
+from study.logread import read_log  # noqa: E402
+from study.record import trial_metadata  # noqa: E402
+from study.trial import TrialSetup, run_trial  # noqa: E402
+
+
+def main() -> None:
+    setup = TrialSetup(condition="H/V", seed=3, participant=1)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "trial.mcap"
+        t0 = time.perf_counter()
+        run_trial(setup)
+        bare = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        with TrialLog(path, trial_metadata(setup)) as log:
+            result = run_trial(setup, log=log)
+            loop_done = time.perf_counter()
+        finished = time.perf_counter()
+        n = log.messages
+        size = path.stat().st_size
+        print(
+            f"trial: {result.outcome} at {result.time:.1f} s simulated, {n} messages, {size / 1e6:.1f} MB"
+        )
+        print(f"bytes per message:          {size / n:8.1f}")
+        print(f"loop without a log:         {bare:8.2f} s wall")
+        print(
+            f"loop with the log:          {loop_done - t0:8.2f} s wall ({n / (loop_done - t0):,.0f} msg/s handed over)"
+        )
+        print(
+            f"until the file is finished: {finished - t0:8.2f} s wall ({n / (finished - t0):,.0f} msg/s written)"
+        )
+        reads = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            data = read_log(path)
+            reads.append(time.perf_counter() - t0)
+        ours = statistics.median(reads)
+        print(
+            f"read_log (all channels):    {data.message_count / ours:12,.0f} msg/s   (goal >= 300,000)"
+        )
+        unpack = {
+            topic: struct.Struct("<" + "d" * len(ch.fields)).unpack_from
+            for topic, ch in SIGNALS.items()
+        }
+        t0 = time.perf_counter()
+        count = 0
+        with path.open("rb") as f:
+            for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+                decode = unpack.get(channel.topic)
+                if decode is not None:
+                    decode(message.data, 4)
+                count += 1
+        plain = time.perf_counter() - t0
+        print(f"plain mcap reader + struct: {count / plain:12,.0f} msg/s   (same file, same run)")
+
+
+if __name__ == "__main__":
+    main()
