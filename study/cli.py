@@ -120,13 +120,28 @@ def replay(
             "--verify", help="Re-run the recorded inputs and compare; exit 1 on any difference."
         ),
     ] = False,
+    out: Annotated[
+        Path | None, typer.Option(help="Render to this .mp4 or .gif instead of a window.")
+    ] = None,
+    speed: Annotated[float, typer.Option(help="Trial seconds per second of playback.")] = 2.0,
+    fps: Annotated[float, typer.Option(help="Frames per second of a rendered video.")] = 15.0,
 ) -> None:
-    """Look at a logged trial, or prove it complete with --verify."""
+    """Look at a logged trial (window, or --out video), or prove it complete with --verify."""
     from study.log import LogError
     from study.record import verify as do_verify
 
     if not verify:
-        raise _fail("replay: the viewer is not built yet; use --verify")
+        from study.replay import render, show
+
+        try:
+            if out is None:
+                show(file, speed)
+            else:
+                frames = render(file, out, fps=fps, speed=speed)
+                typer.echo(f"wrote {out} ({frames} frames)")
+        except LogError as exc:
+            raise _fail(str(exc)) from None
+        return
     try:
         v = do_verify(file)
     except LogError as exc:

@@ -1,0 +1,250 @@
+"""Looking at a logged trial: top-down view, master-device space and error signals.
+
+``study replay FILE`` opens a window (space: pause, + / -: speed) when a display exists;
+``--out trial.mp4`` (or ``.gif``) renders the same animation to a file without one, with a
+progress bar on stderr.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from study.course import Course, parse_course
+from study.log import LogError
+from study.logread import read_log
+
+
+@dataclass
+class ReplayData:
+    """What the viewer draws, sampled at the controller rate."""
+
+    t: NDArray[np.float64]  #: s
+    q: NDArray[np.float64]  #: (n, 6) poses (true in simulation, else estimated)
+    xh: NDArray[np.float64]
+    yh: NDArray[np.float64]
+    efx: NDArray[np.float64]
+    efy: NDArray[np.float64]
+    ev: NDArray[np.float64]
+    ew: NDArray[np.float64]
+    d: NDArray[np.float64]
+    course: Course
+    title: str
+    line2: float | None  #: s
+    robot_radius: float
+
+
+def load_replay(path: str | Path) -> ReplayData:
+    """Read what the viewer needs from a log."""
+    log = read_log(path)
+    meta = log.metadata.get("trial")
+    if meta is None or "course" not in meta:
+        raise LogError(f"{path}: no trial metadata with the course")
+    ctl = log.signal("/controller")
+    if len(ctl) == 0:
+        raise LogError(f"{path}: no controller steps to show")
+    source = log.signals.get("/sim/truth") or log.signal("/estimate")
+    idx = np.clip(np.searchsorted(source.t_ns, ctl.t_ns), 0, len(source) - 1)
+    q = np.column_stack([source[f][idx] for f in ("x1", "y1", "phi1", "x2", "y2", "phi2")])
+    line2 = next((t * 1e-9 for t, e, _ in log.events() if e == "line2"), None)
+    end = [e for e in log.events() if e[1] not in ("start", "line2")]
+    outcome = f", {end[-1][1]} at {end[-1][0] * 1e-9:.1f} s" if end else ""
+    return ReplayData(
+        t=ctl.t_ns.astype(np.float64) * 1e-9,
+        q=q,
+        xh=ctl["xh"],
+        yh=ctl["yh"],
+        efx=ctl["efx"],
+        efy=ctl["efy"],
+        ev=ctl["ev"],
+        ew=ctl["ew"],
+        d=np.hypot(ctl["dx"], ctl["dy"]),
+        course=parse_course(meta["course"]),
+        title=f"{meta.get('condition', '?')}, seed {meta.get('seed', '?')}, "
+        f"participant {meta.get('participant', '?')}{outcome}",
+        line2=line2,
+        robot_radius=0.13,
+    )
+
+
+class Viewer:
+    """The figure and its animated artists."""
+
+    def __init__(self, data: ReplayData) -> None:
+        import matplotlib.pyplot as plt
+        from matplotlib.patches import Circle, Polygon
+
+        self.data = data
+        fig = plt.figure(figsize=(12, 6.5))
+        gs = fig.add_gridspec(3, 2, width_ratios=[1.3, 1])
+        top = fig.add_subplot(gs[:, 0])
+        dev = fig.add_subplot(gs[0:2, 1])
+        err = fig.add_subplot(gs[2, 1])
+        self.fig = fig
+        c = data.course
+        left, right = c.walls()
+        for wall in (left, right):
+            top.plot(wall[:, 0], wall[:, 1], color="0.4", lw=1.5)
+        for ob in c.obstacles:
+            top.add_patch(Polygon(np.array(ob.vertices), closed=True, color="0.6"))
+        for station, colour in ((c.line2_station, "red"), (c.finish_station, "green")):
+            (a, b) = c.line_segment(station)
+            top.plot([a[0], b[0]], [a[1], b[1]], color=colour, lw=2)
+        top.set_aspect("equal")
+        top.set_title("top-down view")
+        top.set_xlabel("x (m)")
+        top.set_ylabel("y (m)")
+        r = data.robot_radius
+        self.robot1 = Circle((0, 0), r, color="tab:blue", alpha=0.8)
+        self.robot2 = Circle((0, 0), r, color="tab:orange", alpha=0.8)
+        top.add_patch(self.robot1)
+        top.add_patch(self.robot2)
+        (self.obj,) = top.plot([], [], color="gold", lw=6, solid_capstyle="round")
+        (self.trail,) = top.plot([], [], color="tab:orange", lw=0.8, alpha=0.6)
+        (self.heading,) = top.plot([], [], color="k", lw=1)
+        lim = 0.09
+        dev.add_patch(Circle((0, 0), 0.08, fill=False, color="0.5", ls="--"))
+        (self.feasible,) = dev.plot([], [], color="red", lw=2, label="feasible set")
+        (self.command,) = dev.plot(
+            [], [], "o", color="white", mec="k", ms=10, label="command (xh, yh)"
+        )
+        (self.mismatch,) = dev.plot([], [], color="purple", lw=1.5, label="mismatch d")
+        dev.set_xlim(lim, -lim)  # +xh is to the user's left
+        dev.set_ylim(-lim, lim)
+        dev.set_aspect("equal")
+        dev.set_title("master device space")
+        dev.set_xlabel("xh (m, + left)")
+        dev.set_ylabel("yh (m, + forward)")
+        dev.legend(loc="lower left", fontsize=7)
+        err.plot(data.t, data.ev, lw=0.8, label="ev (m/s)")
+        err.plot(data.t, data.ew, lw=0.8, label="ew (rad/s)")
+        err.plot(data.t, data.d, lw=0.8, label="||d|| (m)")
+        if data.line2 is not None:
+            err.axvline(data.line2, color="red", lw=0.8)
+        self.cursor = err.axvline(0.0, color="k", lw=1)
+        err.set_xlabel("t (s)")
+        err.legend(loc="upper right", fontsize=7)
+        self.clock = fig.suptitle(data.title)
+        fig.tight_layout()
+
+    def draw(self, k: int) -> list[Any]:
+        """Move the artists to controller step ``k``."""
+        d = self.data
+        x1, y1, _, x2, y2, p2 = d.q[k]
+        self.robot1.center = (x1, y1)
+        self.robot2.center = (x2, y2)
+        self.obj.set_data([x2, x1], [y2, y1])
+        start = max(0, k - 5000)
+        self.trail.set_data(d.q[start : k + 1 : 10, 3], d.q[start : k + 1 : 10, 4])
+        self.heading.set_data([x2, x2 + 0.3 * math.cos(p2)], [y2, y2 + 0.3 * math.sin(p2)])
+        ex, ey = d.efx[k], d.efy[k]
+        self.feasible.set_data([-0.1 * ex, 0.1 * ex], [-0.1 * ey, 0.1 * ey])
+        xh, yh = d.xh[k], d.yh[k]
+        p = ex * xh + ey * yh
+        self.command.set_data([xh], [yh])
+        self.mismatch.set_data([p * ex, xh], [p * ey, yh])
+        self.cursor.set_xdata([d.t[k], d.t[k]])
+        self.clock.set_text(f"{d.title}   t = {d.t[k]:5.1f} s")
+        return [self.robot1, self.robot2, self.obj, self.trail, self.heading, self.feasible,
+                self.command, self.mismatch, self.cursor, self.clock]  # fmt: skip
+
+
+def frame_steps(data: ReplayData, fps: float, speed: float) -> list[int]:
+    """Controller-step indices of the frames: ``speed`` trial seconds per second at ``fps``."""
+    times = np.arange(data.t[0], data.t[-1] + 1e-9, speed / fps)
+    steps: list[int] = np.clip(np.searchsorted(data.t, times), 0, len(data.t) - 1).tolist()
+    return steps
+
+
+def render(path: str | Path, out: str | Path, fps: float = 15.0, speed: float = 2.0) -> int:
+    """Render a log to a video or GIF without a display; returns the number of frames."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import animation
+
+    target = Path(out)
+    if target.exists():
+        raise LogError(f"{target}: already exists (not overwritten)")
+    suffix = target.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise LogError(f"{target}: the video must end in .mp4 or .gif")
+    if not (fps >= 1 and speed > 0):
+        raise LogError("fps: must be a whole number >= 1; speed: must be positive")
+    rate = round(fps)
+    data = load_replay(path)
+    viewer = Viewer(data)
+    steps = frame_steps(data, rate, speed)
+    if suffix == ".gif":
+        writer: animation.AbstractMovieWriter = animation.PillowWriter(fps=rate)
+    else:
+        import imageio_ffmpeg
+
+        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        writer = animation.FFMpegWriter(
+            fps=rate, codec="libx264", extra_args=["-pix_fmt", "yuv420p"]
+        )
+    total = len(steps)
+    try:
+        with writer.saving(viewer.fig, str(target), dpi=80):
+            for i, k in enumerate(steps):
+                viewer.draw(k)
+                writer.grab_frame()
+                _progress(i + 1, total)
+    except BaseException:
+        target.unlink(missing_ok=True)  # no half-written video left behind
+        raise
+    finally:
+        sys.stderr.write("\n")
+    return total
+
+
+def _progress(done: int, total: int) -> None:
+    if done != total and (100 * done // total) == (100 * (done - 1) // total):
+        return  # redraw only when the percentage moves
+    width = 30
+    filled = width * done // total
+    bar = "#" * filled + "." * (width - filled)
+    sys.stderr.write(f"\rrendering [{bar}] {100 * done // total:3d}% ({done}/{total} frames)")
+    sys.stderr.flush()
+
+
+def show(path: str | Path, speed: float = 1.0) -> None:
+    """Play a log in a window: space pauses, + and - change the speed."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise LogError("no display: use --out trial.mp4 (or .gif) to render a video instead")
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    data = load_replay(path)
+    viewer = Viewer(data)
+    state = {"k": 0.0, "speed": speed, "paused": False}
+    dt = float(np.median(np.diff(data.t))) if len(data.t) > 1 else 0.002
+    interval_ms = 50
+
+    def on_key(event: Any) -> None:
+        if event.key == " ":
+            state["paused"] = not state["paused"]
+        elif event.key in ("+", "="):
+            state["speed"] *= 2
+        elif event.key == "-":
+            state["speed"] /= 2
+
+    def step(_: int) -> list[Any]:
+        if not state["paused"]:
+            state["k"] = min(state["k"] + state["speed"] * interval_ms / 1000 / dt, len(data.t) - 1)
+        return viewer.draw(int(state["k"]))
+
+    viewer.fig.canvas.mpl_connect("key_press_event", on_key)
+    anim = animation.FuncAnimation(
+        viewer.fig, step, interval=interval_ms, blit=False, cache_frame_data=False
+    )
+    plt.show()
+    del anim

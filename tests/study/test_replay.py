@@ -1,0 +1,88 @@
+"""Replay: rendering a logged trial to a video without a display."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from study.log import LogError
+from study.record import record_trial
+from study.replay import frame_steps, load_replay, render
+from study.trial import TrialSetup
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("replay") / "short.mcap"
+    record_trial(TrialSetup(condition="H/V", seed=1, time_limit=6.0), path)
+    return path
+
+
+def test_load_replay_follows_the_log(short_log: Path) -> None:
+    data = load_replay(short_log)
+    assert data.t[0] >= 0.0
+    assert data.t[-1] == pytest.approx(6.0, abs=0.01)
+    assert data.q.shape == (len(data.t), 6)
+    assert data.title.startswith("H/V, seed 1")
+    steps = frame_steps(data, fps=5, speed=2.0)
+    span = data.t[-1] - data.t[0]
+    assert len(steps) == int(span / 0.4) + 1  # 2 trial seconds a second at 5 frames a second
+    assert steps == sorted(steps)
+
+
+def test_render_gif_headless_shows_the_robots_moving(short_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "trial.gif"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    args = ["replay", str(short_log), "--out", str(out), "--speed", "3", "--fps", "4"]
+    cli = subprocess.run(
+        [sys.executable, "-m", "study", *args], capture_output=True, text=True, env=env
+    )
+    assert cli.returncode == 0, cli.stderr
+    assert "100%" in cli.stderr  # the progress bar got to the end
+    with Image.open(out) as im:
+        frames = int(getattr(im, "n_frames", 1))
+        assert frames == len(frame_steps(load_replay(short_log), 4, 3.0))
+        assert frames >= 8
+        im.seek(0)
+        first = np.asarray(im.convert("RGB"), dtype=float)
+        im.seek(frames - 1)
+        last = np.asarray(im.convert("RGB"), dtype=float)
+    assert first.shape[0] > 300
+    assert np.abs(first - last).mean() > 0.05  # frames differ: the robots moved
+
+
+def test_render_mp4(short_log: Path, tmp_path: Path) -> None:
+    out = tmp_path / "trial.mp4"
+    assert render(short_log, out, fps=4, speed=6.0) == len(
+        frame_steps(load_replay(short_log), 4, 6.0)
+    )
+    head = out.read_bytes()[:12]
+    assert head[4:8] == b"ftyp"  # an MP4 container
+
+
+def test_bad_replays(short_log: Path, tmp_path: Path) -> None:
+    with pytest.raises(LogError, match=r"must end in \.mp4 or \.gif"):
+        render(short_log, tmp_path / "x.avi")
+    existing = tmp_path / "exists.gif"
+    existing.write_bytes(b"keep")
+    with pytest.raises(LogError, match="already exists"):
+        render(short_log, existing)
+    assert existing.read_bytes() == b"keep"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    cli = subprocess.run(
+        [sys.executable, "-m", "study", "replay", str(short_log)],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
+    assert cli.returncode == 1
+    assert (
+        cli.stderr.strip()
+        == "error: no display: use --out trial.mp4 (or .gif) to render a video instead"
+    )
