@@ -18,18 +18,18 @@ from pathlib import Path
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from controller import (  # noqa: E402
+from controller import (
     ControllerConfig,
     ControllerState,
     SymmetricGain,
     TrackingGains,
     controller_step,
 )
-from controller.closed_loop import closed_loop, rest_pose  # noqa: E402
-from controller.kinematics import product_step  # noqa: E402
-from controller.reference import reference_step  # noqa: E402
+from controller.closed_loop import closed_loop, rest_pose
+from controller.kinematics import product_step
+from controller.reference import reference_step
 
 CONFIG = ControllerConfig()
 GAINS = TrackingGains(SymmetricGain(10.0, 0.0, 10.0), True, 52.0)

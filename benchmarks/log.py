@@ -18,13 +18,13 @@ from pathlib import Path
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
-from mcap.reader import make_reader  # noqa: E402
+from mcap.reader import make_reader
 
-from study.log import TrialLog  # noqa: E402
-from study.logformat import SIGNALS  # noqa: E402
-from study.logread import read_log  # noqa: E402
-from study.record import trial_metadata  # noqa: E402
-from study.trial import TrialSetup, run_trial  # noqa: E402
+from study.log import TrialLog
+from study.logformat import SIGNALS
+from study.logread import read_log
+from study.record import trial_metadata
+from study.trial import TrialSetup, run_trial
 
 
 def main() -> None:

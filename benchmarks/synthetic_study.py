@@ -15,7 +15,7 @@ from pathlib import Path
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
-from study.trial import CONDITIONS, TrialSetup, run_trial  # noqa: E402
+from study.trial import CONDITIONS, TrialSetup, run_trial
 
 
 def _one(job: tuple[int, str]) -> tuple[str, str, float, float, float, float]:

@@ -17,7 +17,7 @@ from pathlib import Path
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
-from study.trial import TrialSetup, participant_params, run_trial  # noqa: E402
+from study.trial import TrialSetup, participant_params, run_trial
 
 
 def main() -> None:

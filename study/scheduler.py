@@ -9,8 +9,9 @@ list lookup per firing instant, not one test per task per tick.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 Task = Callable[[int], None]  # called with the current time in integer nanoseconds
 
@@ -60,8 +61,6 @@ class Schedule:
 
     def timed(self) -> tuple[Schedule, dict[str, float]]:
         """A copy whose tasks add their wall time (s) to the returned dict, by task name."""
-        import time
-
         spent = {r.name: 0.0 for r in self.rates}
         clock = time.perf_counter
 
@@ -111,3 +110,81 @@ class Schedule:
                     return last
             start_tick += cycle
             start_ns += cycle_ns
+
+
+@dataclass
+class Lateness:
+    """Deadline statistics of a wall-clock run (or of one second of it)."""
+
+    instants: int = 0
+    late: int = 0  #: instants that started more than ``late_after_s`` after their deadline
+    missed: int = 0  #: instants that started after the next instant's deadline
+    max_s: float = 0.0
+    samples: list[float] = field(default_factory=list)  #: lateness of every instant, s
+
+    def p99(self) -> float:
+        """99th percentile of the lateness, s."""
+        if not self.samples:
+            return 0.0
+        ordered = sorted(self.samples)
+        return ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))]
+
+
+def run_wall_clock(
+    schedule: Schedule,
+    until_s: float,
+    *,
+    spin_s: float = 0.0002,
+    late_after_s: float = 0.0005,
+    on_second: Callable[[int, Lateness], None] | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+) -> Lateness:
+    """Run ``schedule`` against the wall clock for ``until_s`` seconds.
+
+    Each instant has an absolute deadline (start + its scheduled time), so lateness never
+    accumulates into drift: the loop sleeps until ``spin_s`` before the deadline and spins the
+    rest. Tasks receive the scheduled time. ``on_second`` gets the statistics of each second
+    (for the log's /timing channel); the return value covers the whole run.
+    """
+    total = Lateness()
+    second = Lateness()
+    next_report = 1_000_000_000
+    start = clock()
+    base = schedule.base_hz
+    instants = [(schedule.tick_ns(t), tasks) for t, tasks in schedule.pattern]
+    cycle_ns = schedule.cycle * 1_000_000_000 // base
+    offsets = [t for t, _ in instants] + [cycle_ns]
+    limit = int(until_s * 1e9)
+    cycle_start = 0
+    while True:
+        for i, (offset, tasks) in enumerate(instants):
+            now = cycle_start + offset
+            if now > limit:
+                return total
+            deadline = start + now * 1e-9
+            wait = deadline - clock() - spin_s
+            if wait > 0:
+                time.sleep(wait)
+            while clock() < deadline:
+                pass
+            late = clock() - deadline
+            gap = (offsets[i + 1] - offset) * 1e-9
+            for stats in (total, second):
+                stats.instants += 1
+                stats.samples.append(late)
+                stats.max_s = max(stats.max_s, late)
+                if late > late_after_s:
+                    stats.late += 1
+                if late > gap:
+                    stats.missed += 1
+            try:
+                for task in tasks:
+                    task(now)
+            except StopSchedule:
+                return total
+            if now >= next_report:
+                if on_second is not None:
+                    on_second(now, second)
+                second = Lateness()
+                next_report += 1_000_000_000
+        cycle_start += cycle_ns

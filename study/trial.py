@@ -38,7 +38,7 @@ from devices.sim.robots import SimRobots
 from study.course import Course, default_course, footprint_points
 from study.log import TrialLog
 from study.logformat import SCENE_TOPIC, TF_RATE_HZ, TF_TOPIC, frame_transforms, scene_update
-from study.scheduler import Rate, Schedule, StopSchedule
+from study.scheduler import Lateness, Rate, Schedule, StopSchedule, run_wall_clock
 
 CONDITIONS = {
     "NH/NV": (False, False),
@@ -139,13 +139,15 @@ def run_trial(
     timings: dict[str, float] | None = None,
     log: TrialLog | None = None,
     replay_master: Sequence[tuple[float, float]] | None = None,
+    wall_clock: bool = False,
 ) -> TrialResult:
     """Run one trial on the simulated lab; deterministic for a given ``setup``.
 
     ``abort`` is polled at the monitor rate; ``timings``, if given, receives the wall time spent
     in each task (s), for the benchmark; ``log`` records every signal at its own rate.
     ``replay_master`` replaces the participant: the controller reads these master positions, one
-    per controller step, as recorded (for ``study replay --verify``).
+    per controller step, as recorded (for ``study replay --verify``). ``wall_clock`` runs the
+    same schedule against real time (as on hardware), logging deadline statistics each second.
     """
     haptic, visual = parse_condition(setup.condition)
     profile: LabProfile = PROFILES.get(setup.profile)  # type: ignore[assignment]
@@ -319,7 +321,9 @@ def run_trial(
         def timing_task(now: int) -> None:
             log.signal("/timing", now, (float(instants[0]), 0.0, 0.0, 0.0, 0.0, 1.0))
 
-        extra = [Rate("tf", TF_RATE_HZ, tf_task), Rate("timing", 1, timing_task)]
+        extra = [Rate("tf", TF_RATE_HZ, tf_task)]
+        if not wall_clock:
+            extra.append(Rate("timing", 1, timing_task))
         log.json(SCENE_TOPIC, 0, scene_update(course, radius))
         log.event(
             0, "start", f"{setup.condition} seed {setup.seed} participant {setup.participant}"
@@ -343,7 +347,16 @@ def run_trial(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        schedule.run()
+        if wall_clock:
+
+            def each_second(now: int, s: Lateness) -> None:
+                if log is not None:
+                    row = (float(s.instants), float(s.late), float(s.missed), s.max_s, s.p99(), 0.0)
+                    log.signal("/timing", now, row)
+
+            run_wall_clock(schedule, setup.time_limit + 1.0, on_second=each_second)
+        else:
+            schedule.run()
     except KeyboardInterrupt:
         end.append(("abort", "interrupted", int(rows[-len(SIGNALS)] * 1e9) if rows else 0))
     finally:

@@ -273,3 +273,19 @@ def test_verify_passes_on_a_simulated_trial_and_fails_on_an_altered_command(
     assert cli.returncode == 0, cli.stderr
     assert "verified: identical" in cli.stdout
     json.dumps(good.__dict__)  # plain data
+
+
+def test_wall_clock_trial_logs_deadline_statistics_each_second(tmp_path: Path) -> None:
+    from study.log import TrialLog
+    from study.trial import run_trial
+
+    path = tmp_path / "wall.mcap"
+    setup = TrialSetup(condition="NH/NV", seed=1, time_limit=2.5)
+    with TrialLog(path, trial_metadata(setup)) as log:
+        result = run_trial(setup, log=log, wall_clock=True)
+    assert result.outcome == "timeout"
+    timing = read_log(path).signal("/timing")
+    assert len(timing) == 2  # after the first and the second second
+    assert np.all(timing["virtual"] == 0.0)
+    assert np.all(timing["instants"] > 1100)  # ~1200 instants a second for these rates
+    assert np.all(timing["max_lateness_s"] >= timing["p99_lateness_s"])

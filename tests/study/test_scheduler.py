@@ -48,3 +48,27 @@ def test_timed_schedule_accounts_time_per_task() -> None:
     sched.run(lambda: False, until_ns=100_000_000)
     assert set(spent) == {"a", "b"}
     assert all(v >= 0 for v in spent.values())
+
+
+def test_wall_clock_runs_the_same_schedule_on_exact_scheduled_times() -> None:
+    from study.scheduler import run_wall_clock
+
+    seen: list[tuple[str, int]] = []
+    sched = Schedule(
+        [
+            Rate("a", 1000, lambda now: seen.append(("a", now))),
+            Rate("b", 240, lambda now: seen.append(("b", now))),
+        ]
+    )
+    reports = []
+    stats = run_wall_clock(sched, 1.2, on_second=lambda now, s: reports.append((now, s.instants)))
+    # Timing is not asserted (a shared machine); what is: every task ran at its scheduled times.
+    a = [t for n, t in seen if n == "a"]
+    b = [t for n, t in seen if n == "b"]
+    assert a == [k * 1_000_000 for k in range(1201)]
+    assert b == [round(k * 1e9 / 240) for k in range(289)]
+    assert stats.instants == len(stats.samples) > 1200
+    assert stats.missed <= stats.instants
+    assert stats.max_s == max(stats.samples)
+    assert len(reports) == 1
+    assert reports[0][0] == 1_000_000_000
