@@ -216,35 +216,48 @@ def _progress(done: int, total: int) -> None:
     sys.stderr.flush()
 
 
+class Player:
+    """Playback state of the window: position, speed, pause; driven by a timer and the keys."""
+
+    def __init__(self, viewer: Viewer, speed: float = 1.0, interval_ms: int = 50) -> None:
+        self.viewer = viewer
+        t = viewer.data.t
+        self.dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.002
+        self.k = 0.0
+        self.speed = speed
+        self.paused = False
+        self.interval_ms = interval_ms
+
+    def on_key(self, key: str | None) -> None:
+        """Space pauses or resumes, + (or =) doubles the speed, - halves it, Home restarts."""
+        if key == " ":
+            self.paused = not self.paused
+        elif key in ("+", "="):
+            self.speed *= 2.0
+        elif key == "-":
+            self.speed /= 2.0
+        elif key == "home":
+            self.k = 0.0
+
+    def tick(self, _frame: int = 0) -> list[Any]:
+        """Advance one timer interval (unless paused) and redraw."""
+        if not self.paused:
+            last = len(self.viewer.data.t) - 1
+            self.k = min(self.k + self.speed * self.interval_ms / 1000.0 / self.dt, float(last))
+        return self.viewer.draw(int(self.k))
+
+
 def show(path: str | Path, speed: float = 1.0) -> None:
-    """Play a log in a window: space pauses, + and - change the speed."""
+    """Play a log in a window: space pauses, + and - change the speed, Home restarts."""
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise LogError("no display: use --out trial.mp4 (or .gif) to render a video instead")
     import matplotlib.pyplot as plt
     from matplotlib import animation
 
-    data = load_replay(path)
-    viewer = Viewer(data)
-    state = {"k": 0.0, "speed": speed, "paused": False}
-    dt = float(np.median(np.diff(data.t))) if len(data.t) > 1 else 0.002
-    interval_ms = 50
-
-    def on_key(event: Any) -> None:
-        if event.key == " ":
-            state["paused"] = not state["paused"]
-        elif event.key in ("+", "="):
-            state["speed"] *= 2
-        elif event.key == "-":
-            state["speed"] /= 2
-
-    def step(_: int) -> list[Any]:
-        if not state["paused"]:
-            state["k"] = min(state["k"] + state["speed"] * interval_ms / 1000 / dt, len(data.t) - 1)
-        return viewer.draw(int(state["k"]))
-
-    viewer.fig.canvas.mpl_connect("key_press_event", on_key)
+    player = Player(Viewer(load_replay(path)), speed)
+    player.viewer.fig.canvas.mpl_connect("key_press_event", lambda e: player.on_key(e.key))
     anim = animation.FuncAnimation(
-        viewer.fig, step, interval=interval_ms, blit=False, cache_frame_data=False
+        player.viewer.fig, player.tick, interval=player.interval_ms, cache_frame_data=False
     )
     plt.show()
     del anim

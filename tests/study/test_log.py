@@ -213,8 +213,9 @@ def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
     assert "outcome: abort" in out
 
 
-def _alter_one_command(src: Path, dst: Path) -> None:
-    """Copy a log, changing the recorded xh of one /controller message by 1 micrometre."""
+def _alter_one_command(src: Path, dst: Path, alter: bool = True, kind: str | None = None) -> None:
+    """Copy a log, changing the recorded xh of one /controller message by 1 micrometre (and the
+    metadata's kind, if given)."""
     with src.open("rb") as f, dst.open("wb") as g:
         w = Writer(g)
         schemas: dict[int, int] = {}
@@ -232,16 +233,24 @@ def _alter_one_command(src: Path, dst: Path) -> None:
                 )
                 topics[rec.id] = rec.topic
             elif isinstance(rec, Metadata):
-                w.add_metadata(rec.name, rec.metadata)
+                meta = dict(rec.metadata)
+                if kind is not None:
+                    meta["kind"] = kind
+                w.add_metadata(rec.name, meta)
             elif isinstance(rec, Message):
                 data = rec.data
-                if not done and topics[rec.channel_id] == "/controller" and rec.log_time > 10**9:
+                if (
+                    alter
+                    and not done
+                    and topics[rec.channel_id] == "/controller"
+                    and rec.log_time > 10**9
+                ):
                     xh = struct.unpack_from("<d", data, 4)[0]  # xh is the first field
                     data = data[:4] + struct.pack("<d", xh + 1e-6) + data[12:]
                     done = True
                 w.add_message(channels[rec.channel_id], rec.log_time, data, rec.publish_time)
         w.finish()
-    assert done
+    assert done or not alter
 
 
 def test_verify_passes_on_a_simulated_trial_and_fails_on_an_altered_command(
@@ -289,3 +298,18 @@ def test_wall_clock_trial_logs_deadline_statistics_each_second(tmp_path: Path) -
     assert np.all(timing["virtual"] == 0.0)
     assert np.all(timing["instants"] > 1100)  # ~1200 instants a second for these rates
     assert np.all(timing["max_lateness_s"] >= timing["p99_lateness_s"])
+
+
+def test_verify_a_hardware_log_rechecks_the_controller(logged, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path, _ = logged
+    hw = tmp_path / "hardware.mcap"
+    _alter_one_command(path, hw, alter=False, kind="hardware")
+    good = verify(hw)
+    assert good.kind == "hardware"
+    assert good.max_trajectory_diff is None  # nothing to re-simulate
+    assert good.ok
+    bad_path = tmp_path / "hardware-altered.mcap"
+    _alter_one_command(path, bad_path, alter=True, kind="hardware")
+    bad = verify(bad_path)
+    assert not bad.ok
+    assert bad.max_command_diff > 0

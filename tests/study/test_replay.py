@@ -86,3 +86,33 @@ def test_bad_replays(short_log: Path, tmp_path: Path) -> None:
         cli.stderr.strip()
         == "error: no display: use --out trial.mp4 (or .gif) to render a video instead"
     )
+
+
+def test_player_plays_pauses_and_changes_speed(short_log: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from study.replay import Player, Viewer
+
+    player = Player(Viewer(load_replay(short_log)), speed=1.0, interval_ms=50)
+    player.tick()
+    assert player.k == pytest.approx(0.05 / player.dt)  # 50 ms of trial per 50 ms tick at 1x
+    player.on_key("+")
+    player.tick()
+    assert player.k == pytest.approx(3 * 0.05 / player.dt)  # then 2x
+    player.on_key(" ")
+    before = player.k
+    player.tick()
+    assert player.k == before  # paused
+    player.on_key(" ")
+    player.on_key("-")
+    player.on_key("-")
+    player.tick()
+    assert player.k == pytest.approx(before + 0.5 * 0.05 / player.dt)  # 0.5x
+    for _ in range(1000):
+        player.tick()
+    assert player.k == len(player.viewer.data.t) - 1  # stops at the end
+    player.on_key("home")
+    assert player.k == 0.0
+    artists = player.tick()
+    assert artists
