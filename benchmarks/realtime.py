@@ -1,18 +1,28 @@
 """Real-time loop quality on this machine (prints figures; asserts nothing: it is a noisy VM).
 
-Run: ``.venv/bin/python benchmarks/realtime.py [seconds]`` (default 60). Runs the scheduler on
-the wall clock with a 1 kHz task (the master device: a haptic-cue computation) and a 500 Hz task
-(a controller step) for the given time, then a naive loop that calls ``time.sleep(period)``
-between 1 kHz iterations for as long, and prints for each the deadline-miss rate and the 99th
-percentile of the lateness. "Late" means more than 0.5 ms after the deadline, "missed" means
-after the next instant's deadline.
+Run: ``.venv/bin/python benchmarks/realtime.py [seconds]`` (default 60 per case). Cases:
+
+1. the scheduler on the wall clock with a 1 kHz task (the master device: a haptic-cue
+   computation) and a 500 Hz task (a controller step), one process;
+2. the same while a trial log is being written (the MCAP writer thread compressing ~3,500
+   messages a second in the same interpreter);
+3. as 2, with the 1 kHz loop in a process of its own, exchanging the handle position and the
+   feasible direction with the 500 Hz process through shared memory;
+4. a naive loop that calls ``time.sleep(period)`` between 1 kHz iterations.
+
+For each it prints the deadline-miss rate and the 99th percentile of the lateness of the 1 kHz
+instants. "Late" means more than 0.5 ms after the deadline, "missed" means after the next
+instant's deadline.
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
@@ -25,6 +35,7 @@ from controller import (
     controller_step,
 )
 from controller.feedback import feasible_direction, haptic_cue, mismatch
+from study.log import TrialLog
 from study.scheduler import Lateness, Rate, Schedule, run_wall_clock
 
 CONFIG = ControllerConfig()
@@ -73,11 +84,66 @@ def report(name: str, s: Lateness) -> None:
     )
 
 
+class LogLoad:
+    """A trial log being written at the rate of a real trial (~3,500 messages a second)."""
+
+    def __init__(self, path: Path) -> None:
+        self.log = TrialLog(path, {"kind": "benchmark"})
+        self.k = 0
+
+    def task(self, now: int) -> None:  # at 1 kHz: 3.5 messages per call on average
+        log = self.log
+        log.signal("/sim/truth", now, (0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
+        log.signal("/master", now, (0.01, 0.02, 0.1, 0.2, 0.3, 0.4))
+        if self.k % 2 == 0:
+            log.signal("/estimate", now, (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7))
+            log.signal("/controller", now, tuple(float(i) for i in range(28)))
+        self.k += 1
+
+
+def _own_process(seconds: float, shared: Any, conn: Any) -> None:
+    def device_shared(now: int) -> None:
+        fx, fy = shared[2], shared[3]  # feasible direction from the controller process
+        d = mismatch(0.01, 0.03, fx, fy)
+        haptic_cue(d[0], d[1], 52.0, 12.0)
+        shared[0], shared[1] = 0.01, 0.03  # handle position for the controller process
+
+    stats = run_wall_clock(Schedule([Rate("device", 1000, device_shared)]), seconds)
+    conn.send(stats)
+
+
 def main() -> None:
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
     sched = Schedule([Rate("device", 1000, device), Rate("controller", 500, control)])
-    report("absolute deadlines, 1 kHz + 500 Hz", run_wall_clock(sched, seconds))
-    report("naive time.sleep(1 ms) loop", naive(seconds))
+    report("1. one process, 1 kHz + 500 Hz", run_wall_clock(sched, seconds))
+    with tempfile.TemporaryDirectory() as tmp:
+        load = LogLoad(Path(tmp) / "a.mcap")
+
+        def device_and_log(now: int) -> None:
+            device(now)
+            load.task(now)
+
+        sched = Schedule([Rate("device", 1000, device_and_log), Rate("controller", 500, control)])
+        report("2. one process, log being written", run_wall_clock(sched, seconds))
+        load.log.close()
+        load = LogLoad(Path(tmp) / "b.mcap")
+        shared = mp.Array("d", [0.0, 0.0, 0.0, 1.0], lock=False)
+        parent, child = mp.Pipe()
+        proc = mp.get_context("fork").Process(target=_own_process, args=(seconds, shared, child))
+        proc.start()
+
+        def control_and_log(now: int) -> None:
+            control(now)
+            shared[2], shared[3] = 0.05, 0.99
+            load.task(now)
+            load.task(now)
+
+        run_wall_clock(Schedule([Rate("controller", 500, control_and_log)]), seconds)
+        stats = parent.recv()
+        proc.join()
+        load.log.close()
+        report("3. 1 kHz in its own process, logging", stats)
+    report("4. naive time.sleep(1 ms) loop", naive(seconds))
 
 
 if __name__ == "__main__":
