@@ -76,6 +76,19 @@ class TrialMetrics(NamedTuple):
     d_max: float  # m
 
 
+#: Row labels (with units) of seed Table 1 and the TrialMetrics field each shows.
+TABLE1_ROWS = (
+    ("|eL| RMS (m)", "eL_rms"),
+    ("|eL| MAX (m)", "eL_max"),
+    ("|ev| RMS (m/s)", "ev_rms"),
+    ("|ev| MAX (m/s)", "ev_max"),
+    ("|ew| RMS (rad/s)", "ew_rms"),
+    ("|ew| MAX (rad/s)", "ew_max"),
+    ("||d|| RMS (m)", "d_rms"),
+    ("||d|| MAX (m)", "d_max"),
+)
+
+
 def trial_metrics(eL: ArrayLike, ev: ArrayLike, ew: ArrayLike, d_norm: ArrayLike) -> TrialMetrics:
     """Table 1 metrics from equally spaced samples of eL, ev, ew and ||d||."""
     return TrialMetrics(

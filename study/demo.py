@@ -15,7 +15,7 @@ import numpy as np
 
 from controller import ControllerConfig, SymmetricGain, TrackingGains, gain_schedule
 from controller.closed_loop import ClosedLoopResult, closed_loop, rest_pose
-from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
+from controller.metrics import TABLE1_ROWS, TrialMetrics, grasp_distance_error, trial_metrics
 
 #: Chosen example gains (1/s); the protocols of later issues hold the study's own values.
 HIGH_GAIN = SymmetricGain(10.0, 0.0, 10.0)
@@ -66,16 +66,6 @@ def run_demo(seconds: float = 30.0, degrade_at: float = 15.0, kh: float = 52.0) 
 
 def format_demo(result: DemoResult) -> str:
     """Table 1-style text for a demo run."""
-    rows = [
-        ("|eL| RMS (m)", "eL_rms"),
-        ("|eL| MAX (m)", "eL_max"),
-        ("|ev| RMS (m/s)", "ev_rms"),
-        ("|ev| MAX (m/s)", "ev_max"),
-        ("|ew| RMS (rad/s)", "ew_rms"),
-        ("|ew| MAX (rad/s)", "ew_max"),
-        ("||d|| RMS (m)", "d_rms"),
-        ("||d|| MAX (m)", "d_max"),
-    ]
     run = result.run
     dist = float(np.sum(np.hypot(np.diff(run.q[:, 3]), np.diff(run.q[:, 4]))))
     lines = [
@@ -85,7 +75,7 @@ def format_demo(result: DemoResult) -> str:
         "",
         f"{'criterion':<18}{'Lambda_HG':>12}{'Lambda_LG':>12}",
     ]
-    for label, key in rows:
+    for label, key in TABLE1_ROWS:
         lines.append(
             f"{label:<18}{getattr(result.before, key):>12.6f}{getattr(result.after, key):>12.6f}"
         )

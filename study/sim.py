@@ -6,20 +6,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from controller.metrics import TrialMetrics
+from controller.metrics import TABLE1_ROWS, TrialMetrics
 from devices.sim.profiles import PROFILES
 from study.trial import CONDITIONS, TrialError, TrialResult, TrialSetup, parse_condition, run_trial
-
-_ROWS = (
-    ("|eL| RMS (m)", "eL_rms"),
-    ("|eL| MAX (m)", "eL_max"),
-    ("|ev| RMS (m/s)", "ev_rms"),
-    ("|ev| MAX (m/s)", "ev_max"),
-    ("|ew| RMS (rad/s)", "ew_rms"),
-    ("|ew| MAX (rad/s)", "ew_max"),
-    ("||d|| RMS (m)", "d_rms"),
-    ("||d|| MAX (m)", "d_max"),
-)
 
 
 def simulate(
@@ -69,7 +58,7 @@ def format_text(setup: TrialSetup, result: TrialResult) -> str:
     if result.metrics_degraded is not None:
         cols.append(("after line 2", result.metrics_degraded))
     lines = [*head, "", f"{'criterion':<18}" + "".join(f"{name:>14}" for name, _ in cols)]
-    for label, key in _ROWS:
+    for label, key in TABLE1_ROWS:
         lines.append(f"{label:<18}" + "".join(f"{getattr(m, key):>14.6f}" for _, m in cols))
     return "\n".join(lines)
 
