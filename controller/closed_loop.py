@@ -7,6 +7,7 @@ rate it turned at over the last period. Devices, delays and noise belong to the 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -120,6 +121,4 @@ def closed_loop(
 
 def rest_pose(x2: float = 0.0, y2: float = 0.0, phi: float = 0.0, L: float = 0.575) -> Pose:
     """Both robots heading ``phi`` with robot 1 exactly ``L`` ahead of robot 2 (h(q) = 0)."""
-    import math
-
     return (x2 + L * math.cos(phi), y2 + L * math.sin(phi), phi, x2, y2, phi)

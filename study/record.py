@@ -18,7 +18,6 @@ from mcap.writer import CompressionType, Writer
 from controller import (
     ControllerConfig,
     ControllerState,
-    Mode,
     SymmetricGain,
     TrackingGains,
     controller_step,
@@ -248,7 +247,6 @@ def _controller_dict(meta: dict[str, str]) -> dict[str, Any]:
 
 
 __all__ = [
-    "Mode",
     "Verification",
     "record_trial",
     "recover",

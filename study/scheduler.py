@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-Task = Callable[[int], None]  # called with the current time in integer nanoseconds
+Task = Callable[[int], object]  # called with the current time in ns; its result is ignored
 
 
 @dataclass(frozen=True)

@@ -284,13 +284,12 @@ def run_trial(
         if end:
             raise StopSchedule
 
-    plant_task: Callable[[int], None] = robots.advance
-    mocap_task: Callable[[int], None] = mocap.capture
+    plant_task: Callable[[int], object] = robots.advance
+    mocap_task: Callable[[int], object] = mocap.capture
     device_task, cue_task = device, cue
     extra: list[Rate] = []
     if log is not None:
         plant_dt_ns = round(1e9 / profile.plant_rate_hz)
-        queue = mocap._queue
         instants = [0]
 
         def plant_task(now: int) -> None:
@@ -298,8 +297,7 @@ def run_trial(
             log.signal("/sim/truth", now + plant_dt_ns, robots.pose())
 
         def mocap_task(now: int) -> None:
-            mocap.capture(now)
-            for f in (queue[-2], queue[-1]):
+            for f in mocap.capture(now):
                 log.signal(
                     "/mocap/frame", f.t_ns, (float(f.robot), f.x, f.y, f.yaw, float(f.valid))
                 )

@@ -51,7 +51,7 @@ class SimMocap:
         self._queue: deque[PoseFrame] = deque()
         self._k = 0
 
-    def capture(self, now_ns: int) -> None:
+    def capture(self, now_ns: int) -> tuple[PoseFrame, PoseFrame]:
         """Take one frame of both robots now; it becomes available after the latency."""
         k = self._k if self._k < len(self._noise) else len(self._noise) - 1
         self._k += 1
@@ -60,8 +60,11 @@ class SimMocap:
         wrap = math.pi
         yaw1 = (q[2] + e[2] + wrap) % (2 * wrap) - wrap  # VICON reports wrapped angles
         yaw2 = (q[5] + e[5] + wrap) % (2 * wrap) - wrap
-        self._queue.append(PoseFrame(1, now_ns, q[0] + e[0], q[1] + e[1], yaw1, not self._drop1[k]))
-        self._queue.append(PoseFrame(2, now_ns, q[3] + e[3], q[4] + e[4], yaw2, not self._drop2[k]))
+        f1 = PoseFrame(1, now_ns, q[0] + e[0], q[1] + e[1], yaw1, not self._drop1[k])
+        f2 = PoseFrame(2, now_ns, q[3] + e[3], q[4] + e[4], yaw2, not self._drop2[k])
+        self._queue.append(f1)
+        self._queue.append(f2)
+        return f1, f2
 
     def poll(self, now_ns: int) -> list[PoseFrame]:
         """Frames whose delivery time has come, oldest first."""

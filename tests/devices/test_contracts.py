@@ -37,7 +37,7 @@ def _sim_robots() -> DriveHarness:
     return DriveHarness(robots, robots.advance, lambda: any(abs(w) > 1e-9 for w in robots.wheels))
 
 
-def _sim_mocap() -> tuple[SimMocap, Callable[[int], None]]:
+def _sim_mocap() -> tuple[SimMocap, Callable[[int], object]]:
     mocap = SimMocap(LAB.mocap, lambda: Q0, np.random.default_rng(0), 10.0)
     return mocap, mocap.capture
 
