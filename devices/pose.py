@@ -51,6 +51,8 @@ class PoseEstimator:
         self._alpha = a
         self._beta = a * a / (2.0 - a)
         self._tracks = {1: _Track(), 2: _Track()}
+        self._gain_dt = -1.0
+        self._gain = 0.0
         self.frames_seen = 0
         self.frames_missing = 0
 
@@ -72,7 +74,10 @@ class PoseEstimator:
         if dt <= 0.0:
             return
         alpha, beta = self._alpha, self._beta
-        gain = 1.0 - math.exp(-2.0 * math.pi * self.config.velocity_cutoff_hz * dt)
+        if dt != self._gain_dt:  # frames come at a fixed rate: compute the filter gain once
+            self._gain_dt = dt
+            self._gain = 1.0 - math.exp(-2.0 * math.pi * self.config.velocity_cutoff_hz * dt)
+        gain = self._gain
         x, v, vf = tr.x, tr.v, tr.vf
         # x, y, then yaw (measured wrapped, estimated unwrapped), written out for speed.
         pred = x[0] + v[0] * dt
@@ -108,6 +113,10 @@ class PoseEstimator:
         dt = (now_ns - tr.t) * 1e-9 if tr.t >= 0 else 0.0
         x, v = tr.x, tr.vf
         return x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt
+
+    def yaw_rate(self, robot: int) -> float:
+        """Filtered yaw rate of a robot, rad/s."""
+        return self._tracks[robot].vf[2]
 
     def rates(self, robot: int) -> tuple[float, float, float]:
         """Filtered (vx m/s, vy m/s, yaw rate rad/s) of a robot."""

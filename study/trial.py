@@ -213,7 +213,7 @@ def run_trial(
                 return
             ready[0] = True
         q = estimator.configuration(now)
-        rate2 = estimator.rates(2)[2]
+        rate2 = estimator.yaw_rate(2)
         if replay is None:
             xh, yh = master.read(now)
         else:
