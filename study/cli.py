@@ -157,6 +157,89 @@ def replay(
     typer.echo("verified: identical")
 
 
+subjects_app = typer.Typer(
+    help="Register participants (pseudonymous IDs only).", no_args_is_help=True
+)
+app.add_typer(subjects_app, name="subjects")
+
+DataOption = Annotated[Path, typer.Option("--data", help="Folder of session data.")]
+
+
+@subjects_app.command("add")
+def subjects_add(
+    subject: Annotated[
+        str, typer.Argument(help="Pseudonymous ID: letters, digits, - and _ (never a name).")
+    ],
+    *,
+    consent_given: Annotated[
+        bool, typer.Option("--consent-given", help="Informed consent was given (required).")
+    ] = False,
+    consent_form: Annotated[str, typer.Option(help="Version of the consent form signed.")] = "",
+    consent_date: Annotated[
+        str | None, typer.Option(help="Date of consent, YYYY-MM-DD (today).")
+    ] = None,
+    data: DataOption = Path("data"),
+) -> None:
+    """Register a subject with the record that informed consent was given."""
+    from study.subjects import SubjectError, add_subject
+
+    try:
+        rec = add_subject(
+            data, subject, consent_given=consent_given, form_version=consent_form, date=consent_date
+        )
+    except SubjectError as exc:
+        raise _fail(str(exc)) from None
+    consent = rec["consent"]
+    line = f"consent {consent['date']}, form {consent['form_version']}"
+    typer.echo(f"registered {rec['id']} ({line})")
+
+
+@subjects_app.command("list")
+def subjects_list(*, data: DataOption = Path("data")) -> None:
+    """List registered subjects."""
+    from study.subjects import subjects
+
+    for s in subjects(data):
+        typer.echo(s)
+
+
+@app.command()
+def plan(
+    subject: Annotated[str, typer.Argument(help="A registered subject.")],
+    *,
+    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    data: DataOption = Path("data"),
+) -> None:
+    """Write (or show) the subject's session plan: condition order and seeds."""
+    from study.protocol import ProtocolError, load_protocol
+    from study.store import StoreError
+    from study.subjects import SubjectError, make_plan
+
+    try:
+        p = make_plan(data, subject, load_protocol(protocol))
+    except (SubjectError, ProtocolError, StoreError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"{p.subject}: protocol {p.protocol}, order {' > '.join(p.order)}")
+
+
+@app.command()
+def status(
+    subject: Annotated[str | None, typer.Argument(help="One subject (default: all).")] = None,
+    *,
+    data: DataOption = Path("data"),
+) -> None:
+    """Show where every subject stands."""
+    from study.store import StoreError
+    from study.subjects import SubjectError
+    from study.subjects import status as subject_status
+
+    try:
+        lines = subject_status(data, subject)
+    except (SubjectError, StoreError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo("\n".join(lines) if lines else "no subjects registered")
+
+
 @contextlib.contextmanager
 def _terminate_as_interrupt() -> Iterator[None]:
     """SIGTERM behaves like Ctrl-C while a trial runs, so the log is finished either way."""

@@ -1,0 +1,255 @@
+"""Study protocols: a study's design as a validated, frozen description with a content hash.
+
+``protocols/paper.toml`` is the seed's Section 4.3, ``protocols/performance.toml`` its
+Section 4.2 (docs/protocols.md explains every key). Loading checks everything and names the
+offending entry: ``conditions[2].haptic_gain: must be >= 42 N/m``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from controller.errors import ControllerConfigError
+from controller.gains import SymmetricGain
+from study.course import Course, CourseError, load_course
+
+PROTOCOLS = Path(__file__).resolve().parent.parent / "protocols"
+CONDITION_NAMES = ("NH/NV", "H/NV", "NH/V", "H/V")
+
+
+class ProtocolError(ValueError):
+    """A protocol file that cannot be used; the message starts with the entry's path."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One experimental condition."""
+
+    name: str
+    haptic: bool
+    visual: bool
+    haptic_gain: float | None  #: N/m, fixed for this condition (None: the protocol's policy)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A loaded protocol."""
+
+    name: str
+    description: str
+    course: Course
+    conditions: tuple[Condition, ...]
+    order_policy: str  #: "random" (per subject, from a recorded seed) or "latin-square"
+    practice_policy: str  #: "experimenter-ends"
+    practice_gains: str  #: "high"
+    haptic_policy: str  #: "fixed" or "subject-chooses"
+    haptic_gain: float | None  #: N/m when fixed
+    haptic_min_gain: float  #: N/m, lowest a subject may choose (0 when fixed)
+    haptic_default_gain: float  #: N/m, first offered to a subject
+    high_gain: SymmetricGain
+    low_gain: SymmetricGain
+    degrade_at_line2: bool
+    window_s: float
+    time_limit_s: float
+    failures: tuple[str, ...]
+    redo_failures: bool
+    ultimate_failure_after: int
+    tlx: bool
+    tlx_weights: bool
+    performance_index: str
+    survey: bool
+    demographics: bool
+    source_text: str
+    sha256: str
+    path: Path | None
+
+    def condition(self, name: str) -> Condition:
+        """The condition called ``name``."""
+        for c in self.conditions:
+            if c.name == name:
+                return c
+        raise ProtocolError(f"conditions: no condition {name!r} in protocol {self.name}")
+
+
+def _get(table: dict[str, Any], key: str, path: str) -> Any:
+    if not isinstance(table, dict) or key not in table:
+        raise ProtocolError(f"{path}.{key}: missing" if path else f"{key}: missing")
+    return table[key]
+
+
+def _table(data: dict[str, Any], key: str) -> dict[str, Any]:
+    value = _get(data, key, "")
+    if not isinstance(value, dict):
+        raise ProtocolError(f"{key}: must be a table")
+    return value
+
+
+def _bool(table: dict[str, Any], key: str, path: str) -> bool:
+    value = _get(table, key, path)
+    if not isinstance(value, bool):
+        raise ProtocolError(f"{path}.{key}: must be true or false, got {value!r}")
+    return value
+
+
+def _num(
+    table: dict[str, Any], key: str, path: str, *, minimum: float | None = None, unit: str = ""
+) -> float:
+    value = _get(table, key, path)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ProtocolError(f"{path}.{key}: must be a number, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ProtocolError(f"{path}.{key}: must be >= {minimum:g}{' ' + unit if unit else ''}")
+    return float(value)
+
+
+def _choice(table: dict[str, Any], key: str, path: str, options: tuple[str, ...]) -> str:
+    value = _get(table, key, path)
+    if value not in options:
+        raise ProtocolError(f"{path}.{key}: must be one of {', '.join(options)}, got {value!r}")
+    return str(value)
+
+
+def _gain(table: dict[str, Any], key: str, path: str) -> SymmetricGain:
+    value = _get(table, key, path)
+    if not (
+        isinstance(value, list)
+        and len(value) == 3
+        and all(isinstance(v, int | float) for v in value)
+    ):
+        raise ProtocolError(f"{path}.{key}: must be [l11, l12, l22] in 1/s")
+    try:
+        return SymmetricGain.spd(*map(float, value), name=f"{path}.{key}")
+    except ControllerConfigError as exc:
+        raise ProtocolError(str(exc)) from None
+
+
+def parse_protocol(text: str, base: Path | None = None, source: str = "protocol") -> Protocol:
+    """Build a protocol from TOML text; course paths are relative to ``base``."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
+    name = _get(data, "name", "")
+    if not isinstance(name, str) or not name:
+        raise ProtocolError("name: must be a non-empty string")
+    description = str(data.get("description", ""))
+    course_ref = _get(data, "course", "")
+    if not isinstance(course_ref, str):
+        raise ProtocolError("course: must be a path to a course file")
+    course_path = (base or PROTOCOLS) / course_ref
+    try:
+        course = load_course(course_path)
+    except CourseError as exc:
+        raise ProtocolError(f"course: {exc}") from None
+
+    order = _choice(_table(data, "order"), "policy", "order", ("random", "latin-square"))
+    practice = _table(data, "practice")
+    practice_policy = _choice(practice, "policy", "practice", ("experimenter-ends",))
+    practice_gains = _choice(practice, "gains", "practice", ("high",))
+
+    haptic = _table(data, "haptic")
+    haptic_policy = _choice(haptic, "policy", "haptic", ("fixed", "subject-chooses"))
+    if haptic_policy == "fixed":
+        fixed: float | None = _num(haptic, "gain", "haptic", minimum=0.0, unit="N/m")
+        min_gain = 0.0
+        default_gain = fixed or 0.0
+    else:
+        fixed = None
+        min_gain = _num(haptic, "min_gain", "haptic", minimum=0.0, unit="N/m")
+        default_gain = _num(haptic, "default_gain", "haptic", minimum=min_gain, unit="N/m")
+
+    gains = _table(data, "gains")
+    high = _gain(gains, "high", "gains")
+    low = _gain(gains, "low", "gains")
+    degrade = _bool(gains, "degrade_at_line2", "gains")
+    window = _num(gains, "window_s", "gains", minimum=0.0, unit="s")
+
+    trial = _table(data, "trial")
+    time_limit = _num(trial, "time_limit_s", "trial", minimum=1.0, unit="s")
+    failures = _get(trial, "failure", "trial")
+    if not (isinstance(failures, list) and all(f in ("collision", "timeout") for f in failures)):
+        raise ProtocolError("trial.failure: must be a list of 'collision' and 'timeout'")
+    redo = _bool(trial, "redo_failures", "trial")
+    ultimate = _get(trial, "ultimate_failure_after", "trial")
+    if isinstance(ultimate, bool) or not isinstance(ultimate, int) or ultimate < 1:
+        raise ProtocolError("trial.ultimate_failure_after: must be a whole number >= 1")
+
+    forms = _table(data, "forms")
+    tlx = _bool(forms, "tlx", "forms")
+    tlx_weights = _bool(forms, "tlx_weights", "forms")
+    index = _choice(forms, "performance_index", "forms", ("20-per-failure", "none"))
+    survey = _bool(forms, "survey", "forms")
+    demographics = _bool(forms, "demographics", "forms")
+
+    raw = _get(data, "conditions", "")
+    if not isinstance(raw, list) or not raw:
+        raise ProtocolError("conditions: must be a non-empty list")
+    conditions = []
+    seen = set()
+    for i, entry in enumerate(raw):
+        path = f"conditions[{i}]"
+        if not isinstance(entry, dict):
+            raise ProtocolError(f"{path}: must be a table")
+        cname = _choice(entry, "name", path, CONDITION_NAMES)
+        if cname in seen:
+            raise ProtocolError(f"{path}.name: {cname} appears twice")
+        seen.add(cname)
+        h = _bool(entry, "haptic", path)
+        v = _bool(entry, "visual", path)
+        if (h, v) != (cname.startswith("H/"), cname.endswith("/V")):
+            raise ProtocolError(f"{path}: haptic/visual do not match the name {cname}")
+        gain = None
+        if "haptic_gain" in entry:
+            if not h:
+                raise ProtocolError(
+                    f"{path}.haptic_gain: only a haptic condition has a haptic gain"
+                )
+            gain = _num(entry, "haptic_gain", path, minimum=max(min_gain, 0.0), unit="N/m")
+        conditions.append(Condition(cname, h, v, gain))
+    return Protocol(
+        name=name,
+        description=description,
+        course=course,
+        conditions=tuple(conditions),
+        order_policy=order,
+        practice_policy=practice_policy,
+        practice_gains=practice_gains,
+        haptic_policy=haptic_policy,
+        haptic_gain=fixed,
+        haptic_min_gain=min_gain,
+        haptic_default_gain=default_gain,
+        high_gain=high,
+        low_gain=low,
+        degrade_at_line2=degrade,
+        window_s=window,
+        time_limit_s=time_limit,
+        failures=tuple(failures),
+        redo_failures=redo,
+        ultimate_failure_after=ultimate,
+        tlx=tlx,
+        tlx_weights=tlx_weights,
+        performance_index=index,
+        survey=survey,
+        demographics=demographics,
+        source_text=text,
+        sha256=hashlib.sha256(text.encode()).hexdigest(),
+        path=None,
+    )
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Load a protocol file (a name like ``paper`` means ``protocols/paper.toml``)."""
+    p = Path(path)
+    if not p.suffix and not p.exists():
+        p = PROTOCOLS / f"{p}.toml"
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ProtocolError(f"{p}: cannot read ({exc.strerror})") from None
+    return dataclasses.replace(parse_protocol(text, p.parent, str(p)), path=p)

@@ -1,0 +1,177 @@
+"""Participants (pseudonymous IDs only), their consent record and their session plan."""
+
+from __future__ import annotations
+
+import datetime as dt
+import re
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from study import __version__
+from study.orders import latin_square_order, random_order
+from study.protocol import Protocol
+from study.store import StoreError, read, write_new
+
+ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,31}")
+
+
+class SubjectError(ValueError):
+    """A bad subject ID or request."""
+
+
+def check_id(subject: str) -> str:
+    """The ID if it is pseudonymous-looking (letters, digits, - and _; no spaces, so no names)."""
+    if not ID_PATTERN.fullmatch(subject):
+        raise SubjectError(
+            f"subject: {subject!r} is not a pseudonymous ID (1-32 letters, digits, '-' or '_', "
+            "starting with a letter or digit; never a name)"
+        )
+    return subject
+
+
+def subject_dir(data: Path, subject: str) -> Path:
+    return data / check_id(subject)
+
+
+def add_subject(
+    data: Path, subject: str, *, consent_given: bool, form_version: str, date: str | None = None
+) -> dict[str, Any]:
+    """Register a subject with the record that informed consent was given."""
+    check_id(subject)
+    if not consent_given:
+        raise SubjectError(
+            "consent: a subject is registered only after informed consent (--consent-given)"
+        )
+    if not form_version.strip():
+        raise SubjectError("consent: the consent form's version is required (--consent-form)")
+    when = date or dt.date.today().isoformat()
+    try:
+        dt.date.fromisoformat(when)
+    except ValueError:
+        raise SubjectError(f"consent: date must be YYYY-MM-DD, got {when!r}") from None
+    record = {
+        "id": subject,
+        "consent": {"given": True, "date": when, "form_version": form_version.strip()},
+        "registered_with": __version__,
+    }
+    path = subject_dir(data, subject) / "subject.json"
+    if path.exists():
+        raise SubjectError(f"subject: {subject} is already registered")
+    try:
+        write_new(path, record)
+    except StoreError as exc:
+        raise SubjectError(str(exc)) from None
+    return record
+
+
+def subjects(data: Path) -> list[str]:
+    """Registered subject IDs, sorted."""
+    if not data.is_dir():
+        return []
+    return sorted(p.parent.name for p in data.glob("*/subject.json"))
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A subject's session plan: written before anything else and never changed."""
+
+    subject: str
+    protocol: str
+    protocol_sha256: str
+    order: tuple[str, ...]
+    order_policy: str
+    order_seed: int | None  #: for a random order
+    subject_index: int | None  #: for a Latin square: the row used
+    trial_seeds: tuple[int, ...]  #: one per condition, for the simulated lab
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "subject": self.subject,
+            "protocol": self.protocol,
+            "protocol_sha256": self.protocol_sha256,
+            "order": list(self.order),
+            "order_policy": self.order_policy,
+            "order_seed": self.order_seed,
+            "subject_index": self.subject_index,
+            "trial_seeds": list(self.trial_seeds),
+        }
+
+
+def make_plan(data: Path, subject: str, protocol: Protocol, seed: int | None = None) -> Plan:
+    """Write the subject's plan (condition order and seeds) or return the one already written."""
+    sdir = subject_dir(data, subject)
+    if not (sdir / "subject.json").exists():
+        raise SubjectError(
+            f"subject: {subject} is not registered (study subjects add {subject} ...)"
+        )
+    path = sdir / "plan.json"
+    if path.exists():
+        plan = load_plan(data, subject)
+        if plan.protocol_sha256 != protocol.sha256:
+            raise SubjectError(
+                f"plan: {subject} was planned with protocol {plan.protocol} "
+                f"({plan.protocol_sha256[:12]}), not this one ({protocol.sha256[:12]})"
+            )
+        return plan
+    names = [c.name for c in protocol.conditions]
+    order_seed = secrets.randbits(32) if seed is None else seed
+    if protocol.order_policy == "random":
+        order = [names[i] for i in random_order(len(names), order_seed)]
+        index = None
+    else:
+        index = sum(1 for s in subjects(data) if (data / s / "plan.json").exists())
+        order = [names[i] for i in latin_square_order(len(names), index)]
+    plan = Plan(
+        subject=subject,
+        protocol=protocol.name,
+        protocol_sha256=protocol.sha256,
+        order=tuple(order),
+        order_policy=protocol.order_policy,
+        order_seed=order_seed if protocol.order_policy == "random" else None,
+        subject_index=index,
+        trial_seeds=tuple(derived_seeds(order_seed, len(names))),
+    )
+    write_new(path, plan.as_dict())
+    return plan
+
+
+def derived_seeds(seed: int, n: int) -> list[int]:
+    """``n`` trial seeds derived from the plan's seed (for the simulated lab)."""
+    return [int(v) for v in np.random.default_rng([seed, 11]).integers(0, 2**31 - 1, size=n)]
+
+
+def load_plan(data: Path, subject: str) -> Plan:
+    raw = read(subject_dir(data, subject) / "plan.json")
+    return Plan(
+        subject=raw["subject"],
+        protocol=raw["protocol"],
+        protocol_sha256=raw["protocol_sha256"],
+        order=tuple(raw["order"]),
+        order_policy=raw["order_policy"],
+        order_seed=raw["order_seed"],
+        subject_index=raw["subject_index"],
+        trial_seeds=tuple(raw["trial_seeds"]),
+    )
+
+
+def status(data: Path, subject: str | None = None) -> list[str]:
+    """One line per subject: consent, plan, progress."""
+    ids = [check_id(subject)] if subject else subjects(data)
+    if subject and subject not in subjects(data):
+        raise SubjectError(f"subject: {subject} is not registered")
+    lines = []
+    for s in ids:
+        rec = read(data / s / "subject.json")
+        consent = rec["consent"]
+        line = f"{s}: consent {consent['date']} (form {consent['form_version']})"
+        if (data / s / "plan.json").exists():
+            plan = load_plan(data, s)
+            line += f"; protocol {plan.protocol}, order {' > '.join(plan.order)}; no attempts yet"
+        else:
+            line += "; no plan yet"
+        lines.append(line)
+    return lines

@@ -1,0 +1,93 @@
+"""Protocol files: the seed's two experiments as data, and validation by path."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from study.protocol import PROTOCOLS, ProtocolError, load_protocol, parse_protocol
+
+PAPER = (PROTOCOLS / "paper.toml").read_text()
+
+
+def test_paper_is_section_4_3() -> None:
+    p = load_protocol("paper")
+    assert [c.name for c in p.conditions] == ["NH/NV", "H/NV", "NH/V", "H/V"]
+    assert [(c.haptic, c.visual) for c in p.conditions] == [
+        (False, False),
+        (True, False),
+        (False, True),
+        (True, True),
+    ]
+    assert p.order_policy == "random"
+    assert (p.haptic_policy, p.haptic_min_gain) == ("subject-chooses", 42.0)
+    assert p.time_limit_s == 100.0
+    assert p.ultimate_failure_after == 5
+    assert p.redo_failures
+    assert p.degrade_at_line2
+    assert p.window_s == 1.5
+    assert p.tlx
+    assert p.survey
+    assert p.performance_index == "20-per-failure"
+    assert p.course.name == "s-corridor"
+    assert len(p.sha256) == 64
+
+
+def test_performance_is_section_4_2() -> None:
+    p = load_protocol(PROTOCOLS / "performance.toml")
+    assert (p.haptic_policy, p.haptic_gain) == ("fixed", 52.0)
+    assert not p.degrade_at_line2
+    assert p.order_policy == "latin-square"
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            'name = "H/V"\nhaptic = true\nvisual = true',
+            'name = "H/V"\nhaptic = true\nvisual = true\nhaptic_gain = 30.0',
+            r"conditions\[3\].haptic_gain: must be >= 42 N/m",
+        ),
+        (
+            'name = "NH/V"\nhaptic = false\nvisual = true',
+            'name = "NH/V"\nhaptic = false\nvisual = true\nhaptic_gain = 50.0',
+            r"conditions\[2\].haptic_gain: only a haptic condition",
+        ),
+        ('name = "NH/V"', 'name = "X/V"', r"conditions\[2\].name: must be one of"),
+        ('name = "NH/V"', 'name = "H/NV"', r"conditions\[2\].name: H/NV appears twice"),
+        ("min_gain = 42.0", "min_gain = -1", r"haptic.min_gain: must be >= 0 N/m"),
+        (
+            'policy = "random"',
+            'policy = "alphabetical"',
+            r"order.policy: must be one of random, latin-square",
+        ),
+        ("time_limit_s = 100.0", "time_limit_s = 'long'", r"trial.time_limit_s: must be a number"),
+        (
+            "ultimate_failure_after = 5",
+            "ultimate_failure_after = 0",
+            r"trial.ultimate_failure_after: must be a whole number",
+        ),
+        (
+            "high = [10.0, 0.0, 10.0]",
+            "high = [1.0, 5.0, 1.0]",
+            r"gains.high: must be symmetric positive definite",
+        ),
+        ("tlx = true", "tlx = 1", r"forms.tlx: must be true or false"),
+        (
+            'course = "courses/s-corridor.toml"',
+            'course = "courses/none.toml"',
+            r"course: .*cannot read",
+        ),
+        ("[trial]", "[trail]", r"trial: missing"),
+    ],
+)
+def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:
+    assert old in PAPER
+    with pytest.raises(ProtocolError, match=message):
+        parse_protocol(PAPER.replace(old, new, 1), PROTOCOLS)
+
+
+def test_missing_protocol_file(tmp_path: Path) -> None:
+    with pytest.raises(ProtocolError, match="cannot read"):
+        load_protocol(tmp_path / "nope.toml")

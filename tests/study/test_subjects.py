@@ -1,0 +1,145 @@
+"""Subjects, consent records, plans and status, through the real command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from study.protocol import load_protocol
+from study.store import StoreError, write_new
+from study.subjects import SubjectError, add_subject, check_id, make_plan
+
+
+def study(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "study", *args, "--data", str(tmp / "data")],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+@pytest.mark.parametrize("bad", ["John Smith", "", "-x", "a/b", "\u00e9", "x" * 33, "../A"])
+def test_bad_ids_are_refused(bad: str) -> None:
+    with pytest.raises(SubjectError, match="not a pseudonymous ID"):
+        check_id(bad)
+
+
+@pytest.mark.parametrize("good", ["A", "P01", "s-7_b", "x" * 32])
+def test_good_ids(good: str) -> None:
+    assert check_id(good) == good
+
+
+def test_register_plan_and_status(tmp_path: Path) -> None:
+    args = (
+        "subjects",
+        "add",
+        "A",
+        "--consent-given",
+        "--consent-form",
+        "v1.2",
+        "--consent-date",
+        "2026-12-01",
+    )
+    r = study(tmp_path, *args)
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((tmp_path / "data" / "A" / "subject.json").read_text())
+    assert rec["consent"] == {"given": True, "date": "2026-12-01", "form_version": "v1.2"}
+    assert set(rec) == {"id", "consent", "registered_with"}  # nothing that could identify a person
+    r = study(tmp_path, "plan", "A")
+    assert r.returncode == 0, r.stderr
+    plan = json.loads((tmp_path / "data" / "A" / "plan.json").read_text())
+    assert sorted(plan["order"]) == sorted(["NH/NV", "H/NV", "NH/V", "H/V"])
+    assert plan["order_policy"] == "random"
+    assert isinstance(plan["order_seed"], int)
+    before = _tree(tmp_path / "data")
+    again = study(tmp_path, "plan", "A")  # the plan is never rewritten
+    assert again.returncode == 0
+    assert again.stdout == r.stdout
+    assert _tree(tmp_path / "data") == before
+    st = study(tmp_path, "status")
+    assert st.returncode == 0
+    assert st.stdout.startswith("A: consent 2026-12-01 (form v1.2); protocol paper, order ")
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ("subjects", "add", "John Smith", "--consent-given", "--consent-form", "v1"),
+            "not a pseudonymous ID",
+        ),
+        (("subjects", "add", "B", "--consent-form", "v1"), "only after informed consent"),
+        (("subjects", "add", "B", "--consent-given"), "consent form's version is required"),
+        (
+            (
+                "subjects",
+                "add",
+                "B",
+                "--consent-given",
+                "--consent-form",
+                "v1",
+                "--consent-date",
+                "1 May",
+            ),
+            "YYYY-MM-DD",
+        ),
+        (("subjects", "add", "A", "--consent-given", "--consent-form", "v9"), "already registered"),
+        (("plan", "Z"), "Z is not registered"),
+        (("plan", "A", "--protocol", "nope"), "cannot read"),
+        (("status", "Q"), "Q is not registered"),
+    ],
+)
+def test_bad_input_changes_nothing(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
+    assert (
+        study(
+            tmp_path, "subjects", "add", "A", "--consent-given", "--consent-form", "v1"
+        ).returncode
+        == 0
+    )
+    before = _tree(tmp_path / "data")
+    r = study(tmp_path, *args)
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert message in lines[0]
+    assert _tree(tmp_path / "data") == before
+
+
+def test_latin_square_plans_take_rows_in_turn(tmp_path: Path) -> None:
+    proto = load_protocol("performance")
+    data = tmp_path / "data"
+    orders = []
+    for s in ("A", "B", "C", "D", "E"):
+        add_subject(data, s, consent_given=True, form_version="v1")
+        orders.append(make_plan(data, s, proto).order)
+    assert orders[0] == ("NH/NV", "H/NV", "H/V", "NH/V")  # rows of the Williams square
+    assert orders[1] == ("H/NV", "NH/V", "NH/NV", "H/V")
+    assert orders[4] == orders[0]
+    first_pairs = {(o[i], o[i + 1]) for o in orders[:4] for i in range(3)}
+    assert len(first_pairs) == 12  # every ordered pair once across the four rows
+
+
+def test_a_plan_is_tied_to_its_protocol(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    make_plan(data, "A", load_protocol("paper"))
+    with pytest.raises(SubjectError, match="was planned with protocol paper"):
+        make_plan(data, "A", load_protocol("performance"))
+
+
+def test_records_are_never_overwritten(tmp_path: Path) -> None:
+    path = tmp_path / "r.json"
+    write_new(path, {"a": 1})
+    with pytest.raises(StoreError, match="never overwritten"):
+        write_new(path, {"a": 2})
+    assert json.loads(path.read_text()) == {"a": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["r.json"]  # no temp files left behind
