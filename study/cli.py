@@ -240,6 +240,58 @@ def status(
     typer.echo("\n".join(lines) if lines else "no subjects registered")
 
 
+@app.command()
+def tlx(
+    subject: Annotated[str, typer.Argument(help="A registered subject.")],
+    *,
+    condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.")],
+    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    failures: Annotated[int, typer.Option(help="Failed attempts in this condition.")] = 0,
+    ultimate_failure: Annotated[
+        bool, typer.Option(help="The condition ended in an ultimate failure.")
+    ] = False,
+    data: DataOption = Path("data"),
+) -> None:
+    """Fill the NASA-TLX form for one condition in the terminal (saved once, never overwritten)."""
+    from study.forms import FormAborted, Terminal, performance_index, run_tlx
+    from study.protocol import ProtocolError, load_protocol
+    from study.store import StoreError, write_new
+    from study.subjects import SubjectError, subject_dir, subjects
+    from study.trial import TrialError, parse_condition
+
+    try:
+        proto = load_protocol(protocol)
+        parse_condition(condition)
+        name = condition.strip().upper()
+        if subject not in subjects(data):
+            raise SubjectError(f"subject: {subject} is not registered")
+        path = subject_dir(data, subject) / f"tlx-{name.replace('/', '-')}.json"
+        if path.exists():
+            raise StoreError(f"{path}: already answered (answers are never overwritten)")
+        if failures < 0:
+            raise TrialError("failures: must be >= 0")
+        with Terminal() as term:
+            answers = run_tlx(term, f"subject {subject}, condition {name}", proto.tlx_weights)
+        record = {
+            "subject": subject,
+            "condition": name,
+            "protocol": proto.name,
+            "protocol_sha256": proto.sha256,
+            "synthetic": False,
+            **answers.as_dict(),
+            "failures": failures,
+            "ultimate_failure": ultimate_failure,
+            "performance_index": performance_index(failures, ultimate_failure),
+        }
+        write_new(path, record)
+    except FormAborted:
+        typer.echo("error: left the form; nothing was saved", err=True)
+        raise typer.Exit(code=130) from None
+    except (ProtocolError, SubjectError, StoreError, TrialError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"saved {path} (raw TLX {answers.raw_score():.1f})")
+
+
 @contextlib.contextmanager
 def _terminate_as_interrupt() -> Iterator[None]:
     """SIGTERM behaves like Ctrl-C while a trial runs, so the log is finished either way."""

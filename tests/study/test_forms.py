@@ -1,0 +1,161 @@
+"""NASA-TLX in a real pseudo-terminal: arrow keys, review, saving, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import os
+import pty
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from study.forms import PAIRS, TlxAnswers, performance_index
+from study.subjects import add_subject
+
+UP, DOWN, RIGHT, LEFT, ENTER = "\x1b[A", "\x1b[B", "\x1b[C", "\x1b[D", "\r"
+
+
+class Pty:
+    """``study ...`` running on a pseudo-terminal, driven key by key."""
+
+    def __init__(self, *args: str) -> None:
+        self.master, slave = pty.openpty()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "study", *args],
+            stdin=slave,
+            stdout=slave,
+            stderr=subprocess.PIPE,
+        )
+        os.close(slave)
+        self.screen = ""
+
+    def read(self, until: str, timeout: float = 20.0) -> str:
+        end = time.monotonic() + timeout
+        while until not in self.screen:
+            left = end - time.monotonic()
+            if left <= 0:
+                raise AssertionError(f"did not see {until!r}; screen: {self.screen[-800:]!r}")
+            r, _, _ = select.select([self.master], [], [], left)
+            if r:
+                try:
+                    self.screen += os.read(self.master, 65536).decode(errors="replace")
+                except OSError:
+                    break
+        return self.screen
+
+    def keys(self, *seq: str, settle: str | None = None) -> None:
+        for k in seq:
+            self.screen = ""
+            os.write(self.master, k.encode())
+            self.read(settle or "Ctrl-C")  # every screen ends with the key help
+
+    def finish(self) -> tuple[int, str]:
+        _, err = self.proc.communicate(timeout=30)
+        os.close(self.master)
+        return self.proc.returncode, err.decode()
+
+
+@pytest.fixture
+def data(tmp_path: Path) -> Path:
+    d = tmp_path / "data"
+    add_subject(d, "A", consent_given=True, form_version="v1")
+    return d
+
+
+def _rate(t: Pty, steps: list[int]) -> None:
+    """Set each item: the first Right sets 50, then each Right/Left moves 5."""
+    for i, n in enumerate(steps):
+        t.keys(RIGHT)
+        for _ in range(abs(n)):
+            t.keys(RIGHT if n > 0 else LEFT)
+        if i < len(steps) - 1:
+            t.keys(DOWN)
+
+
+def test_fill_review_and_save(data: Path) -> None:
+    t = Pty("tlx", "A", "--condition", "h/v", "--failures", "2", "--data", str(data))
+    t.read("NASA-TLX")
+    t.read("Mental Demand")
+    t.keys(DOWN, DOWN, DOWN, DOWN, DOWN, DOWN, ENTER)  # straight to Review: refused, items unset
+    assert "Please rate every item first" in t.screen
+    for _ in range(6):
+        t.keys(UP)
+    _rate(t, [4, -10, 0, 10, -3, 2])  # 70, 0, 50, 100, 35, 60
+    t.keys(DOWN)
+    t.keys(ENTER, settle="Save these answers?")
+    assert "raw score 52.5" in t.screen
+    t.keys("n", settle="Review and save")  # back to change one
+    t.keys(UP, LEFT)  # frustration 60 -> 55
+    t.keys(DOWN)
+    t.keys(ENTER, settle="Save these answers?")
+    os.write(t.master, b"y")
+    code, err = t.finish()
+    assert code == 0, err
+    saved = json.loads((data / "A" / "tlx-H-V.json").read_text())
+    assert saved["ratings"] == {
+        "mental": 70,
+        "physical": 0,
+        "temporal": 50,
+        "performance": 100,
+        "effort": 35,
+        "frustration": 55,
+    }
+    assert saved["raw_score"] == pytest.approx(310 / 6)
+    assert saved["performance_index"] == 40  # 20 x 2 failures, beside the own rating (100)
+    assert saved["weights"] is None
+    assert saved["synthetic"] is False
+
+
+def test_ctrl_c_saves_nothing(data: Path) -> None:
+    t = Pty("tlx", "A", "--condition", "NH/NV", "--data", str(data))
+    t.read("Mental Demand")
+    t.keys(RIGHT, RIGHT, DOWN, RIGHT)
+    os.write(t.master, b"\x03")
+    code, err = t.finish()
+    assert code == 130
+    assert "nothing was saved" in err
+    assert sorted(p.name for p in (data / "A").iterdir()) == ["subject.json"]
+
+
+def test_answers_are_never_overwritten(data: Path) -> None:
+    (data / "A" / "tlx-NH-V.json").write_text("{}")
+    r = subprocess.run(
+        [sys.executable, "-m", "study", "tlx", "A", "--condition", "NH/V", "--data", str(data)],
+        capture_output=True, text=True, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert r.returncode == 1
+    assert "already answered" in r.stderr
+    assert (data / "A" / "tlx-NH-V.json").read_text() == "{}"
+
+
+def test_weighted_score_and_performance_index() -> None:
+    ratings = {
+        "mental": 80,
+        "physical": 10,
+        "temporal": 50,
+        "performance": 30,
+        "effort": 60,
+        "frustration": 40,
+    }
+    # Hand-computed: mental wins all 5 of its pairs, physical none, and so on.
+    rank = ["mental", "effort", "temporal", "frustration", "performance", "physical"]
+    pairs = {f"{a}/{b}": (a if rank.index(a) < rank.index(b) else b) for a, b in PAIRS}
+    answers = TlxAnswers(ratings, pairs)
+    assert answers.weights() == {
+        "mental": 5,
+        "effort": 4,
+        "temporal": 3,
+        "frustration": 2,
+        "performance": 1,
+        "physical": 0,
+    }
+    assert answers.weighted_score() == pytest.approx(
+        (80 * 5 + 60 * 4 + 50 * 3 + 40 * 2 + 30 * 1) / 15
+    )
+    assert answers.raw_score() == pytest.approx(270 / 6)
+    assert [performance_index(n, False) for n in range(6)] == [0, 20, 40, 60, 80, 100]
+    assert performance_index(5, True) == 100
