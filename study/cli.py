@@ -241,6 +241,29 @@ def status(
 
 
 @app.command()
+def run(
+    *,
+    subject: Annotated[str, typer.Option(help="A registered subject.")],
+    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    data: DataOption = Path("data"),
+) -> None:
+    """Run or resume a subject's session (simulated lab, synthetic participant for now)."""
+    from study.log import LogError
+    from study.protocol import ProtocolError, load_protocol
+    from study.session import run_session
+    from study.store import StoreError
+    from study.subjects import SubjectError
+
+    try:
+        proto = load_protocol(protocol)
+        with _terminate_as_interrupt():
+            run_session(data, subject, proto, on_event=typer.echo)
+    except (ProtocolError, SubjectError, StoreError, LogError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"{subject}: session complete")
+
+
+@app.command()
 def tlx(
     subject: Annotated[str, typer.Argument(help="A registered subject.")],
     *,

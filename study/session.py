@@ -1,0 +1,262 @@
+"""A subject's session (seed Section 4.3): conditions in the planned order, attempts re-done on
+failure, forms after each condition, everything saved the moment it exists, resumable.
+
+Layout under ``data/<ID>/``: ``subject.json``, ``plan.json``, then per condition
+``<C>/haptic.json`` (the haptic gain in force), ``<C>/attempt-NN.mcap`` and ``<C>/attempt-NN.json``
+(its outcome), ``tlx-<C>.json``, and ``survey.json`` at the end. Nothing is overwritten: the state
+of a session is what these files say, so ``run_session`` after a crash continues at the first
+missing file. An attempt whose log exists without its outcome record was interrupted: it is
+recorded as aborted (its log kept, recovered if it was cut off) and run again.
+
+Only synthetic participants on the simulated lab are run here so far; the forms are answered by
+the synthetic participant and marked ``synthetic``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from devices.sim.participant import ParticipantParams
+from study.forms import TLX_ITEMS, TlxAnswers, performance_index
+from study.log import LogError
+from study.logread import read_log
+from study.protocol import Protocol
+from study.record import record_trial, recover
+from study.store import read, write_new
+from study.subjects import Plan, make_plan, subject_dir
+from study.trial import TrialSetup
+
+
+def _slug(condition: str) -> str:
+    return condition.replace("/", "-")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def synthetic_params(plan: Plan) -> ParticipantParams:
+    """The synthetic participant standing in for this subject (the same in every condition)."""
+    return ParticipantParams.draw(np.random.default_rng([plan.trial_seeds[0], 99]))
+
+
+def synthetic_tlx(
+    rng: np.random.Generator, d_rms: float, failures: int, haptic: bool, visual: bool
+) -> TlxAnswers:
+    """Synthetic TLX ratings: workload grows with the mismatch felt and the failures, and each cue
+    lowers it (the seed's Figure 23 trend); rounded to the form's steps of 5."""
+    base = 55.0 + 2000.0 * d_rms + 8.0 * failures - 8.0 * haptic - 8.0 * visual
+    ratings = {}
+    for key, *_ in TLX_ITEMS:
+        offset = {"physical": -20.0, "performance": -5.0}.get(key, 0.0)
+        value = base + offset + rng.normal(0.0, 8.0)
+        ratings[key] = int(5 * round(min(100.0, max(0.0, value)) / 5))
+    return TlxAnswers(ratings)
+
+
+@dataclass
+class SessionProgress:
+    """What a session did, for the console and the tests."""
+
+    attempts: list[dict[str, Any]]
+    finished: bool
+
+
+def run_session(
+    data: Path,
+    subject: str,
+    protocol: Protocol,
+    *,
+    on_event: Callable[[str], None] | None = None,
+) -> SessionProgress:
+    """Run (or resume) a subject's whole session with a synthetic participant."""
+    say = on_event or (lambda _msg: None)
+    plan = make_plan(data, subject, protocol)  # written before anything else, or the existing one
+    sdir = subject_dir(data, subject)
+    params = synthetic_params(plan)
+    done: list[dict[str, Any]] = []
+    for ci, name in enumerate(plan.order):
+        cond = protocol.condition(name)
+        cdir = sdir / _slug(name)
+        cdir.mkdir(parents=True, exist_ok=True)
+        kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci)
+        records = _attempt_records(cdir)
+        while not _condition_done(records, protocol):
+            n = len(records) + 1
+            log = cdir / f"attempt-{n:02d}.mcap"
+            say(f"{name}: attempt {n}")
+            setup = TrialSetup(
+                condition=name,
+                seed=plan.trial_seeds[ci] + n,
+                participant=1,
+                profile="lab",
+                course=protocol.course,
+                high_gain=protocol.high_gain,
+                low_gain=protocol.low_gain,
+                degrade=protocol.degrade_at_line2,
+                window=protocol.window_s,
+                kh=kh,
+                time_limit=protocol.time_limit_s,
+                participant_params=params,
+            )
+            result = record_trial(setup, log)
+            if result.outcome == "abort":  # Ctrl-C or SIGTERM: keep the attempt, stop the session
+                rec = {
+                    "condition": name,
+                    "attempt": n,
+                    "outcome": "aborted",
+                    "reason": result.reason,
+                    "time_s": result.time,
+                    "counts": "practice",
+                    "log": log.name,
+                    "log_sha256": _sha256(log),
+                    "synthetic": True,
+                }
+                write_new(cdir / f"attempt-{n:02d}.json", rec)
+                say(f"{name}: attempt {n} aborted at {result.time:.1f} s; the session stops here")
+                raise KeyboardInterrupt
+            failed = result.outcome in protocol.failures
+            rec = {
+                "condition": name,
+                "attempt": n,
+                "outcome": result.outcome,
+                "reason": result.reason,
+                "time_s": result.time,
+                "counts": "practice" if failed and protocol.redo_failures else "measured",
+                "log": log.name,
+                "log_sha256": _sha256(log),
+                "metrics_degraded": (result.metrics_degraded or result.metrics)._asdict(),
+                "synthetic": True,
+            }
+            write_new(cdir / f"attempt-{n:02d}.json", rec)
+            records.append(rec)
+            done.append(rec)
+            say(f"{name}: attempt {n}: {result.outcome} ({result.reason}) at {result.time:.1f} s")
+        tlx_path = sdir / f"tlx-{_slug(name)}.json"
+        if protocol.tlx and not tlx_path.exists():
+            failures = sum(1 for r in records if r["outcome"] in protocol.failures)
+            ultimate = _ultimate(records, protocol)
+            last = records[-1]["metrics_degraded"]
+            answers = synthetic_tlx(
+                np.random.default_rng([plan.trial_seeds[ci], 5]),
+                last["d_rms"],
+                failures,
+                cond.haptic,
+                cond.visual,
+            )
+            write_new(tlx_path, {
+                "subject": subject, "condition": name, "protocol": protocol.name,
+                "protocol_sha256": protocol.sha256, "synthetic": True, **answers.as_dict(),
+                "failures": failures, "ultimate_failure": ultimate,
+                "performance_index": performance_index(failures, ultimate),
+            })  # fmt: skip
+            say(f"{name}: NASA-TLX saved (raw {answers.raw_score():.1f})")
+    survey = sdir / "survey.json"
+    if protocol.survey and not survey.exists():
+        rng = np.random.default_rng([plan.trial_seeds[0], 6])
+        answers_s = {}
+        for name in plan.order:
+            c = protocol.condition(name)
+            base = 60.0 - 15.0 * c.haptic - 15.0 * c.visual
+            answers_s[name] = {
+                k: int(5 * round(min(100.0, max(0.0, base + rng.normal(0, 8))) / 5))
+                for k in ("satisfaction", "helpfulness")
+            }
+        write_new(
+            survey,
+            {
+                "subject": subject,
+                "synthetic": True,
+                "smaller_is_better": True,
+                "answers": answers_s,
+            },
+        )
+        say("survey saved")
+    return SessionProgress(done, True)
+
+
+def _haptic_gain(
+    cdir: Path, protocol: Protocol, haptic: bool, fixed: float | None, plan: Plan, ci: int
+) -> float:
+    path = cdir / "haptic.json"
+    if path.exists():
+        return float(read(path)["kh"])
+    if not haptic:
+        kh = 0.0
+    elif fixed is not None:
+        kh = fixed
+    elif protocol.haptic_policy == "fixed":
+        kh = float(protocol.haptic_gain or 0.0)
+    else:  # the synthetic subject picks its gain during practice, at least the minimum
+        rng = np.random.default_rng([plan.trial_seeds[0], 3])
+        kh = float(
+            max(protocol.haptic_min_gain, round(rng.uniform(protocol.haptic_min_gain, 70.0)))
+        )
+        for other in cdir.parent.glob("*/haptic.json"):  # one value for H/NV and H/V
+            prior = read(other)
+            if prior["kh"] > 0:
+                kh = float(prior["kh"])
+    write_new(path, {"kh": kh, "policy": protocol.haptic_policy})
+    return kh
+
+
+def _attempt_records(cdir: Path) -> list[dict[str, Any]]:
+    """The condition's attempts so far; an interrupted attempt (log without record) is recorded
+    as aborted now, its log kept (and recovered if it was cut off)."""
+    records = []
+    n = 1
+    while True:
+        log = cdir / f"attempt-{n:02d}.mcap"
+        rec_path = cdir / f"attempt-{n:02d}.json"
+        if rec_path.exists():
+            records.append(read(rec_path))
+        elif log.exists():
+            note = "interrupted; the attempt is run again"
+            try:
+                if not read_log(log).complete:
+                    fixed, _ = recover(log)
+                    note += f"; recovered into {fixed.name}"
+            except LogError as exc:
+                note += f"; log unreadable ({exc})"
+            rec = {
+                "condition": cdir.name.replace("-", "/"),
+                "attempt": n,
+                "outcome": "aborted",
+                "reason": note,
+                "counts": "practice",
+                "log": log.name,
+                "synthetic": True,
+            }
+            write_new(rec_path, rec)
+            records.append(rec)
+        else:
+            return records
+        n += 1
+
+
+def _ultimate(records: list[dict[str, Any]], protocol: Protocol) -> bool:
+    run = 0
+    for r in records:
+        if r["outcome"] in protocol.failures:
+            run += 1
+        elif r["outcome"] == "success":
+            run = 0
+    return run >= protocol.ultimate_failure_after
+
+
+def _condition_done(records: list[dict[str, Any]], protocol: Protocol) -> bool:
+    if any(r["outcome"] == "success" for r in records):
+        return True
+    if not protocol.redo_failures:
+        return any(r["outcome"] in protocol.failures for r in records)
+    return _ultimate(records, protocol)
