@@ -258,6 +258,9 @@ def run(
         proto = load_protocol(protocol)
         with _terminate_as_interrupt():
             run_session(data, subject, proto, on_event=typer.echo)
+    except KeyboardInterrupt:
+        typer.echo(f"error: interrupted; 'study run --subject {subject}' resumes", err=True)
+        raise typer.Exit(code=130) from None
     except (ProtocolError, SubjectError, StoreError, LogError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"{subject}: session complete")

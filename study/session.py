@@ -109,20 +109,13 @@ def run_session(
                 time_limit=protocol.time_limit_s,
                 participant_params=params,
             )
-            result = record_trial(setup, log)
+            try:
+                result = record_trial(setup, log)
+            except KeyboardInterrupt:  # before the trial's loop started
+                _write_aborted(cdir, name, n, log, "interrupted before the start", None)
+                raise
             if result.outcome == "abort":  # Ctrl-C or SIGTERM: keep the attempt, stop the session
-                rec = {
-                    "condition": name,
-                    "attempt": n,
-                    "outcome": "aborted",
-                    "reason": result.reason,
-                    "time_s": result.time,
-                    "counts": "practice",
-                    "log": log.name,
-                    "log_sha256": _sha256(log),
-                    "synthetic": True,
-                }
-                write_new(cdir / f"attempt-{n:02d}.json", rec)
+                _write_aborted(cdir, name, n, log, result.reason, result.time)
                 say(f"{name}: attempt {n} aborted at {result.time:.1f} s; the session stops here")
                 raise KeyboardInterrupt
             failed = result.outcome in protocol.failures
@@ -183,6 +176,21 @@ def run_session(
         )
         say("survey saved")
     return SessionProgress(done, True)
+
+
+def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: float | None) -> None:
+    rec = {
+        "condition": name,
+        "attempt": n,
+        "outcome": "aborted",
+        "reason": reason,
+        "time_s": t,
+        "counts": "practice",
+        "log": log.name,
+        "log_sha256": _sha256(log) if log.exists() else None,
+        "synthetic": True,
+    }
+    write_new(cdir / f"attempt-{n:02d}.json", rec)
 
 
 def _haptic_gain(

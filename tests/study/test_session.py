@@ -1,0 +1,120 @@
+"""Whole sessions on the simulated lab: order, redo, ultimate failure, forms, interruption."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from study.logread import read_log
+from study.protocol import load_protocol
+from study.session import run_session
+from study.subjects import add_subject, load_plan
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    data = tmp_path_factory.mktemp("session") / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    events: list[str] = []
+    run_session(data, "A", load_protocol("paper"), on_event=events.append)
+    return data, events
+
+
+def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-untyped-def]
+    data, events = session
+    plan = load_plan(data, "A")
+    started = [e.split(":")[0] for e in events if e.endswith("attempt 1")]
+    assert tuple(started) == plan.order  # conditions in the planned order
+    for name in plan.order:
+        slug = name.replace("/", "-")
+        rec = json.loads((data / "A" / slug / "attempt-01.json").read_text())
+        log = read_log(data / "A" / slug / rec["log"])
+        assert log.complete
+        assert log.metadata["trial"]["condition"] == name
+        tlx = json.loads((data / "A" / f"tlx-{slug}.json").read_text())
+        assert tlx["synthetic"] is True
+        assert set(tlx["ratings"]) == {
+            "mental",
+            "physical",
+            "temporal",
+            "performance",
+            "effort",
+            "frustration",
+        }
+        assert all(v % 5 == 0 for v in tlx["ratings"].values())
+    kh = {
+        n: json.loads((data / "A" / n.replace("/", "-") / "haptic.json").read_text())["kh"]
+        for n in plan.order
+    }
+    assert kh["NH/NV"] == kh["NH/V"] == 0.0
+    assert kh["H/NV"] == kh["H/V"] >= 42.0  # chosen once, used for both haptic conditions
+    survey = json.loads((data / "A" / "survey.json").read_text())
+    assert set(survey["answers"]) == set(plan.order)
+
+
+def test_resuming_a_finished_session_changes_nothing(session) -> None:  # type: ignore[no-untyped-def]
+    data, _ = session
+    before = _tree(data)
+    run_session(data, "A", load_protocol("paper"))
+    assert _tree(data) == before
+
+
+def test_failures_are_redone_until_the_ultimate_failure(tmp_path: Path) -> None:
+    proto = dataclasses.replace(load_protocol("paper"), time_limit_s=4.0)  # nobody finishes in 4 s
+    data = tmp_path / "data"
+    add_subject(data, "F", consent_given=True, form_version="v1")
+    run_session(data, "F", proto)
+    for name in ("NH/NV", "H/NV", "NH/V", "H/V"):
+        slug = name.replace("/", "-")
+        recs = sorted((data / "F" / slug).glob("attempt-*.json"))
+        assert len(recs) == 5  # five consecutive failures end the condition
+        assert all(json.loads(r.read_text())["outcome"] == "timeout" for r in recs)
+        assert all(json.loads(r.read_text())["counts"] == "practice" for r in recs)
+        tlx = json.loads((data / "F" / f"tlx-{slug}.json").read_text())
+        assert tlx["ultimate_failure"] is True
+        assert tlx["performance_index"] == 100
+
+
+def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    add_subject(data, "R", consent_given=True, form_version="v1")
+    proto = load_protocol("paper")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "study", "run", "--subject", "R", "--data", str(data)]
+    child = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    first = None
+    while first is None:  # wait for the first attempt's log to exist, then interrupt mid-trial
+        assert child.poll() is None, child.communicate()
+        logs = list(data.glob("R/*/attempt-01.mcap"))
+        first = logs[0] if logs else None
+        time.sleep(0.02)
+    time.sleep(0.3)
+    child.send_signal(signal.SIGTERM)
+    out, err = child.communicate(timeout=60)
+    assert child.returncode == 130, (out, err)
+    assert err.strip().splitlines()[-1] == "error: interrupted; 'study run --subject R' resumes"
+    rec = json.loads(first.with_suffix(".json").read_text())
+    assert rec["outcome"] == "aborted"
+    assert read_log(first).complete  # the interrupted attempt's log was finished, not lost
+    kept = first.read_bytes()
+    run_session(data, "R", proto)  # resume
+    assert first.read_bytes() == kept  # nothing overwritten
+    second = json.loads(first.with_name("attempt-02.json").read_text())
+    assert second["outcome"] == "success"
+    assert len(list(data.glob("R/tlx-*.json"))) == 4
