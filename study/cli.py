@@ -46,8 +46,8 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(code=1)
 
 
-@app.command()
-def demo(
+@app.command("closed-loop")
+def closed_loop_example(
     *,
     seconds: Annotated[float, typer.Option(help="Length of the run, s.")] = 30.0,
     degrade_at: Annotated[
@@ -63,6 +63,36 @@ def demo(
     except ValueError as exc:
         raise _fail(str(exc)) from None
     typer.echo(format_demo(result))
+
+
+@app.command()
+def demo(
+    *,
+    subjects: Annotated[int, typer.Option(help="Synthetic participants.")] = 7,
+    seed: Annotated[int, typer.Option(help="Seed of the synthetic study (>= 0).")] = 1,
+    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    jobs: Annotated[int, typer.Option(help="Sessions run at once (processes).")] = 2,
+    data: DataOption = Path("data"),
+) -> None:
+    """Run a whole synthetic study on the simulated lab into --data (resumes if interrupted)."""
+    from study.demo import run_synthetic_study
+    from study.log import LogError
+    from study.protocol import ProtocolError, load_protocol
+    from study.store import StoreError
+    from study.subjects import SubjectError
+
+    try:
+        proto = load_protocol(protocol)
+        if subjects < 1 or jobs < 1 or seed < 0:
+            raise SubjectError("subjects and jobs: must be >= 1; seed: must be >= 0")
+        with _terminate_as_interrupt():
+            lines = run_synthetic_study(data, proto, subjects, seed, jobs)
+    except KeyboardInterrupt:
+        typer.echo("error: interrupted; run 'study demo' again to resume", err=True)
+        raise typer.Exit(code=130) from None
+    except (ProtocolError, SubjectError, StoreError, LogError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo("\n".join(lines))
 
 
 @app.command()

@@ -1,4 +1,10 @@
-"""The closed-loop example: the seed's controller on the exact kinematics, scripted command.
+"""The main job's demonstrations.
+
+``run_synthetic_study`` (``study demo``) runs a whole synthetic study on the simulated lab;
+``run_demo`` (``study closed-loop``) is the controller alone on the exact kinematics with a
+scripted command.
+
+The closed-loop example: the seed's controller on the exact kinematics, scripted command.
 
 Until the simulated lab exists this is the quickest way to see the controller work: a driver
 holds the handle forward and weaves left and right, the tracking gain degrades at a chosen time
@@ -10,6 +16,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -80,3 +88,55 @@ def format_demo(result: DemoResult) -> str:
             f"{label:<18}{getattr(result.before, key):>12.6f}{getattr(result.after, key):>12.6f}"
         )
     return "\n".join(lines)
+
+
+def _session_job(args: tuple[str, str, str]) -> tuple[str, int, list[str]]:
+    from study.protocol import load_protocol
+    from study.session import run_session
+
+    data, subject, protocol_path = args
+    events: list[str] = []
+    run_session(Path(data), subject, load_protocol(protocol_path), on_event=events.append)
+    attempts = sum(1 for e in events if ": attempt " in e and e.count(":") >= 2)
+    return subject, attempts, events
+
+
+def run_synthetic_study(
+    data: Path, protocol: Any, subjects: int, seed: int, jobs: int
+) -> list[str]:
+    """Register S01..Snn (synthetic consent), plan and run every session, with a progress bar on
+    stderr; returns a summary. Re-running resumes: finished sessions are left as they are."""
+    import sys
+    from multiprocessing import get_context
+
+    from study.subjects import add_subject, make_plan, status
+    from study.subjects import subjects as registered
+
+    ids = [f"S{i + 1:02d}" for i in range(subjects)]
+    known = set(registered(data))
+    for i, sid in enumerate(ids):
+        if sid not in known:
+            add_subject(data, sid, consent_given=True, form_version="synthetic", synthetic=True)
+        make_plan(data, sid, protocol, seed=seed * 1000 + i)
+    path = str(protocol.path) if protocol.path is not None else protocol.name
+    done = 0
+
+    def bar() -> None:
+        width = 28
+        filled = width * done // len(ids)
+        sys.stderr.write(
+            f"\rsynthetic study [{'#' * filled}{'.' * (width - filled)}] {done}/{len(ids)} sessions"
+        )
+        sys.stderr.flush()
+
+    bar()
+    jobs_list = [(str(data), sid, path) for sid in ids]
+    with get_context("fork").Pool(max(1, min(jobs, len(ids)))) as pool:
+        for _subject, _attempts, _events in pool.imap_unordered(_session_job, jobs_list):
+            done += 1
+            bar()
+    sys.stderr.write("\n")
+    return [
+        *status(data),
+        f"{len(ids)} synthetic sessions in {data}; the report comes with 'study report'",
+    ]

@@ -38,7 +38,13 @@ def subject_dir(data: Path, subject: str) -> Path:
 
 
 def add_subject(
-    data: Path, subject: str, *, consent_given: bool, form_version: str, date: str | None = None
+    data: Path,
+    subject: str,
+    *,
+    consent_given: bool,
+    form_version: str,
+    date: str | None = None,
+    synthetic: bool = False,
 ) -> dict[str, Any]:
     """Register a subject with the record that informed consent was given."""
     check_id(subject)
@@ -57,6 +63,7 @@ def add_subject(
         "id": subject,
         "consent": {"given": True, "date": when, "form_version": form_version.strip()},
         "registered_with": __version__,
+        "synthetic": synthetic,
     }
     path = subject_dir(data, subject) / "subject.json"
     if path.exists():
@@ -170,7 +177,22 @@ def status(data: Path, subject: str | None = None) -> list[str]:
         line = f"{s}: consent {consent['date']} (form {consent['form_version']})"
         if (data / s / "plan.json").exists():
             plan = load_plan(data, s)
-            line += f"; protocol {plan.protocol}, order {' > '.join(plan.order)}; no attempts yet"
+            line += f"; protocol {plan.protocol}, order {' > '.join(plan.order)}"
+            parts = []
+            for name in plan.order:
+                recs = [
+                    read(r)
+                    for r in sorted((data / s / name.replace("/", "-")).glob("attempt-*.json"))
+                ]
+                if not recs:
+                    continue
+                ok = any(r["outcome"] == "success" for r in recs)
+                fails = sum(r["outcome"] in ("collision", "timeout") for r in recs)
+                state = "done" if ok else "in progress"
+                parts.append(f"{name} {state} ({len(recs)} attempts, {fails} failed)")
+            line += "; " + (", ".join(parts) if parts else "no attempts yet")
+            if (data / s / "survey.json").exists():
+                line += "; complete"
         else:
             line += "; no plan yet"
         lines.append(line)

@@ -40,7 +40,7 @@ def test_help_lists_the_commands() -> None:
 
 
 def test_demo_prints_table_1_metrics_and_the_degradation_shows() -> None:
-    result = study("demo", "--seconds", "12", "--degrade-at", "6")
+    result = study("closed-loop", "--seconds", "12", "--degrade-at", "6")
     assert result.returncode == 0, result.stderr
     rows = {}
     for line in result.stdout.splitlines():
@@ -56,11 +56,11 @@ def test_demo_prints_table_1_metrics_and_the_degradation_shows() -> None:
 @pytest.mark.parametrize(
     ("args", "code", "message"),
     [
-        (("demo", "--seconds", "abc"), 2, "Invalid value for '--seconds'"),
-        (("demo", "--bogus"), 2, "No such option: --bogus"),
+        (("closed-loop", "--seconds", "abc"), 2, "Invalid value for '--seconds'"),
+        (("closed-loop", "--bogus"), 2, "No such option: --bogus"),
         (("nope",), 2, "No such command 'nope'"),
-        (("demo", "--seconds", "0"), 1, "seconds: must be positive"),
-        (("demo", "--seconds", "5", "--degrade-at", "9"), 1, "degrade-at: must be in"),
+        (("closed-loop", "--seconds", "0"), 1, "seconds: must be positive"),
+        (("closed-loop", "--seconds", "5", "--degrade-at", "9"), 1, "degrade-at: must be in"),
     ],
 )
 def test_bad_input_is_one_line_and_non_zero(args: tuple[str, ...], code: int, message: str) -> None:

@@ -118,3 +118,23 @@ def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: P
     second = json.loads(first.with_name("attempt-02.json").read_text())
     assert second["outcome"] == "success"
     assert len(list(data.glob("R/tlx-*.json"))) == 4
+
+
+def test_study_demo_runs_a_synthetic_study_and_resumes(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    cmd = [sys.executable, "-m", "study", "demo", "--subjects", "2", "--data", str(data)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "2/2 sessions" in r.stderr  # the progress bar
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].startswith("S01: consent")
+    assert lines[0].endswith("; complete")
+    assert lines[1].startswith("S02: consent")
+    for sid in ("S01", "S02"):
+        rec = json.loads((data / sid / "subject.json").read_text())
+        assert rec["synthetic"] is True
+        assert len(list((data / sid).glob("tlx-*.json"))) == 4
+    before = _tree(data)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0
+    assert _tree(data) == before  # a finished study is left as it is

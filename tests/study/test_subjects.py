@@ -53,7 +53,7 @@ def test_register_plan_and_status(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     rec = json.loads((tmp_path / "data" / "A" / "subject.json").read_text())
     assert rec["consent"] == {"given": True, "date": "2026-12-01", "form_version": "v1.2"}
-    assert set(rec) == {"id", "consent", "registered_with"}  # nothing that could identify a person
+    assert set(rec) == {"id", "consent", "registered_with", "synthetic"}  # nothing identifying
     r = study(tmp_path, "plan", "A")
     assert r.returncode == 0, r.stderr
     plan = json.loads((tmp_path / "data" / "A" / "plan.json").read_text())
