@@ -208,16 +208,47 @@ def subjects_add(
     consent_date: Annotated[
         str | None, typer.Option(help="Date of consent, YYYY-MM-DD (today).")
     ] = None,
+    protocol: Annotated[
+        str, typer.Option(help="Protocol (does it ask for demographics?).")
+    ] = "paper",
+    demographics: Annotated[
+        bool | None,
+        typer.Option(
+            "--demographics/--no-demographics",
+            help="Ask the demographics form (default: as the protocol says).",
+        ),
+    ] = None,
     data: DataOption = Path("data"),
 ) -> None:
     """Register a subject with the record that informed consent was given."""
-    from study.subjects import SubjectError, add_subject
+    from study.forms import DEMOGRAPHICS, FormAborted, Terminal, run_form
+    from study.protocol import ProtocolError, load_protocol
+    from study.subjects import SubjectError, add_subject, check_registration
 
+    answers = None
     try:
+        ask = load_protocol(protocol).demographics if demographics is None else demographics
+        check_registration(data, subject, consent_given, consent_form, consent_date)
+        if ask:
+            if not sys.stdin.isatty():
+                raise SubjectError(
+                    "demographics: the protocol asks for the form; "
+                    "run in a terminal or pass --no-demographics"
+                )
+            with Terminal() as term:
+                answers = run_form(term, f"About you (subject {subject})", DEMOGRAPHICS)
         rec = add_subject(
-            data, subject, consent_given=consent_given, form_version=consent_form, date=consent_date
+            data,
+            subject,
+            consent_given=consent_given,
+            form_version=consent_form,
+            date=consent_date,
+            demographics=answers,
         )
-    except SubjectError as exc:
+    except FormAborted:
+        typer.echo("error: left the form; nothing was saved", err=True)
+        raise typer.Exit(code=130) from None
+    except (SubjectError, ProtocolError) as exc:
         raise _fail(str(exc)) from None
     consent = rec["consent"]
     line = f"consent {consent['date']}, form {consent['form_version']}"
@@ -346,6 +377,46 @@ def tlx(
     except (ProtocolError, SubjectError, StoreError, TrialError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"saved {path} (raw TLX {answers.raw_score():.1f})")
+
+
+@app.command()
+def survey(
+    subject: Annotated[str, typer.Argument(help="A registered subject with a plan.")],
+    *,
+    data: DataOption = Path("data"),
+) -> None:
+    """Fill the closing survey (satisfaction and helpfulness per condition) in the terminal."""
+    from study.forms import FormAborted, Terminal, run_form, survey_items
+    from study.store import StoreError, write_new
+    from study.subjects import SubjectError, load_plan, subject_dir, subjects
+
+    try:
+        if subject not in subjects(data):
+            raise SubjectError(f"subject: {subject} is not registered")
+        plan = load_plan(data, subject)
+        path = subject_dir(data, subject) / "survey.json"
+        if path.exists():
+            raise StoreError(f"{path}: already answered (answers are never overwritten)")
+        with Terminal() as term:
+            values = run_form(
+                term,
+                f"Survey (subject {subject}): smaller is better",
+                survey_items(list(plan.order)),
+            )
+        answers: dict[str, dict[str, int | str]] = {}
+        for key, value in values.items():
+            cond, item = key.split("|")
+            answers.setdefault(cond, {})[item] = value
+        write_new(
+            path,
+            {"subject": subject, "synthetic": False, "smaller_is_better": True, "answers": answers},
+        )
+    except FormAborted:
+        typer.echo("error: left the form; nothing was saved", err=True)
+        raise typer.Exit(code=130) from None
+    except (SubjectError, StoreError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"saved {path}")
 
 
 @contextlib.contextmanager

@@ -130,33 +130,47 @@ def _scale(value: int | None, width: int = 21) -> str:
     return "[" + "-" * pos + "|" + "-" * (width - pos - 1) + f"]  {value:3d}"
 
 
-def run_tlx(
-    term: Terminal, title: str, weights: bool, key: Callable[[], str] | None = None
-) -> TlxAnswers:
-    """Fill the TLX on ``term``; returns the confirmed answers or raises :class:`FormAborted`."""
-    read = key or term.key
-    values: list[int | None] = [None] * len(TLX_ITEMS)
-    row = 0
+@dataclass(frozen=True)
+class Item:
+    """One line of a form: a 0-100 scale (``ends`` = "low|high") or a choice (``options``)."""
+
+    key: str
+    label: str
+    question: str
+    ends: str = ""
+    options: tuple[str, ...] = ()
+
+
+def _show_value(item: Item, value: int | str | None) -> str:
+    if item.options:
+        return "--" if value is None else f"< {value} >"
+    low, high = item.ends.split("|")
+    return f"{low:>9} {_scale(value if isinstance(value, int) or value is None else None)} {high}"
+
+
+def _edit(
+    term: Terminal,
+    read: Callable[[], str],
+    header: list[str],
+    items: list[Item],
+    start: dict[str, int | str] | None = None,
+) -> dict[str, int | str]:
+    """Let the participant set every item; returns the values when they ask to review.
+    ``start``: answers to go back to (after "n" at the review), with the cursor on Review."""
+    values: list[int | str | None] = [None if start is None else start[it.key] for it in items]
+    row = 0 if start is None else len(items)
     note = ""
+    width = max(len(it.label) for it in items) + 2
     while True:
-        lines = [
-            f"NASA-TLX: {title}",
-            "Rate the part of the trial after the red line (degraded tracking).",
-            "",
-        ]
-        for i, (_, name, question, ends) in enumerate(TLX_ITEMS):
-            low, high = ends.split("|")
+        lines = list(header)
+        for i, it in enumerate(items):
             mark = ">" if i == row else " "
-            lines.append(f"{mark} {name:<16} {low:>9} {_scale(values[i])} {high}")
-            if i == row:
-                lines.append(f"    {question}")
-        mark = ">" if row == len(TLX_ITEMS) else " "
-        lines += [
-            "",
-            f"{mark} Review and save",
-            "",
-            "Up/Down: item   Left/Right: rating   Enter: review   Ctrl-C: leave",
-        ]
+            lines.append(f"{mark} {it.label:<{width}} {_show_value(it, values[i])}")
+            if i == row and it.question:
+                lines.append(f"    {it.question}")
+        mark = ">" if row == len(items) else " "
+        lines += ["", f"{mark} Review and save", "",
+                  "Up/Down: item   Left/Right: answer   Enter: review   Ctrl-C: leave"]  # fmt: skip
         if note:
             lines.append(note)
         term.show(lines)
@@ -167,26 +181,130 @@ def run_tlx(
         if k == UP:
             row = max(0, row - 1)
         elif k == DOWN:
-            row = min(len(TLX_ITEMS), row + 1)
-        elif k in (LEFT, RIGHT) and row < len(TLX_ITEMS):
-            v = values[row]
-            if v is None:
-                values[row] = 50
+            row = min(len(items), row + 1)
+        elif k in (LEFT, RIGHT) and row < len(items):
+            it, v = items[row], values[row]
+            step = 1 if k == RIGHT else -1
+            if it.options:
+                values[row] = it.options[
+                    0 if v is None else (it.options.index(str(v)) + step) % len(it.options)
+                ]
             else:
-                values[row] = max(0, min(100, v + (5 if k == RIGHT else -5)))
+                values[row] = 50 if v is None else max(0, min(100, int(v) + 5 * step))
         elif k == ENTER:
-            if row < len(TLX_ITEMS):
+            if row < len(items):
                 row += 1
                 continue
-            missing = [TLX_ITEMS[i][1] for i, v in enumerate(values) if v is None]
+            missing = [items[i].label for i, v in enumerate(values) if v is None]
             if missing:
-                note = f"Please rate every item first: {', '.join(missing)}"
+                note = f"Please answer every item first: {', '.join(missing)}"
                 continue
-            ratings = {TLX_ITEMS[i][0]: int(v) for i, v in enumerate(values) if v is not None}
-            pairs = _pairwise(term, read) if weights else None
-            answers = TlxAnswers(ratings, pairs)
-            if _review(term, read, title, answers):
-                return answers
+            return {items[i].key: v for i, v in enumerate(values) if v is not None}
+
+
+TLX_FORM = [Item(k, name, q, ends) for k, name, q, ends in TLX_ITEMS]
+
+
+def run_tlx(
+    term: Terminal, title: str, weights: bool, key: Callable[[], str] | None = None
+) -> TlxAnswers:
+    """Fill the TLX on ``term``; returns the confirmed answers or raises :class:`FormAborted`."""
+    read = key or term.key
+    header = [
+        f"NASA-TLX: {title}",
+        "Rate the part of the trial after the red line (degraded tracking).",
+        "",
+    ]
+    values: dict[str, int | str] | None = None
+    while True:
+        values = _edit(term, read, header, TLX_FORM, values)
+        ratings = {k: int(v) for k, v in values.items()}
+        pairs = _pairwise(term, read) if weights else None
+        answers = TlxAnswers(ratings, pairs)
+        extra = [f"raw score {answers.raw_score():.1f}"]
+        if answers.weighted_score() is not None:
+            extra.append(f"weighted score {answers.weighted_score():.1f}")
+        if _confirm(term, read, f"Review: {title}", TLX_FORM, values, extra):
+            return answers
+
+
+def survey_items(conditions: list[str]) -> list[Item]:
+    """The closing survey (seed Figure 23, bottom): for each condition, satisfaction with the
+    interface and how helpful it was, 0-100, smaller is better."""
+    items = []
+    for c in conditions:
+        q1 = f"How unsatisfied were you with the interface in {c}?"
+        q2 = f"How unhelpful was the interface in {c} for the task?"
+        items.append(Item(f"{c}|satisfaction", f"{c} satisfaction", q1, "Satisfied|Unsatisfied"))
+        items.append(Item(f"{c}|helpfulness", f"{c} helpfulness", q2, "Helpful|Unhelpful"))
+    return items
+
+
+DEMOGRAPHICS = [
+    Item(
+        "age_band",
+        "Age",
+        "Your age band.",
+        options=("18-19", "20-29", "30-39", "40-49", "50-59", "60+"),
+    ),
+    Item(
+        "handedness",
+        "Handedness",
+        "Which hand do you write with?",
+        options=("right", "left", "both"),
+    ),
+    Item(
+        "games",
+        "Video games",
+        "How often do you play video games?",
+        options=("never", "sometimes", "weekly", "daily"),
+    ),
+    Item(
+        "teleoperation",
+        "Teleoperation",
+        "Have you driven robots or drones remotely before?",
+        options=("never", "a few times", "often"),
+    ),
+]
+
+
+def run_form(
+    term: Terminal, title: str, items: list[Item], key: Callable[[], str] | None = None
+) -> dict[str, int | str]:
+    """Fill a form of ``items``; returns the confirmed answers or raises :class:`FormAborted`."""
+    read = key or term.key
+    values: dict[str, int | str] | None = None
+    while True:
+        values = _edit(term, read, [title, ""], items, values)
+        if _confirm(term, read, f"Review: {title}", items, values, []):
+            return values
+
+
+def _confirm(
+    term: Terminal,
+    read: Callable[[], str],
+    title: str,
+    items: list[Item],
+    values: dict[str, int | str],
+    extra: list[str],
+) -> bool:
+    width = max(len(it.label) for it in items) + 2
+    lines = [title, ""] + [f"  {it.label:<{width}} {values[it.key]}" for it in items]
+    lines += [
+        "",
+        *(f"  {e}" for e in extra),
+        "",
+        "Save these answers? y: save   n: change them   Ctrl-C: leave without saving",
+    ]
+    while True:
+        term.show(lines)
+        k = read()
+        if k == CTRL_C:
+            raise FormAborted("left the form")
+        if k in ("y", "Y"):
+            return True
+        if k in ("n", "N"):
+            return False
 
 
 def _pairwise(term: Terminal, read: Callable[[], str]) -> dict[str, str]:
@@ -203,22 +321,3 @@ def _pairwise(term: Terminal, read: Callable[[], str]) -> dict[str, str]:
                 out[f"{a}/{b}"] = a if k == LEFT else b
                 break
     return out
-
-
-def _review(term: Terminal, read: Callable[[], str], title: str, answers: TlxAnswers) -> bool:
-    lines = [f"Review: {title}", ""]
-    for k, name, *_ in TLX_ITEMS:
-        lines.append(f"  {name:<16} {answers.ratings[k]:3d}")
-    lines += ["", f"  raw score {answers.raw_score():.1f}"]
-    if answers.weighted_score() is not None:
-        lines.append(f"  weighted score {answers.weighted_score():.1f}")
-    lines += ["", "Save these answers? y: save   n: change them   Ctrl-C: leave without saving"]
-    while True:
-        term.show(lines)
-        k = read()
-        if k == CTRL_C:
-            raise FormAborted("left the form")
-        if k in ("y", "Y"):
-            return True
-        if k in ("n", "N"):
-            return False

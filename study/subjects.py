@@ -37,6 +37,26 @@ def subject_dir(data: Path, subject: str) -> Path:
     return data / check_id(subject)
 
 
+def check_registration(
+    data: Path, subject: str, consent_given: bool, form_version: str, date: str | None
+) -> None:
+    """Everything :func:`add_subject` checks, without writing anything."""
+    check_id(subject)
+    if not consent_given:
+        raise SubjectError(
+            "consent: a subject is registered only after informed consent (--consent-given)"
+        )
+    if not form_version.strip():
+        raise SubjectError("consent: the consent form's version is required (--consent-form)")
+    if date is not None:
+        try:
+            dt.date.fromisoformat(date)
+        except ValueError:
+            raise SubjectError(f"consent: date must be YYYY-MM-DD, got {date!r}") from None
+    if (subject_dir(data, subject) / "subject.json").exists():
+        raise SubjectError(f"subject: {subject} is already registered")
+
+
 def add_subject(
     data: Path,
     subject: str,
@@ -45,6 +65,7 @@ def add_subject(
     form_version: str,
     date: str | None = None,
     synthetic: bool = False,
+    demographics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Register a subject with the record that informed consent was given."""
     check_id(subject)
@@ -64,6 +85,7 @@ def add_subject(
         "consent": {"given": True, "date": when, "form_version": form_version.strip()},
         "registered_with": __version__,
         "synthetic": synthetic,
+        "demographics": demographics,
     }
     path = subject_dir(data, subject) / "subject.json"
     if path.exists():

@@ -81,7 +81,7 @@ def test_fill_review_and_save(data: Path) -> None:
     t.read("NASA-TLX")
     t.read("Mental Demand")
     t.keys(DOWN, DOWN, DOWN, DOWN, DOWN, DOWN, ENTER)  # straight to Review: refused, items unset
-    assert "Please rate every item first" in t.screen
+    assert "Please answer every item first" in t.screen
     for _ in range(6):
         t.keys(UP)
     _rate(t, [4, -10, 0, 10, -3, 2])  # 70, 0, 50, 100, 35, 60
@@ -159,3 +159,61 @@ def test_weighted_score_and_performance_index() -> None:
     assert answers.raw_score() == pytest.approx(270 / 6)
     assert [performance_index(n, False) for n in range(6)] == [0, 20, 40, 60, 80, 100]
     assert performance_index(5, True) == 100
+
+
+def test_demographics_form_at_registration(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    t = Pty("subjects", "add", "B", "--consent-given", "--consent-form", "v1", "--data", str(data))
+    t.read("About you")
+    t.keys(RIGHT, RIGHT)  # age: first option, then the next: 20-29
+    t.keys(DOWN, RIGHT)  # handedness: right
+    t.keys(
+        DOWN, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT
+    )  # games: never, then 5 on: wraps to sometimes
+    t.keys(DOWN, LEFT)  # teleoperation: Left from unset picks the first, never
+    t.keys(DOWN)
+    t.keys(ENTER, settle="Save these answers?")
+    os.write(t.master, b"y")
+    code, err = t.finish()
+    assert code == 0, err
+    rec = json.loads((data / "B" / "subject.json").read_text())
+    assert rec["demographics"] == {
+        "age_band": "20-29",
+        "handedness": "right",
+        "games": "sometimes",
+        "teleoperation": "never",
+    }
+    assert rec["consent"]["form_version"] == "v1"
+
+
+def test_leaving_the_demographics_form_registers_nothing(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    t = Pty("subjects", "add", "B", "--consent-given", "--consent-form", "v1", "--data", str(data))
+    t.read("About you")
+    t.keys(RIGHT)
+    os.write(t.master, b"\x03")
+    code, _ = t.finish()
+    assert code == 130
+    assert not (data / "B").exists()
+
+
+def test_survey_in_the_terminal(data: Path) -> None:
+    from study.protocol import load_protocol
+    from study.subjects import make_plan
+
+    plan = make_plan(data, "A", load_protocol("paper"), seed=3)
+    t = Pty("survey", "A", "--data", str(data))
+    t.read("Survey")
+    for i in range(8):  # 4 conditions x (satisfaction, helpfulness): each set to 50, then i left
+        t.keys(RIGHT)
+        for _ in range(i):
+            t.keys(LEFT)
+        t.keys(DOWN)
+    t.keys(ENTER, settle="Save these answers?")
+    os.write(t.master, b"y")
+    code, err = t.finish()
+    assert code == 0, err
+    saved = json.loads((data / "A" / "survey.json").read_text())
+    first = plan.order[0]
+    assert saved["answers"][first] == {"satisfaction": 50, "helpfulness": 45}
+    assert saved["answers"][plan.order[3]] == {"satisfaction": 20, "helpfulness": 15}

@@ -48,12 +48,14 @@ def test_register_plan_and_status(tmp_path: Path) -> None:
         "v1.2",
         "--consent-date",
         "2026-12-01",
+        "--no-demographics",
     )
     r = study(tmp_path, *args)
     assert r.returncode == 0, r.stderr
     rec = json.loads((tmp_path / "data" / "A" / "subject.json").read_text())
     assert rec["consent"] == {"given": True, "date": "2026-12-01", "form_version": "v1.2"}
-    assert set(rec) == {"id", "consent", "registered_with", "synthetic"}  # nothing identifying
+    assert set(rec) == {"id", "consent", "registered_with", "synthetic", "demographics"}
+    assert rec["demographics"] is None  # nothing that could identify a person
     r = study(tmp_path, "plan", "A")
     assert r.returncode == 0, r.stderr
     plan = json.loads((tmp_path / "data" / "A" / "plan.json").read_text())
@@ -96,12 +98,23 @@ def test_register_plan_and_status(tmp_path: Path) -> None:
         (("plan", "Z"), "Z is not registered"),
         (("plan", "A", "--protocol", "nope"), "cannot read"),
         (("status", "Q"), "Q is not registered"),
+        (
+            ("subjects", "add", "C", "--consent-given", "--consent-form", "v1"),
+            "run in a terminal or pass --no-demographics",
+        ),
     ],
 )
 def test_bad_input_changes_nothing(tmp_path: Path, args: tuple[str, ...], message: str) -> None:
     assert (
         study(
-            tmp_path, "subjects", "add", "A", "--consent-given", "--consent-form", "v1"
+            tmp_path,
+            "subjects",
+            "add",
+            "A",
+            "--consent-given",
+            "--consent-form",
+            "v1",
+            "--no-demographics",
         ).returncode
         == 0
     )
