@@ -14,7 +14,6 @@ the synthetic participant and marked ``synthetic``.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,21 +27,13 @@ from study.log import LogError
 from study.logread import read_log
 from study.protocol import Protocol
 from study.record import record_trial, recover
-from study.store import read, write_new
+from study.store import append_manifest, read, sha256_file, write_new
 from study.subjects import Plan, make_plan, subject_dir
 from study.trial import TrialSetup
 
 
 def _slug(condition: str) -> str:
     return condition.replace("/", "-")
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def synthetic_params(plan: Plan) -> ParticipantParams:
@@ -127,11 +118,13 @@ def run_session(
                 "time_s": result.time,
                 "counts": "practice" if failed and protocol.redo_failures else "measured",
                 "log": log.name,
-                "log_sha256": _sha256(log),
+                "log_sha256": sha256_file(log),
                 "metrics_degraded": (result.metrics_degraded or result.metrics)._asdict(),
                 "synthetic": True,
             }
             write_new(cdir / f"attempt-{n:02d}.json", rec)
+            append_manifest(sdir, log)
+            append_manifest(sdir, cdir / f"attempt-{n:02d}.json")
             records.append(rec)
             done.append(rec)
             say(f"{name}: attempt {n}: {result.outcome} ({result.reason}) at {result.time:.1f} s")
@@ -153,6 +146,7 @@ def run_session(
                 "failures": failures, "ultimate_failure": ultimate,
                 "performance_index": performance_index(failures, ultimate),
             })  # fmt: skip
+            append_manifest(sdir, tlx_path)
             say(f"{name}: NASA-TLX saved (raw {answers.raw_score():.1f})")
     survey = sdir / "survey.json"
     if protocol.survey and not survey.exists():
@@ -174,6 +168,7 @@ def run_session(
                 "answers": answers_s,
             },
         )
+        append_manifest(sdir, survey)
         say("survey saved")
     return SessionProgress(done, True)
 
@@ -187,10 +182,13 @@ def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: flo
         "time_s": t,
         "counts": "practice",
         "log": log.name,
-        "log_sha256": _sha256(log) if log.exists() else None,
+        "log_sha256": sha256_file(log) if log.exists() else None,
         "synthetic": True,
     }
     write_new(cdir / f"attempt-{n:02d}.json", rec)
+    if log.exists():
+        append_manifest(cdir.parent, log)
+    append_manifest(cdir.parent, cdir / f"attempt-{n:02d}.json")
 
 
 def _haptic_gain(

@@ -45,3 +45,32 @@ def read(path: Path) -> Any:
         raise StoreError(f"{path}: cannot read ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise StoreError(f"{path}: not valid JSON ({exc.msg})") from None
+
+
+def sha256_file(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def append_manifest(folder: Path, path: Path) -> None:
+    """Add a file and its SHA-256 to ``folder/manifest.jsonl`` (append-only, fsynced)."""
+    import time
+
+    line = json.dumps(
+        {
+            "file": str(path.relative_to(folder)),
+            "sha256": sha256_file(path),
+            "recorded": time.time(),
+        },
+        sort_keys=True,
+    )
+    with (folder / "manifest.jsonl").open("a", encoding="utf-8") as f:
+        f.write(line + "\n")
+        f.flush()
+        os.fsync(f.fileno())

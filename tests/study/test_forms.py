@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import pty
 import select
 import subprocess
 import sys
+import termios
 import time
 from pathlib import Path
 
@@ -24,11 +26,17 @@ class Pty:
 
     def __init__(self, *args: str) -> None:
         self.master, slave = pty.openpty()
+
+        def controlling_terminal() -> None:  # so that Ctrl-C on the terminal sends SIGINT
+            os.setsid()
+            fcntl.ioctl(0, termios.TIOCSCTTY, 0)
+
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "study", *args],
             stdin=slave,
             stdout=slave,
             stderr=subprocess.PIPE,
+            preexec_fn=controlling_terminal,
         )
         os.close(slave)
         self.screen = ""
@@ -217,3 +225,24 @@ def test_survey_in_the_terminal(data: Path) -> None:
     first = plan.order[0]
     assert saved["answers"][first] == {"satisfaction": 50, "helpfulness": 45}
     assert saved["answers"][plan.order[3]] == {"satisfaction": 20, "helpfulness": 15}
+
+
+def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
+    from study.logread import read_log
+    from study.protocol import load_protocol
+    from study.session import run_session
+
+    t = Pty("run", "--subject", "A", "--data", str(data))
+    t.read("attempt 1")  # the first trial is running
+    time.sleep(0.4)
+    os.write(t.master, b"\x03")  # Ctrl-C on the terminal: SIGINT
+    code, err = t.finish()
+    assert code == 130, err
+    assert "resumes" in err
+    [first] = list(data.glob("A/*/attempt-01.json"))
+    rec = json.loads(first.read_text())
+    assert rec["outcome"] == "aborted"
+    assert read_log(first.with_suffix(".mcap")).complete
+    run_session(data, "A", load_protocol("paper"))  # resume
+    assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] == "success"
+    assert len(list(data.glob("A/tlx-*.json"))) == 4

@@ -64,6 +64,17 @@ def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-u
     assert kh["H/NV"] == kh["H/V"] >= 42.0  # chosen once, used for both haptic conditions
     survey = json.loads((data / "A" / "survey.json").read_text())
     assert set(survey["answers"]) == set(plan.order)
+    # The manifest lists every attempt log, record and form with its SHA-256, and they match.
+    import hashlib
+
+    entries = [
+        json.loads(line) for line in (data / "A" / "manifest.jsonl").read_text().splitlines()
+    ]
+    files = {e["file"] for e in entries}
+    assert "survey.json" in files
+    assert sum(f.endswith(".mcap") for f in files) == 4
+    for e in entries:
+        assert hashlib.sha256((data / "A" / e["file"]).read_bytes()).hexdigest() == e["sha256"]
 
 
 def test_resuming_a_finished_session_changes_nothing(session) -> None:  # type: ignore[no-untyped-def]
