@@ -317,8 +317,11 @@ def run(
 
     try:
         proto = load_protocol(protocol)
+        from study.console import TerminalConsole
+
+        console = TerminalConsole() if TerminalConsole.available() else None
         with _terminate_as_interrupt():
-            run_session(data, subject, proto, on_event=typer.echo)
+            run_session(data, subject, proto, on_event=typer.echo, console=console)
     except KeyboardInterrupt:
         typer.echo(f"error: interrupted; 'study run --subject {subject}' resumes", err=True)
         raise typer.Exit(code=130) from None

@@ -87,11 +87,18 @@ def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
         raise LogError(f"trial metadata incomplete or invalid: {exc}") from None
 
 
-def record_trial(setup: TrialSetup, path: str | Path, **log_options: Any) -> TrialResult:
-    """Run a trial and record it to ``path``; the file is finished even on Ctrl-C/SIGTERM."""
+def record_trial(
+    setup: TrialSetup,
+    path: str | Path,
+    *,
+    trial_options: dict[str, Any] | None = None,
+    **log_options: Any,
+) -> TrialResult:
+    """Run a trial and record it to ``path``; the file is finished even on Ctrl-C/SIGTERM.
+    ``trial_options`` go to :func:`run_trial` (``abort``, ``on_status``, ...)."""
     with TrialLog(path, trial_metadata(setup), **log_options) as log:
         try:
-            return run_trial(setup, log=log)
+            return run_trial(setup, log=log, **(trial_options or {}))
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)
             log.event(0, "abort", "interrupted before the trial started")
             raise

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from typing import Protocol as Protocol_
 
 import numpy as np
 
@@ -55,6 +56,15 @@ def synthetic_tlx(
     return TlxAnswers(ratings)
 
 
+class Console(Protocol_):
+    """The experimenter's console during a trial (see study.console)."""
+
+    def start(self, title: str) -> None: ...
+    def status(self, info: dict[str, float]) -> None: ...
+    def poll(self) -> object: ...
+    def stop(self) -> None: ...
+
+
 @dataclass
 class SessionProgress:
     """What a session did, for the console and the tests."""
@@ -69,6 +79,7 @@ def run_session(
     protocol: Protocol,
     *,
     on_event: Callable[[str], None] | None = None,
+    console: Console | None = None,
 ) -> SessionProgress:
     """Run (or resume) a subject's whole session with a synthetic participant."""
     say = on_event or (lambda _msg: None)
@@ -100,16 +111,27 @@ def run_session(
                 time_limit=protocol.time_limit_s,
                 participant_params=params,
             )
+            options: dict[str, Any] = {}
+            if console is not None:
+                options = {"abort": console.poll, "on_status": console.status}
+                console.start(f"{name}, attempt {n}")
             try:
-                result = record_trial(setup, log)
+                result = record_trial(setup, log, trial_options=options)
             except KeyboardInterrupt:  # before the trial's loop started
                 _write_aborted(cdir, name, n, log, "interrupted before the start", None)
                 raise
-            if result.outcome == "abort":  # Ctrl-C or SIGTERM: keep the attempt, stop the session
+            finally:
+                if console is not None:
+                    console.stop()
+            if result.outcome == "abort":
                 _write_aborted(cdir, name, n, log, result.reason, result.time)
-                say(f"{name}: attempt {n} aborted at {result.time:.1f} s; the session stops here")
-                raise KeyboardInterrupt
-            failed = result.outcome in protocol.failures
+                records.append(read(cdir / f"attempt-{n:02d}.json"))
+                if result.reason.startswith("interrupted"):  # Ctrl-C or SIGTERM: stop the session
+                    say(f"{name}: attempt {n} interrupted at {result.time:.1f} s; stopping")
+                    raise KeyboardInterrupt
+                say(f"{name}: attempt {n} aborted at {result.time:.1f} s; it runs again")
+                continue
+            failed = result.outcome in _failures(protocol)
             rec = {
                 "condition": name,
                 "attempt": n,
@@ -130,7 +152,7 @@ def run_session(
             say(f"{name}: attempt {n}: {result.outcome} ({result.reason}) at {result.time:.1f} s")
         tlx_path = sdir / f"tlx-{_slug(name)}.json"
         if protocol.tlx and not tlx_path.exists():
-            failures = sum(1 for r in records if r["outcome"] in protocol.failures)
+            failures = sum(1 for r in records if r["outcome"] in _failures(protocol))
             ultimate = _ultimate(records, protocol)
             last = records[-1]["metrics_degraded"]
             answers = synthetic_tlx(
@@ -250,10 +272,15 @@ def _attempt_records(cdir: Path) -> list[dict[str, Any]]:
         n += 1
 
 
+def _failures(protocol: Protocol) -> tuple[str, ...]:
+    """Outcomes that count as a failure: the protocol's, and a failure marked by hand."""
+    return (*protocol.failures, "failure")
+
+
 def _ultimate(records: list[dict[str, Any]], protocol: Protocol) -> bool:
     run = 0
     for r in records:
-        if r["outcome"] in protocol.failures:
+        if r["outcome"] in _failures(protocol):
             run += 1
         elif r["outcome"] == "success":
             run = 0
@@ -264,5 +291,5 @@ def _condition_done(records: list[dict[str, Any]], protocol: Protocol) -> bool:
     if any(r["outcome"] == "success" for r in records):
         return True
     if not protocol.redo_failures:
-        return any(r["outcome"] in protocol.failures for r in records)
+        return any(r["outcome"] in _failures(protocol) for r in records)
     return _ultimate(records, protocol)

@@ -135,19 +135,23 @@ SIGNALS = (
 
 def run_trial(
     setup: TrialSetup,
-    abort: Callable[[], bool] | None = None,
+    abort: Callable[[], object] | None = None,
     timings: dict[str, float] | None = None,
     log: TrialLog | None = None,
     replay_master: Sequence[tuple[float, float]] | None = None,
     wall_clock: bool = False,
+    on_status: Callable[[dict[str, float]], None] | None = None,
 ) -> TrialResult:
     """Run one trial on the simulated lab; deterministic for a given ``setup``.
 
-    ``abort`` is polled at the monitor rate; ``timings``, if given, receives the wall time spent
-    in each task (s), for the benchmark; ``log`` records every signal at its own rate.
-    ``replay_master`` replaces the participant: the controller reads these master positions, one
-    per controller step, as recorded (for ``study replay --verify``). ``wall_clock`` runs the
-    same schedule against real time (as on hardware), logging deadline statistics each second.
+    ``abort`` is polled at the monitor rate: a true value ends the trial as aborted (a string is
+    the reason), ``("failure", reason)`` ends it as a failure marked by hand. ``on_status`` gets
+    the elapsed time, progress, eL and ||d|| twice a second of trial time (the console).
+    ``timings``, if given, receives the wall time spent in each task (s), for the benchmark.
+    ``log`` records every signal at its own rate. ``replay_master`` replaces the participant:
+    the controller reads these master positions, one per controller step, as recorded (for
+    ``study replay --verify``). ``wall_clock`` runs the same schedule against real time (as on
+    hardware), logging deadline statistics each second.
     """
     haptic, visual = parse_condition(setup.condition)
     profile: LabProfile = PROFILES.get(setup.profile)  # type: ignore[assignment]
@@ -183,6 +187,7 @@ def run_trial(
     half_len, half_wid = profile.object_half_length, profile.object_half_width
 
     ef = [0.0, 1.0]  # feasible direction for the latest estimate of a (set by the controller)
+    last_d = [0.0, 0.0]  # the controller's latest mismatch, for the console
 
     def device(now: int) -> None:
         if kh > 0.0:
@@ -236,6 +241,7 @@ def run_trial(
         robots.send(now, out.u)
         a_est = q[2] - q[5]
         ef[0], ef[1] = out.ef
+        last_d[0], last_d[1] = out.d
         qt = robots.q
         rows.extend(
             (now * 1e-9, *qt, *q, rate2, xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d,
@@ -259,6 +265,7 @@ def run_trial(
         person.cue(now, a_est)
 
     hint = [course.piece_index(course.start_station)] * 2  # pieces of robots 1 and 2
+    status_k = [0]
 
     def monitor(now: int) -> None:
         nonlocal line2_ns
@@ -279,10 +286,21 @@ def run_trial(
             end.append(("success", "robot 1 crossed the finish line", now))
         elif now >= limit_ns:
             end.append(("timeout", f"over the {setup.time_limit:g} s limit", now))
-        elif abort is not None and abort():
-            end.append(("abort", "aborted", now))
+        elif abort is not None:
+            verdict = abort()
+            if verdict:  # True, a reason, or ("failure", reason) for a failure marked by hand
+                kind, why = verdict if isinstance(verdict, tuple) else ("abort", verdict)
+                end.append((kind, why if isinstance(why, str) else "aborted", now))
         if end:
             raise StopSchedule
+        if on_status is not None:
+            status_k[0] += 1
+            if status_k[0] % 50 == 0:  # 2 Hz of trial time
+                span = course.finish_station - course.start_station
+                est = estimator.configuration(now) if ready[0] else q
+                el = math.hypot(est[0] - est[3], est[1] - est[4]) - cfg.L
+                on_status({"t": now * 1e-9, "progress": (s1 - course.start_station) / span,
+                           "eL": el, "d": math.hypot(*last_d)})  # fmt: skip
 
     plant_task: Callable[[int], object] = robots.advance
     mocap_task: Callable[[int], object] = mocap.capture

@@ -149,3 +149,62 @@ def test_study_demo_runs_a_synthetic_study_and_resumes(tmp_path: Path) -> None:
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0
     assert _tree(data) == before  # a finished study is left as it is
+
+
+class ScriptedConsole:
+    """A console whose experimenter aborts the first attempt and marks the second a failure."""
+
+    def __init__(self) -> None:
+        self.attempt = 0
+        self.polls = 0
+        self.statuses: list[dict[str, float]] = []
+        self.titles: list[str] = []
+
+    def start(self, title: str) -> None:
+        self.titles.append(title)
+        self.attempt += 1
+        self.polls = 0
+
+    def status(self, info: dict[str, float]) -> None:
+        self.statuses.append(info)
+
+    def poll(self) -> object:
+        self.polls += 1
+        if self.attempt == 1 and self.polls == 300:  # 3 s into the first attempt
+            return "aborted by the experimenter"
+        if self.attempt == 2 and self.polls == 500:
+            return ("failure", "failure marked by the experimenter")
+        return None
+
+    def stop(self) -> None:
+        pass
+
+
+def test_the_experimenter_aborts_and_marks_a_failure(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    add_subject(data, "E", consent_given=True, form_version="v1")
+    proto = dataclasses.replace(
+        load_protocol("paper"), conditions=load_protocol("paper").conditions[:1]
+    )
+    console = ScriptedConsole()
+    run_session(data, "E", proto, console=console)
+    recs = [
+        json.loads(p.read_text()) for p in sorted((data / "E" / "NH-NV").glob("attempt-*.json"))
+    ]
+    assert [r["outcome"] for r in recs] == ["aborted", "failure", "success"]
+    assert recs[0]["reason"] == "aborted by the experimenter"
+    assert recs[0]["time_s"] == pytest.approx(3.0, abs=0.011)  # the 300th poll at 100 Hz
+    assert recs[1]["reason"] == "failure marked by the experimenter"
+    assert read_log(data / "E" / "NH-NV" / "attempt-01.mcap").events()[-1][1:] == (
+        "abort",
+        "aborted by the experimenter",
+    )
+    tlx = json.loads((data / "E" / "tlx-NH-NV.json").read_text())
+    assert tlx["failures"] == 1  # the aborted attempt is not a failure; the marked one is
+    assert tlx["performance_index"] == 20
+    assert console.titles == ["NH/NV, attempt 1", "NH/NV, attempt 2", "NH/NV, attempt 3"]
+    # The live status: trial time, progress along the course, eL and ||d||, twice a second.
+    last = console.statuses[-1]
+    assert set(last) == {"t", "progress", "eL", "d"}
+    assert 0.9 < last["progress"] <= 1.01
+    assert abs(last["eL"]) < 0.01

@@ -1,0 +1,62 @@
+"""The experimenter's console during a trial: a live status line and two keys.
+
+While a trial runs the terminal shows the condition and attempt, the trial time, the progress
+along the course and the live |eL| and ||d||. Keys: ``a`` aborts the attempt (it is kept, marked
+aborted, and run again), ``f`` marks it a failure by hand (it counts like a collision); the reason
+is logged. Ctrl-C stops the session (resumable).
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import sys
+import termios
+import tty
+from typing import Any
+
+
+class TerminalConsole:
+    """Console on the process's own terminal (cbreak mode during a trial, so Ctrl-C still works)."""
+
+    def __init__(self) -> None:
+        self.fd = sys.stdin.fileno()
+        self.title = ""
+        self._saved: list[Any] | None = None
+
+    @staticmethod
+    def available() -> bool:
+        return sys.stdin.isatty() and sys.stdout.isatty()
+
+    def start(self, title: str) -> None:
+        self.title = title
+        self._saved = termios.tcgetattr(self.fd)
+        tty.setcbreak(self.fd)
+
+    def stop(self) -> None:
+        if self._saved is not None:
+            termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            self._saved = None
+        sys.stdout.write("\n")
+        sys.stdout.flush()
+
+    def status(self, info: dict[str, float]) -> None:
+        progress = 100 * max(0.0, info["progress"])
+        line = (
+            f"\r{self.title}: t {info['t']:5.1f} s  progress {progress:3.0f} %  "
+            f"|eL| {1000 * abs(info['eL']):4.1f} mm  ||d|| {1000 * info['d']:4.1f} mm"
+            "   [a] abort  [f] failure "
+        )
+        sys.stdout.write(line)
+        sys.stdout.flush()
+
+    def poll(self) -> object:
+        ready, _, _ = select.select([self.fd], [], [], 0)
+        if not ready:
+            return None
+        key = os.read(self.fd, 1).decode(errors="replace")
+        if key == "a":
+            return "aborted by the experimenter"
+        if key == "f":
+            return ("failure", "failure marked by the experimenter")
+        return None
