@@ -246,3 +246,19 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
     run_session(data, "A", load_protocol("paper"))  # resume
     assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] == "success"
     assert len(list(data.glob("A/tlx-*.json"))) == 4
+
+
+def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path) -> None:
+    t = Pty("run", "--subject", "A", "--data", str(data))
+    t.read("attempt 1")
+    t.read("progress")  # the live status line is up
+    os.write(t.master, b"a")
+    t.read("session complete", timeout=120)
+    code, err = t.finish()
+    assert code == 0, err
+    from study.subjects import load_plan
+
+    first = data / "A" / load_plan(data, "A").order[0].replace("/", "-") / "attempt-01.json"
+    rec = json.loads(first.read_text())
+    assert (rec["outcome"], rec["reason"]) == ("aborted", "aborted by the experimenter")
+    assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] == "success"
