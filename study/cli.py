@@ -70,7 +70,7 @@ def demo(
     *,
     subjects: Annotated[int, typer.Option(help="Synthetic participants.")] = 7,
     seed: Annotated[int, typer.Option(help="Seed of the synthetic study (>= 0).")] = 1,
-    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    protocol: ProtocolOption = "paper",
     jobs: Annotated[int, typer.Option(help="Sessions run at once (processes).")] = 2,
     data: DataOption = Path("data"),
 ) -> None:
@@ -193,6 +193,12 @@ subjects_app = typer.Typer(
 app.add_typer(subjects_app, name="subjects")
 
 DataOption = Annotated[Path, typer.Option("--data", help="Folder of session data.")]
+ProtocolOption = Annotated[str, typer.Option(help="Protocol name or file.")]
+
+
+def _left_form() -> typer.Exit:
+    typer.echo("error: left the form; nothing was saved", err=True)
+    return typer.Exit(code=130)
 
 
 @subjects_app.command("add")
@@ -246,8 +252,7 @@ def subjects_add(
             demographics=answers,
         )
     except FormAborted:
-        typer.echo("error: left the form; nothing was saved", err=True)
-        raise typer.Exit(code=130) from None
+        raise _left_form() from None
     except (SubjectError, ProtocolError) as exc:
         raise _fail(str(exc)) from None
     consent = rec["consent"]
@@ -268,7 +273,7 @@ def subjects_list(*, data: DataOption = Path("data")) -> None:
 def plan(
     subject: Annotated[str, typer.Argument(help="A registered subject.")],
     *,
-    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    protocol: ProtocolOption = "paper",
     data: DataOption = Path("data"),
 ) -> None:
     """Write (or show) the subject's session plan: condition order and seeds."""
@@ -305,7 +310,7 @@ def status(
 def run(
     *,
     subject: Annotated[str, typer.Option(help="A registered subject.")],
-    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    protocol: ProtocolOption = "paper",
     data: DataOption = Path("data"),
 ) -> None:
     """Run or resume a subject's session (simulated lab, synthetic participant for now)."""
@@ -335,7 +340,7 @@ def tlx(
     subject: Annotated[str, typer.Argument(help="A registered subject.")],
     *,
     condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.")],
-    protocol: Annotated[str, typer.Option(help="Protocol name or file.")] = "paper",
+    protocol: ProtocolOption = "paper",
     failures: Annotated[int, typer.Option(help="Failed attempts in this condition.")] = 0,
     ultimate_failure: Annotated[
         bool, typer.Option(help="The condition ended in an ultimate failure.")
@@ -375,8 +380,7 @@ def tlx(
         }
         write_new(path, record)
     except FormAborted:
-        typer.echo("error: left the form; nothing was saved", err=True)
-        raise typer.Exit(code=130) from None
+        raise _left_form() from None
     except (ProtocolError, SubjectError, StoreError, TrialError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"saved {path} (raw TLX {answers.raw_score():.1f})")
@@ -415,8 +419,7 @@ def survey(
             {"subject": subject, "synthetic": False, "smaller_is_better": True, "answers": answers},
         )
     except FormAborted:
-        typer.echo("error: left the form; nothing was saved", err=True)
-        raise typer.Exit(code=130) from None
+        raise _left_form() from None
     except (SubjectError, StoreError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"saved {path}")
