@@ -158,7 +158,9 @@ def test_sigkill_leaves_a_readable_prefix_that_recover_completes(tmp_path: Path,
     assert child.stdout is not None
     flushed = 0
     while flushed == 0:  # the child is up and has flushed once (its start-up varies with load)
-        flushed = int(child.stdout.readline() or 0)
+        line = child.stdout.readline()
+        assert line, "the writer ended before its first flush"
+        flushed = int(line)
     deadline = time.monotonic() + rng.uniform(0.0, 1.2)
     while time.monotonic() < deadline:
         line = child.stdout.readline()
