@@ -16,6 +16,7 @@ from pathlib import Path
 # Run as a script, this file's folder comes first on sys.path; keep it from hiding packages.
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
+sys.path.insert(0, str(_here.parent))  # for benchmarks.controller, the yardstick
 
 from study.trial import TrialSetup, participant_params, run_trial
 
@@ -34,6 +35,12 @@ def main() -> None:
     print(f"trial: {result.outcome} after {result.time:.1f} s simulated ({setup.condition}, lab)")
     print(f"wall time (median of 5):   {wall:6.3f} s")
     print(f"real-time factor:          {result.time / wall:6.1f} x   (goal >= 100x)")
+    # The machine's speed varies (a shared VM): the controller step, timed in the same run, is
+    # the yardstick (3.7 us when this machine is quiet) for comparing runs.
+    from benchmarks.controller import step_times
+
+    fast, _ = step_times()
+    print(f"machine yardstick:         controller step {fast:.2f} us in this run")
     spent: dict[str, float] = {}
     t0 = time.perf_counter()
     run_trial(setup, timings=spent)

@@ -210,8 +210,7 @@ def run_trial(
 
     def control(now: int) -> None:
         nonlocal state, a_est
-        for frame in mocap.poll(now):
-            estimator.update(frame)
+        mocap.drain_into(now, estimator.update)
         if not ready[0]:
             if not estimator.ready():
                 robots.send(now, (0.0, 0.0, 0.0, 0.0))

@@ -66,6 +66,13 @@ class SimMocap:
         self._queue.append(f2)
         return f1, f2
 
+    def drain_into(self, now_ns: int, sink: Callable[[PoseFrame], None]) -> None:
+        """Hand every frame due by ``now_ns`` to ``sink`` (:meth:`poll` without the list)."""
+        queue = self._queue
+        lat = self._latency_ns
+        while queue and queue[0].t_ns + lat <= now_ns:
+            sink(queue.popleft())
+
     def poll(self, now_ns: int) -> list[PoseFrame]:
         """Frames whose delivery time has come, oldest first."""
         out = []
