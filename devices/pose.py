@@ -58,44 +58,45 @@ class PoseEstimator:
 
     def update(self, frame: PoseFrame) -> None:
         """Take one frame (valid or dropped)."""
-        tr = self._tracks[frame.robot]
+        robot, t_ns, fx, fy, fyaw, valid = frame
+        tr = self._tracks[robot]
         self.frames_seen += 1
-        if not frame.valid:
+        if not valid:
             self.frames_missing += 1
             if tr.t >= 0 and tr.missing_since < 0:
-                tr.missing_since = frame.t_ns
+                tr.missing_since = t_ns
             return
         if tr.t < 0:
-            tr.t = frame.t_ns
-            tr.x = [frame.x, frame.y, frame.yaw]
+            tr.t = t_ns
+            tr.x = [fx, fy, fyaw]
             tr.missing_since = -1
             return
-        dt = (frame.t_ns - tr.t) * 1e-9
+        dt = (t_ns - tr.t) * 1e-9
         if dt <= 0.0:
             return
         alpha, beta = self._alpha, self._beta
-        if dt != self._gain_dt:  # frames come at a fixed rate: compute the filter gain once
+        if abs(dt - self._gain_dt) > 1e-6:  # frames come at a fixed rate: compute the gain once
             self._gain_dt = dt
             self._gain = 1.0 - math.exp(-2.0 * math.pi * self.config.velocity_cutoff_hz * dt)
         gain = self._gain
         x, v, vf = tr.x, tr.v, tr.vf
         # x, y, then yaw (measured wrapped, estimated unwrapped), written out for speed.
         pred = x[0] + v[0] * dt
-        r = frame.x - pred
+        r = fx - pred
         x[0] = pred + alpha * r
         v[0] += beta * r / dt
         vf[0] += gain * (v[0] - vf[0])
         pred = x[1] + v[1] * dt
-        r = frame.y - pred
+        r = fy - pred
         x[1] = pred + alpha * r
         v[1] += beta * r / dt
         vf[1] += gain * (v[1] - vf[1])
         pred = x[2] + v[2] * dt
-        r = (frame.yaw - pred + math.pi) % (2.0 * math.pi) - math.pi
+        r = (fyaw - pred + math.pi) % (2.0 * math.pi) - math.pi
         x[2] = pred + alpha * r
         v[2] += beta * r / dt
         vf[2] += gain * (v[2] - vf[2])
-        tr.t = frame.t_ns
+        tr.t = t_ns
         tr.missing_since = -1
 
     def ready(self) -> bool:

@@ -193,8 +193,8 @@ def run_trial(
         if kh > 0.0:
             x, y = master.read(now)
             d1, d2 = mismatch(x, y, ef[0], ef[1])
-            f1, f2 = haptic_cue(d1, d2, kh, master.force_limit)
-            master.apply_force(now, f1, f2)
+            f1, f2 = haptic_cue(d1, d2, kh, master.force_limit)  # limited to the device's force
+            master.hold_force(f1, f2)
         hx, hy = person.hand_force(
             now, master.x, master.y, master.vx, master.vy, master.fx, master.fy
         )
@@ -347,7 +347,7 @@ def run_trial(
         Rate("plant", profile.plant_rate_hz, plant_task),
         Rate("mocap", profile.mocap.rate_hz, mocap_task),
     ]
-    if replay is None:
+    if replay is None:  # the participant's side: the recorded master positions replace it
         tasks += [
             Rate("device", 1000, device_task),
             Rate("vision", camera.rate_hz, vision),

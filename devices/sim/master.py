@@ -42,6 +42,10 @@ class SimMaster:
             fx, fy = fx * lim / n, fy * lim / n
         self.fx, self.fy = fx, fy
 
+    def hold_force(self, fx: float, fy: float) -> None:
+        """Set a device force already within the limit (the simulation's fast path)."""
+        self.fx, self.fy = fx, fy
+
     # Physics
     def advance(self, hand_fx: float, hand_fy: float) -> None:
         """One device step under the hand's force (N)."""
