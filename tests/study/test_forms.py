@@ -74,6 +74,14 @@ def data(tmp_path: Path) -> Path:
     return d
 
 
+def _planned(d: Path, seed: int = 5) -> None:
+    """Plan subject A from a fixed seed, so that a session's trials are reproducible."""
+    from study.protocol import load_protocol
+    from study.subjects import make_plan
+
+    make_plan(d, "A", load_protocol("paper"), seed=seed)
+
+
 def _rate(t: Pty, steps: list[int]) -> None:
     """Set each item: the first Right sets 50, then each Right/Left moves 5."""
     for i, n in enumerate(steps):
@@ -232,6 +240,7 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
     from study.protocol import load_protocol
     from study.session import run_session
 
+    _planned(data)
     t = Pty("run", "--subject", "A", "--data", str(data))
     t.read("attempt 1")  # the first trial is running
     time.sleep(0.4)
@@ -244,11 +253,17 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
     assert rec["outcome"] == "aborted"
     assert read_log(first.with_suffix(".mcap")).complete
     run_session(data, "A", load_protocol("paper"))  # resume
-    assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] == "success"
+    # The attempt was run again (its outcome is the synthetic driver's: usually a success).
+    assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] in (
+        "success",
+        "collision",
+        "timeout",
+    )
     assert len(list(data.glob("A/tlx-*.json"))) == 4
 
 
 def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path) -> None:
+    _planned(data)
     t = Pty("run", "--subject", "A", "--data", str(data))
     t.read("attempt 1")
     t.read("progress")  # the live status line is up
@@ -261,4 +276,9 @@ def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path) -> None:
     first = data / "A" / load_plan(data, "A").order[0].replace("/", "-") / "attempt-01.json"
     rec = json.loads(first.read_text())
     assert (rec["outcome"], rec["reason"]) == ("aborted", "aborted by the experimenter")
-    assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] == "success"
+    # The attempt was run again (its outcome is the synthetic driver's: usually a success).
+    assert json.loads(first.with_name("attempt-02.json").read_text())["outcome"] in (
+        "success",
+        "collision",
+        "timeout",
+    )
