@@ -90,15 +90,13 @@ def format_demo(result: DemoResult) -> str:
     return "\n".join(lines)
 
 
-def _session_job(args: tuple[str, str, str]) -> tuple[str, int, list[str]]:
+def _session_job(args: tuple[str, str, str]) -> str:
     from study.protocol import load_protocol
     from study.session import run_session
 
     data, subject, protocol_path = args
-    events: list[str] = []
-    run_session(Path(data), subject, load_protocol(protocol_path), on_event=events.append)
-    attempts = sum(1 for e in events if ": attempt " in e and e.count(":") >= 2)
-    return subject, attempts, events
+    run_session(Path(data), subject, load_protocol(protocol_path))
+    return subject
 
 
 def run_synthetic_study(
@@ -132,7 +130,7 @@ def run_synthetic_study(
     bar()
     jobs_list = [(str(data), sid, path) for sid in ids]
     with get_context("fork").Pool(max(1, min(jobs, len(ids)))) as pool:
-        for _subject, _attempts, _events in pool.imap_unordered(_session_job, jobs_list):
+        for _subject in pool.imap_unordered(_session_job, jobs_list):
             done += 1
             bar()
     sys.stderr.write("\n")

@@ -69,8 +69,9 @@ class Console(Protocol_):
 class SessionProgress:
     """What a session did, for the console and the tests."""
 
-    attempts: list[dict[str, Any]]
-    finished: bool
+    attempts: list[
+        dict[str, Any]
+    ]  #: the attempts this call ran (none when resuming a finished one)
 
 
 def run_session(
@@ -192,7 +193,7 @@ def run_session(
         )
         append_manifest(sdir, survey)
         say("survey saved")
-    return SessionProgress(done, True)
+    return SessionProgress(done)
 
 
 def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: float | None) -> None:
