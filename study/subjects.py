@@ -68,18 +68,8 @@ def add_subject(
     demographics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Register a subject with the record that informed consent was given."""
-    check_id(subject)
-    if not consent_given:
-        raise SubjectError(
-            "consent: a subject is registered only after informed consent (--consent-given)"
-        )
-    if not form_version.strip():
-        raise SubjectError("consent: the consent form's version is required (--consent-form)")
+    check_registration(data, subject, consent_given, form_version, date)
     when = date or dt.date.today().isoformat()
-    try:
-        dt.date.fromisoformat(when)
-    except ValueError:
-        raise SubjectError(f"consent: date must be YYYY-MM-DD, got {when!r}") from None
     record = {
         "id": subject,
         "consent": {"given": True, "date": when, "form_version": form_version.strip()},
@@ -88,10 +78,8 @@ def add_subject(
         "demographics": demographics,
     }
     path = subject_dir(data, subject) / "subject.json"
-    if path.exists():
-        raise SubjectError(f"subject: {subject} is already registered")
     try:
-        write_new(path, record)
+        write_new(path, record)  # refuses an existing record even if one appeared meanwhile
     except StoreError as exc:
         raise SubjectError(str(exc)) from None
     return record
