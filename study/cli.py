@@ -73,8 +73,10 @@ def demo(
     protocol: ProtocolOption = "paper",
     jobs: Annotated[int, typer.Option(help="Sessions run at once (processes).")] = 2,
     data: DataOption = Path("data"),
+    reports: ReportsOption = Path("reports"),
 ) -> None:
-    """Run a whole synthetic study on the simulated lab into --data (resumes if interrupted)."""
+    """Run a whole synthetic study on the simulated lab into --data (resumes if interrupted),
+    then write its report into --reports."""
     from study.demo import run_synthetic_study
     from study.log import LogError
     from study.protocol import ProtocolError, load_protocol
@@ -93,6 +95,76 @@ def demo(
     except (ProtocolError, SubjectError, StoreError, LogError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
+    _report(data, reports, jobs)
+
+
+def _report(data: Path, reports: Path, jobs: int, cache: bool = True, figures: bool = True) -> None:
+    from study.analysis.report import write_report
+
+    try:
+        result = write_report(data, reports, jobs=jobs, cache=cache, figures=figures)
+    except OSError as exc:
+        raise _fail(f"{exc.filename or reports}: {exc.strerror}") from None
+    typer.echo("\n".join(result.lines))
+
+
+@app.command()
+def report(
+    *,
+    data: DataOption = Path("data"),
+    reports: ReportsOption = Path("reports"),
+    jobs: Annotated[int, typer.Option(help="Processes for reading logs and drawing.")] = 2,
+    cache: Annotated[bool, typer.Option(help="Reuse what an unchanged file gave before.")] = True,
+    figures: Annotated[bool, typer.Option(help="Draw the figures.")] = True,
+) -> None:
+    """Tables 1/2, NASA-TLX and survey results, statistics and figures from --data's logs and
+    forms alone, into --reports (report.md and one folder per protocol)."""
+    if not data.is_dir():
+        raise _fail(f"{data}: no such data folder")
+    if jobs < 1:
+        raise _fail("jobs: must be >= 1")
+    _report(data, reports, jobs, cache, figures)
+
+
+@app.command()
+def export(
+    *,
+    out: Annotated[Path, typer.Option(help="Output file: .csv or .parquet.")],
+    data: DataOption = Path("data"),
+    reports: ReportsOption = Path("reports"),
+) -> None:
+    """One tidy row per attempt: every metric, outcome and form answer."""
+    from study.analysis.report import export as export_rows
+
+    if out.suffix not in (".csv", ".parquet"):
+        raise _fail(f"out: must end in .csv or .parquet, got {out.name!r}")
+    if not data.is_dir():
+        raise _fail(f"{data}: no such data folder")
+    try:
+        n = export_rows(data, out, reports)
+    except OSError as exc:
+        raise _fail(f"{exc.filename or out}: {exc.strerror}") from None
+    except ImportError as exc:
+        raise _fail(f"parquet needs pyarrow ({exc})") from None
+    typer.echo(f"{out}: {n} attempts")
+
+
+@app.command()
+def exclude(
+    subject: Annotated[str, typer.Argument(help="A registered subject.")],
+    *,
+    reason: Annotated[str, typer.Option(help="Why (recorded, shown in every report).")],
+    data: DataOption = Path("data"),
+) -> None:
+    """Leave a subject out of the analysis, with a recorded reason (the data are kept)."""
+    from study.store import StoreError
+    from study.subjects import SubjectError, exclude_subject
+
+    try:
+        path = exclude_subject(data, subject, reason)
+    except (SubjectError, StoreError) as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"{subject} excluded from the analysis: {path}")
 
 
 @app.command()
@@ -194,6 +266,7 @@ app.add_typer(subjects_app, name="subjects")
 
 DataOption = Annotated[Path, typer.Option("--data", help="Folder of session data.")]
 ProtocolOption = Annotated[str, typer.Option(help="Protocol name or file.")]
+ReportsOption = Annotated[Path, typer.Option("--reports", help="Folder for the report.")]
 
 
 def _left_form() -> typer.Exit:

@@ -129,12 +129,21 @@ def run_synthetic_study(
 
     bar()
     jobs_list = [(str(data), sid, path) for sid in ids]
-    with get_context("fork").Pool(max(1, min(jobs, len(ids)))) as pool:
+    # close() and join(), not the context manager's terminate(): terminate sends the workers
+    # SIGTERM, which a session treats as an interruption
+    pool = get_context("fork").Pool(max(1, min(jobs, len(ids))))
+    try:
         for _subject in pool.imap_unordered(_session_job, jobs_list):
             done += 1
             bar()
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
     sys.stderr.write("\n")
     return [
         *status(data),
-        f"{len(ids)} synthetic sessions in {data}; the report comes with 'study report'",
+        f"{len(ids)} synthetic sessions in {data}",
     ]

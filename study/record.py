@@ -31,9 +31,14 @@ from study.trial import TrialResult, TrialSetup, participant_params, run_trial
 
 
 def trial_metadata(
-    setup: TrialSetup, subject: str = "synthetic", attempt: int = 1
+    setup: TrialSetup,
+    subject: str = "synthetic",
+    attempt: int = 1,
+    protocol: str = "",
+    protocol_sha256: str = "",
 ) -> dict[str, str]:
-    """The log's ``trial`` metadata record: everything needed to re-run the trial."""
+    """The log's ``trial`` metadata record: everything needed to re-run the trial, and whose
+    attempt it is (subject, attempt, protocol), so that the log explains itself."""
     params = setup.participant_params or participant_params(setup.seed, setup.participant)
     cfg = dataclasses.asdict(setup.controller)
     return {
@@ -55,8 +60,8 @@ def trial_metadata(
         "course_name": setup.course.name,
         "course_sha256": setup.course.sha256,
         "course": setup.course.source_text,
-        "protocol": "",
-        "protocol_sha256": "",
+        "protocol": protocol,
+        "protocol_sha256": protocol_sha256,
         "software_version": __version__,
     }
 
@@ -92,11 +97,13 @@ def record_trial(
     path: str | Path,
     *,
     trial_options: dict[str, Any] | None = None,
+    identity: dict[str, Any] | None = None,
     **log_options: Any,
 ) -> TrialResult:
     """Run a trial and record it to ``path``; the file is finished even on Ctrl-C/SIGTERM.
-    ``trial_options`` go to :func:`run_trial` (``abort``, ``on_status``, ...)."""
-    with TrialLog(path, trial_metadata(setup), **log_options) as log:
+    ``trial_options`` go to :func:`run_trial` (``abort``, ``on_status``, ...); ``identity``
+    (subject, attempt, protocol, protocol_sha256) to :func:`trial_metadata`."""
+    with TrialLog(path, trial_metadata(setup, **(identity or {})), **log_options) as log:
         try:
             return run_trial(setup, log=log, **(trial_options or {}))
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)

@@ -117,7 +117,9 @@ def run_session(
                 options = {"abort": console.poll, "on_status": console.status}
                 console.start(f"{name}, attempt {n}")
             try:
-                result = record_trial(setup, log, trial_options=options)
+                identity = {"subject": subject, "attempt": n, "protocol": protocol.name,
+                            "protocol_sha256": protocol.sha256}  # fmt: skip
+                result = record_trial(setup, log, trial_options=options, identity=identity)
             except KeyboardInterrupt:  # before the trial's loop started
                 _write_aborted(cdir, name, n, log, "interrupted before the start", None)
                 raise

@@ -85,6 +85,28 @@ def add_subject(
     return record
 
 
+def exclude_subject(data: Path, subject: str, reason: str) -> Path:
+    """Record that a subject is left out of the analysis, and why (``exclusion.json``, never
+    overwritten: an exclusion stands once recorded). The subject's data are kept."""
+    sdir = subject_dir(data, subject)
+    if not (sdir / "subject.json").exists():
+        raise SubjectError(f"subject: {subject} is not registered in {data}")
+    reason = reason.strip()
+    if not reason:
+        raise SubjectError("reason: an exclusion needs a reason")
+    path = sdir / "exclusion.json"
+    if path.exists():
+        raise SubjectError(f"subject: {subject} is already excluded ({read(path).get('reason')})")
+    import datetime
+
+    write_new(path, {"subject": subject, "reason": reason,
+                     "date": datetime.date.today().isoformat()})  # fmt: skip
+    from study.store import append_manifest
+
+    append_manifest(sdir, path)
+    return path
+
+
 def subjects(data: Path) -> list[str]:
     """Registered subject IDs, sorted."""
     if not data.is_dir():

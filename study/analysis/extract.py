@@ -1,0 +1,205 @@
+"""One attempt's log, summarised: how it ended, the Table 1/2 metrics, and thinned signals.
+
+Everything comes from the MCAP file alone: the ``trial`` metadata record (subject, condition,
+attempt, protocol, gains, L, the course), the ``/events`` channel (line 2, the end), the
+``/estimate`` channel (the poses the controller used) and the ``/controller`` channel (ev, ew,
+the mismatch d, the master command). The metrics use the estimated poses, as the experimenter
+sees them on hardware, where no ground truth exists.
+
+The analysed segment follows the seed: for a protocol that degrades the gains at line 2 (the
+study, Section 4.3) it runs from robot 1 crossing line 2 to the end; otherwise (the performance
+experiment, Section 4.2) it is the whole run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from controller.metrics import grasp_distance_error, max_abs, rms
+from study.log import LogError
+from study.logread import read_log
+
+#: Outcomes an attempt's log can end with (the last of these events is the end).
+END_EVENTS = ("success", "collision", "timeout", "abort", "failure")
+#: Thinned time series kept for the figures: rate (Hz) and names.
+SERIES_HZ = 20
+SERIES = ("t", "eL", "ev", "ew", "d", "xh", "yh")
+TRACK_HZ = 10
+TRACK = ("t", "x1", "y1", "phi1", "x2", "y2", "phi2")
+#: The metric columns of an attempt, in table order (m, m/s, rad/s; n = samples).
+METRICS = (
+    "eL_rms",
+    "eL_max",
+    "ev_rms",
+    "ev_max",
+    "ew_rms",
+    "ew_max",
+    "d_rms",
+    "d_max",
+    "xh_rms",
+    "yh_rms",
+    "n",
+)
+
+
+@dataclass
+class LogSummary:
+    """What the report needs of one attempt's log."""
+
+    meta: dict[str, Any]  #: subject, condition, attempt, protocol, kh, L, degrade, course_sha256
+    outcome: str
+    reason: str
+    time_s: float  #: completion time T (s from the start to the end event)
+    line2_s: float | None  #: gain degradation start (robot 1 crossed line 2)
+    segment: str  #: "degraded" (from line 2 on) or "whole"
+    metrics: dict[str, float]
+    series: dict[str, NDArray[np.floating[Any]]] = field(default_factory=dict)
+    track: dict[str, NDArray[np.floating[Any]]] = field(default_factory=dict)
+    course: str = ""  #: the course file's text, from the log
+
+    def to_npz(self, path: Path) -> None:
+        """Write the summary as one .npz (arrays plus a JSON header; no pickles)."""
+        head = {
+            "meta": self.meta,
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "time_s": self.time_s,
+            "line2_s": self.line2_s,
+            "segment": self.segment,
+            "metrics": self.metrics,
+            "course": self.course,
+        }
+        arrays: dict[str, Any] = {"head": np.array(json.dumps(head))}
+        arrays |= {f"series.{k}": v for k, v in self.series.items()}
+        arrays |= {f"track.{k}": v for k, v in self.track.items()}
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **arrays)
+        tmp.replace(path)
+
+    @classmethod
+    def from_npz(cls, path: Path) -> LogSummary:
+        with np.load(path, allow_pickle=False) as z:
+            head = json.loads(str(z["head"]))
+            series = {k[7:]: z[k] for k in z.files if k.startswith("series.")}
+            track = {k[6:]: z[k] for k in z.files if k.startswith("track.")}
+        return cls(
+            head["meta"],
+            head["outcome"],
+            head["reason"],
+            head["time_s"],
+            head["line2_s"],
+            head["segment"],
+            head["metrics"],
+            series,
+            track,
+            head["course"],
+        )
+
+
+def segment_metrics(
+    eL: NDArray[np.float64],
+    ev: NDArray[np.float64],
+    ew: NDArray[np.float64],
+    d: NDArray[np.float64],
+    xh: NDArray[np.float64],
+    yh: NDArray[np.float64],
+) -> dict[str, float]:
+    """RMS and maximum of |eL|, |ev|, |ew|, ||d||, the RMS command, and the sample count."""
+    return {
+        "eL_rms": rms(eL),
+        "eL_max": max_abs(eL),
+        "ev_rms": rms(ev),
+        "ev_max": max_abs(ev),
+        "ew_rms": rms(ew),
+        "ew_max": max_abs(ew),
+        "d_rms": rms(d),
+        "d_max": max_abs(d),
+        "xh_rms": rms(xh),
+        "yh_rms": rms(yh),
+        "n": float(eL.size),
+    }
+
+
+def _thin(t: NDArray[np.floating[Any]], rate_hz: float) -> NDArray[np.intp]:
+    if t.size < 2:
+        return np.arange(t.size)
+    dt = float(np.median(np.diff(t)))
+    step = max(1, round(1.0 / (rate_hz * dt))) if dt > 0 else 1
+    return np.arange(0, t.size, step)
+
+
+def summarize_log(path: Path) -> LogSummary:
+    """Summarise one attempt's log; :class:`LogError` (with the reason) for a log that cannot
+    be used: unreadable, cut off, without trial metadata, channels or an end."""
+    log = read_log(path, ["/estimate", "/controller", "/events"])
+    if not log.complete:
+        raise LogError("cut off (the file was not finished); 'study recover' can salvage it")
+    meta = log.metadata.get("trial")
+    if meta is None:
+        raise LogError("no trial metadata record")
+    try:
+        L = float(json.loads(meta["controller"])["L"])
+        degrade = bool(json.loads(meta["degrade"]))
+        info = {
+            "subject": meta["subject"],
+            "condition": meta["condition"],
+            "attempt": int(meta["attempt"]),
+            "protocol": meta.get("protocol", ""),
+            "protocol_sha256": meta.get("protocol_sha256", ""),
+            "kh": float(meta["kh"]),
+            "L": L,
+            "degrade": degrade,
+            "kind": meta.get("kind", ""),
+            "course_sha256": meta.get("course_sha256", ""),
+        }
+    except (KeyError, ValueError, TypeError) as exc:
+        raise LogError(f"trial metadata incomplete or invalid: {exc}") from None
+    ends = [(t, e, d) for t, e, d in log.events() if e in END_EVENTS]
+    if not ends:
+        raise LogError("no end event (the trial's outcome is not in the log)")
+    end_ns, outcome, reason = ends[-1]
+    line2 = [t for t, e, _ in log.events() if e == "line2"]
+    est, ctl = log.signal("/estimate"), log.signal("/controller")
+    n = min(len(est), len(ctl))
+    if n == 0:
+        raise LogError("no controller samples")
+    if not np.array_equal(est.t_ns[:n], ctl.t_ns[:n]):
+        raise LogError("/estimate and /controller samples are not aligned")
+    t = est.t_ns[:n] * 1e-9
+    eL = grasp_distance_error(est["x1"][:n], est["y1"][:n], est["x2"][:n], est["y2"][:n], L)
+    ev, ew = ctl["ev"][:n], ctl["ew"][:n]
+    d = np.hypot(ctl["dx"][:n], ctl["dy"][:n])
+    xh, yh = ctl["xh"][:n], ctl["yh"][:n]
+    line2_s = line2[0] * 1e-9 if line2 else None
+    if degrade:
+        segment = "degraded"
+        mask = t >= line2_s if line2_s is not None else np.zeros(n, dtype=bool)
+    else:
+        segment, mask = "whole", np.ones(n, dtype=bool)
+    metrics = segment_metrics(eL[mask], ev[mask], ew[mask], d[mask], xh[mask], yh[mask])
+    k = _thin(t, SERIES_HZ)
+    series = dict(zip(SERIES, (t[k], eL[k], ev[k], ew[k], d[k], xh[k], yh[k]), strict=True))
+    j = _thin(t, TRACK_HZ)
+    track = {"t": t[j]} | {name: est[name][:n][j] for name in TRACK[1:]}
+    time_s = end_ns * 1e-9
+    if not math.isfinite(time_s):
+        raise LogError("end time is not finite")
+    return LogSummary(
+        info,
+        outcome,
+        reason,
+        time_s,
+        line2_s,
+        segment,
+        metrics,
+        series,
+        track,
+        meta.get("course", ""),
+    )

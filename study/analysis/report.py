@@ -1,0 +1,592 @@
+"""``study report``: from a data folder to ``reports/`` (tables, statistics, figures, report.md).
+
+Layout of ``reports/``: ``report.md`` (everything, readable on its own), and per protocol a
+folder ``<protocol>/`` with ``table1`` or ``table2`` (``.md``, ``.tex``, ``.csv``), ``tlx.csv``,
+``survey.csv``, ``stats/*.csv`` and ``figures/*.png|pdf``. ``.cache/`` holds the log summaries
+(keyed by each log's SHA-256) and the key of every figure, so an unchanged study reports in a
+fraction of the first run's time and a changed file is always re-read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from study import __version__
+from study.analysis import stats
+from study.analysis.collect import Study, collect
+from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
+from study.forms import TLX_ITEMS
+
+#: Dependent variables of the attempt-level analyses: (column, label, unit).
+MEASURES = (
+    ("eL_rms", "|eL| RMS", "m"),
+    ("eL_max", "|eL| MAX", "m"),
+    ("ev_rms", "|ev| RMS", "m/s"),
+    ("ew_rms", "|ew| RMS", "rad/s"),
+    ("d_rms", "||d|| RMS", "m"),
+    ("d_max", "||d|| MAX", "m"),
+    ("time_s", "T", "s"),
+)
+COMMANDS = (("xh_rms", "xh RMS", "m"), ("yh_rms", "yh RMS", "m"))
+FORM_ITEMS = (
+    *((k, name) for k, name, *_ in TLX_ITEMS),
+    ("raw", "TLX raw"),
+    ("weighted", "TLX weighted"),
+    ("performance_index", "performance index"),
+)
+SURVEY_ITEMS = (("satisfaction", "satisfaction"), ("helpfulness", "helpfulness"))
+
+
+@dataclass
+class ReportResult:
+    out: Path
+    lines: list[str]  #: the console summary
+    files: list[Path] = field(default_factory=list)
+    figures_drawn: int = 0
+    figures_reused: int = 0
+    seconds: float = 0.0
+    study: Study | None = None
+
+
+def _write(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def _g(v: Any, digits: int = 4) -> str:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if not math.isfinite(f):
+        return "n/a"
+    return f"{f:.{digits}g}" if abs(f) < 1e-3 or abs(f) >= 1e4 else f"{f:.{digits}f}"
+
+
+def _p(v: float) -> str:
+    return "n/a" if not math.isfinite(v) else ("< 0.001" if v < 0.001 else f"{v:.3f}")
+
+
+def _md_table(head: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
+    out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
+    return "\n".join(out) + "\n"
+
+
+# Figures are drawn in worker processes from a job list set up before the fork.
+_FIGURE_JOBS: list[tuple[Path, Callable[[], Any]]] = []
+
+
+def _draw(i: int) -> None:
+    from study.analysis.figures import save
+
+    stem, make = _FIGURE_JOBS[i]
+    save(make(), stem)
+
+
+def _key(*parts: Any) -> str:
+    return hashlib.sha256(json.dumps([__version__, *parts], default=str).encode()).hexdigest()
+
+
+def write_report(
+    data: Path, reports: Path, *, jobs: int = 2, cache: bool = True, figures: bool = True
+) -> ReportResult:
+    """Collect the study in ``data`` and write its report to ``reports``."""
+    t0 = time.perf_counter()
+    reports.mkdir(parents=True, exist_ok=True)
+    cache_dir = reports / ".cache"
+    study = collect(data, cache_dir if cache else None, jobs)
+    report_key = _key(
+        sorted(study.hashes.items()),
+        sorted(study.exclusions.items()),
+        [(p.path, p.reason) for p in study.problems],
+        study.missing_forms,
+        figures,
+    )
+    if cache:
+        previous = _unchanged_report(cache_dir, reports, report_key)
+        if previous is not None:
+            old_lines, old_files = previous
+            seconds = time.perf_counter() - t0
+            note = f"unchanged since the last report (same SHA-256 of every input); {seconds:.1f} s"
+            return ReportResult(reports, [*old_lines, note], old_files, 0, 0, seconds, study)
+    a = study.attempts
+    md: list[str] = [
+        "# Study report",
+        "",
+        f"Data: `{data}` · {len(study.subjects)} subjects registered · {len(a)} attempts · "
+        f"teleop-study {__version__}",
+        "",
+    ]
+    if a["synthetic"].any():
+        md += [
+            "**Synthetic data**: some or all attempts come from synthetic participants on the "
+            "simulated lab.",
+            "",
+        ]
+    md += ["## Exclusions and problems", ""]
+    if study.exclusions:
+        md += [f"- subject {s} excluded: {r}" for s, r in sorted(study.exclusions.items())]
+    else:
+        md.append("- no subject excluded")
+    if study.problems:
+        md += [f"- left out `{p.path}`: {p.reason}" for p in study.problems]
+    else:
+        md.append("- every log and form could be read")
+    md += [f"- missing form: {m}" for m in study.missing_forms]
+    md.append("")
+
+    files: list[Path] = []
+    jobs_list: list[tuple[Path, Callable[[], Any], str]] = []
+    console: list[str] = []
+    for protocol in sorted({p for p in a["protocol"].dropna().unique()}):
+        pa = a[(a["protocol"] == protocol) & ~a["excluded"]]
+        pdir = reports / (protocol or "unnamed")
+        measured = pa[pa["measured"]]
+        conds = [c for c in CONDITIONS if c in set(pa["condition"])]
+        segments = set(measured["segment"].dropna())
+        which = 1 if segments == {"whole"} else 2
+        subjects = sorted(pa["subject"].unique())
+        md += [f"## Protocol `{protocol}`", ""]
+        failures = int(pa["outcome"].isin(["collision", "timeout", "failure"]).sum())
+        md.append(
+            f"{len(subjects)} subjects ({', '.join(subjects)}), {len(pa)} attempts, "
+            f"{len(measured)} measured; failures {failures}, "
+            f"aborted {int((pa['outcome'] == 'aborted').sum())}. Metrics over "
+            + (
+                "the whole run (Section 4.2)."
+                if which == 1
+                else "the degraded segment, from line 2 to the end (Section 4.3)."
+            )
+        )
+        md.append("")
+        title = (
+            f"Table {which}: {'performance experiment' if which == 1 else 'human-subject study'} "
+            f"({protocol})"
+        )
+        table = make_table(measured, which, conds, title)
+        stem = pdir / f"table{which}"
+        files += [
+            _write(stem.with_suffix(".md"), to_markdown(table)),
+            _write(stem.with_suffix(".tex"), to_latex(table)),
+            _write(stem.with_suffix(".csv"), to_csv(table)),
+        ]
+        md += [to_markdown(table), ""]
+        console.append(
+            f"{protocol}: Table {which} ("
+            + ", ".join(f"{c} N={n}" for c, n in zip(table.columns, table.n, strict=True))
+            + ")"
+        )
+
+        # Forms
+        tlx = study.tlx[study.tlx["subject"].isin(subjects)]
+        survey = study.survey[study.survey["subject"].isin(subjects)]
+        if not tlx.empty:
+            files.append(_write(pdir / "tlx.csv", tlx.to_csv(index=False)))
+            md += ["### NASA-TLX (mean ± SD over subjects; smaller is better)", ""]
+            md.append(_forms_table(tlx, FORM_ITEMS, conds))
+        if not survey.empty:
+            files.append(_write(pdir / "survey.csv", survey.to_csv(index=False)))
+            md += ["### Survey (mean ± SD; smaller is better)", ""]
+            md.append(_forms_table(survey, SURVEY_ITEMS, conds))
+
+        # Statistics
+        sdir = pdir / "stats"
+        md += ["### Statistics", ""]
+        anova2: list[dict[str, Any]] = []
+        oneway: list[dict[str, Any]] = []
+        nonpar: list[dict[str, Any]] = []
+        pairs: list[dict[str, Any]] = []
+        mixed: list[dict[str, Any]] = []
+        full = len(conds) == 4
+        for col, label, _unit in (*MEASURES, *COMMANDS):
+            wide = stats.complete_wide(measured, col, conds)
+            if full:
+                anova2 += [{"measure": label, **r} for r in stats.rm_anova_2x2(wide)]
+            one = stats.rm_anova_oneway(wide)
+            if one is not None:
+                oneway.append({"measure": label, **one})
+            attempts = pa[pa["usable"].eq(True) & pa["outcome"].ne("aborted")]
+            if col == "time_s":
+                attempts = attempts[attempts["outcome"] == "success"]
+            if full:
+                mm = stats.mixed_model(attempts, col)
+                if mm is not None and "coefficients" in mm:
+                    for c in mm["coefficients"]:
+                        mixed.append(
+                            {
+                                "measure": label,
+                                "n_attempts": mm["n_attempts"],
+                                "n_subjects": mm["n_subjects"],
+                                "converged": mm["converged"],
+                                **c,
+                            }
+                        )
+        for frame, items in ((tlx, FORM_ITEMS), (survey, SURVEY_ITEMS)):
+            for col, label in items:
+                if frame.empty or col not in frame or frame[col].isna().all():
+                    continue
+                wide = stats.complete_wide(frame, col, conds)
+                fr = stats.friedman(wide)
+                if fr is not None:
+                    nonpar.append({"item": label, **fr})
+                pairs += [{"item": label, **r} for r in stats.pairwise_wilcoxon(wide)]
+        for name, rows in (
+            ("anova_2x2", anova2),
+            ("anova_oneway", oneway),
+            ("friedman", nonpar),
+            ("wilcoxon_holm", pairs),
+            ("mixed_model", mixed),
+        ):
+            if rows:
+                files.append(_write(sdir / f"{name}.csv", pd.DataFrame(rows).to_csv(index=False)))
+        md += _stats_markdown(anova2, oneway, nonpar, pairs, mixed, len(conds))
+
+        # Figures
+        if figures:
+            drawings = _figure_jobs(pdir / "figures", measured, tlx, survey, conds, study)
+            jobs_list += drawings
+            md += ["### Figures", ""]
+            md += [f"- `{stem.relative_to(reports)}.png` / `.pdf`" for stem, _, _ in drawings]
+            md.append("")
+
+    drawn, reused = _render_figures(jobs_list, cache_dir, jobs)
+    files += [j[0].with_suffix(ext) for j in jobs_list for ext in (".png", ".pdf")]
+    md_path = _write(reports / "report.md", "\n".join(md) + "\n")
+    files.insert(0, md_path)
+    seconds = time.perf_counter() - t0
+    lines = [
+        f"report: {md_path}",
+        *console,
+        f"{len(study.subjects)} subjects, {len(a)} attempts; "
+        f"{len(study.exclusions)} excluded, {len(study.problems)} files left out, "
+        f"{len(study.missing_forms)} forms missing",
+        f"logs: {study.cache_misses} read, {study.cache_hits} from the cache; figures: "
+        f"{drawn} drawn, {reused} unchanged; {seconds:.1f} s",
+    ]
+    lines += [f"left out {p.path}: {p.reason}" for p in study.problems]
+    if cache:
+        from study.store import sha256_file
+
+        record = {
+            "key": report_key,
+            "lines": [x for x in lines if not x.startswith("logs: ")],
+            "files": {str(f.relative_to(reports)): sha256_file(f) for f in files},
+        }
+        _write(cache_dir / "report.json", json.dumps(record, indent=1))
+    return ReportResult(reports, lines, files, drawn, reused, seconds, study)
+
+
+def _unchanged_report(
+    cache_dir: Path, reports: Path, key: str
+) -> tuple[list[str], list[Path]] | None:
+    """The last report's summary and files if its inputs' key is ``key`` and every file it
+    wrote is still there, unchanged."""
+    from study.store import sha256_file
+
+    try:
+        record = json.loads((cache_dir / "report.json").read_text())
+        if record["key"] != key:
+            return None
+        files = [reports / name for name in record["files"]]
+        for f, sha in zip(files, record["files"].values(), strict=True):
+            if not f.is_file() or sha256_file(f) != sha:
+                return None
+        return list(record["lines"]), files
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _figure_jobs(
+    fdir: Path,
+    measured: pd.DataFrame,
+    tlx: pd.DataFrame,
+    survey: pd.DataFrame,
+    conds: list[str],
+    study: Study,
+) -> list[tuple[Path, Callable[[], Any], str]]:
+    """What to draw for one protocol: (file stem, drawing call, key of its inputs)."""
+    from study.analysis import figures as figs
+    from study.course import CourseError, parse_course
+
+    jobs: list[tuple[Path, Callable[[], Any], str]] = []
+    runs: dict[str, dict[str, Any]] = {}
+    for r in measured.sort_values(["subject"]).itertuples():
+        summary = study.summaries.get(str(r.sha256))
+        if summary is not None:
+            runs.setdefault(str(r.subject), {})[str(r.condition)] = summary
+    if runs:
+        key = _key(sorted(measured["sha256"].astype(str)))
+        text = next(iter(next(iter(runs.values())).values())).course
+        try:
+            course = parse_course(text) if text else None
+        except CourseError:
+            course = None
+        jobs.append(
+            (fdir / "trajectories", partial(figs.fig_trajectories, runs, conds, course), key)
+        )
+        for name, label in figs.SERIES_PANELS:
+            call = partial(figs.fig_timeseries, name, label, runs, conds)
+            jobs.append((fdir / f"timeseries-{name}", call, key))
+    if not measured.empty:
+        key = _key(measured[["sha256", "subject", "condition"]].to_numpy().tolist())
+        for stem, measures, ncols in (
+            ("boxes-metrics", MEASURES, 3),
+            ("boxes-commands", COMMANDS, 2),
+        ):
+            panels = [(stats.complete_wide(measured, c, conds), lbl, u) for c, lbl, u in measures]
+            jobs.append((fdir / stem, partial(figs.fig_boxes, panels, ncols), key))
+    if not tlx.empty:
+        key = _key(tlx.to_numpy().tolist(), survey.to_numpy().tolist())
+        jobs.append((fdir / "tlx", partial(figs.fig_tlx, tlx, survey, conds), key))
+        means = pd.DataFrame(index=conds)
+        for k, n, *_ in TLX_ITEMS:
+            means[n] = [tlx[tlx["condition"] == c][k].astype(float).mean() for c in conds]
+        if not survey.empty:
+            for k, n in SURVEY_ITEMS:
+                means[n] = [survey[survey["condition"] == c][k].astype(float).mean() for c in conds]
+        jobs.append((fdir / "polygon", partial(figs.fig_polygon, means), key))
+    return jobs
+
+
+def _render_figures(
+    jobs_list: list[tuple[Path, Callable[[], Any], str]], cache_dir: Path, jobs: int
+) -> tuple[int, int]:
+    index_path = cache_dir / "figures.json"
+    try:
+        index: dict[str, str] = json.loads(index_path.read_text())
+    except (OSError, ValueError):
+        index = {}
+    todo = [
+        (stem, make, key)
+        for stem, make, key in jobs_list
+        if index.get(str(stem)) != key
+        or not all(stem.with_suffix(e).exists() for e in (".png", ".pdf"))
+    ]
+    global _FIGURE_JOBS
+    _FIGURE_JOBS = [(stem, make) for stem, make, _ in todo]
+    if jobs > 1 and len(todo) > 1:
+        with get_context("fork").Pool(min(jobs, len(todo))) as pool:
+            pool.map(_draw, range(len(todo)), chunksize=1)
+    else:
+        for i in range(len(todo)):
+            _draw(i)
+    _FIGURE_JOBS = []
+    for stem, _, key in todo:
+        index[str(stem)] = key
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    _write(index_path, json.dumps(index, indent=0, sort_keys=True))
+    return len(todo), len(jobs_list) - len(todo)
+
+
+def _forms_table(frame: pd.DataFrame, items: Any, conds: list[str]) -> str:
+    rows = []
+    for col, label in items:
+        if col not in frame or frame[col].isna().all():
+            continue
+        cells = [label]
+        for c in conds:
+            v = frame[frame["condition"] == c][col].astype(float).dropna()
+            sd = f" ± {v.std(ddof=1):.1f}" if len(v) > 1 else ""
+            cells.append(f"{v.mean():.1f}{sd}" if len(v) else "n/a")
+        rows.append(cells)
+    ns = [str(frame[frame["condition"] == c]["subject"].nunique()) for c in conds]
+    rows.append(["N (subjects)", *ns])
+    return _md_table(["item", *conds], rows)
+
+
+def _stats_markdown(
+    anova2: list[dict[str, Any]],
+    oneway: list[dict[str, Any]],
+    nonpar: list[dict[str, Any]],
+    pairs: list[dict[str, Any]],
+    mixed: list[dict[str, Any]],
+    k: int,
+) -> list[str]:
+    md: list[str] = []
+    if anova2:
+        md += [
+            "Repeated-measures ANOVA, haptic x visual, on the measured attempts "
+            "(complete subjects only; two-level factors, so sphericity holds).",
+            "",
+        ]
+        md.append(
+            _md_table(
+                ["measure", "effect", "N", "F", "df", "p", "partial η²", "generalised η²"],
+                [
+                    [
+                        r["measure"],
+                        r["effect"],
+                        str(r["n"]),
+                        _g(r["F"], 3),
+                        f"{r['df1']:g}, {r['df2']:g}",
+                        _p(r["p"]),
+                        _g(r["partial_eta2"], 3),
+                        _g(r["generalized_eta2"], 3),
+                    ]
+                    for r in anova2
+                ],
+            )
+        )
+    if oneway:
+        md += [
+            f"One-way repeated-measures ANOVA over the {k} conditions, Mauchly's test of "
+            "sphericity and the Greenhouse-Geisser correction.",
+            "",
+        ]
+        md.append(
+            _md_table(
+                [
+                    "measure",
+                    "N",
+                    "F",
+                    "df",
+                    "p",
+                    "Mauchly W",
+                    "p (Mauchly)",
+                    "ε (GG)",
+                    "p (GG)",
+                    "partial η²",
+                ],
+                [
+                    [
+                        r["measure"],
+                        str(r["n"]),
+                        _g(r["F"], 3),
+                        f"{r['df1']:g}, {r['df2']:g}",
+                        _p(r["p"]),
+                        _g(r["mauchly_W"], 3),
+                        _p(r["mauchly_p"]),
+                        _g(r["gg_epsilon"], 3),
+                        _p(r["p_gg"]),
+                        _g(r["partial_eta2"], 3),
+                    ]
+                    for r in oneway
+                ],
+            )
+        )
+    if mixed:
+        md += [
+            "Linear mixed model on every attempt that reached line 2 (measured and failed; "
+            "T on successful ones only): y ~ haptic * visual + (1 | subject), REML.",
+            "",
+        ]
+        md.append(
+            _md_table(
+                ["measure", "term", "estimate", "SE", "z", "p", "attempts", "subjects"],
+                [
+                    [
+                        r["measure"],
+                        r["term"],
+                        _g(r["estimate"]),
+                        _g(r["se"]),
+                        _g(r["z"], 3),
+                        _p(r["p"]),
+                        str(r["n_attempts"]),
+                        str(r["n_subjects"]),
+                    ]
+                    for r in mixed
+                ],
+            )
+        )
+    if nonpar:
+        md += [
+            "Friedman's test over the conditions (chi-squared approximation, tie-corrected) "
+            "with Kendall's W, for the forms.",
+            "",
+        ]
+        md.append(
+            _md_table(
+                ["item", "N", "Q", "df", "p", "Kendall's W", "smallest attainable p"],
+                [
+                    [
+                        r["item"],
+                        str(r["n"]),
+                        _g(r["Q"], 3),
+                        str(r["df"]),
+                        _p(r["p"]),
+                        _g(r["kendall_W"], 3),
+                        _p(r["min_p"]),
+                    ]
+                    for r in nonpar
+                ],
+            )
+        )
+    if pairs:
+        m = len({(r["a"], r["b"]) for r in pairs})
+        n = max(r["n"] for r in pairs)
+        floor = stats.min_holm_wilcoxon_p(n, m)
+        md += [
+            f"Pairwise Wilcoxon signed-rank tests, Holm-corrected over the {m} pairs; method: "
+            f"{pairs[0]['method'].split(' (')[0]} permutation distribution where at most "
+            f"{stats.EXACT_MAX_PAIRS} non-zero differences, else the normal approximation.",
+            "",
+        ]
+        if floor > stats.ALPHA:
+            md += [
+                f"**With N = {n} subjects and {m} Holm-corrected comparisons the smallest "
+                f"attainable p is {floor:.3f} > {stats.ALPHA}: no pairwise difference can "
+                "reach significance, whatever the data.**",
+                "",
+            ]
+        md.append(
+            _md_table(
+                ["item", "pair", "N", "W", "p", "p (Holm)", "rank-biserial r", "median diff"],
+                [
+                    [
+                        r["item"],
+                        f"{r['a']} vs {r['b']}",
+                        str(r["n"]),
+                        _g(r["W"], 3),
+                        _p(r["p"]),
+                        _p(r["p_holm"]),
+                        _g(r["r_rb"], 3),
+                        _g(r["median_diff"], 3),
+                    ]
+                    for r in pairs
+                ],
+            )
+        )
+    if not md:
+        md += ["Not enough complete subjects for inferential statistics.", ""]
+    return md
+
+
+def export(data: Path, out: Path, reports: Path | None = None, jobs: int = 2) -> int:
+    """One tidy row per attempt with every metric, outcome and answer; CSV or Parquet by suffix.
+    Returns the number of rows."""
+    study = collect(data, (reports / ".cache") if reports is not None else None, jobs)
+    rows = study.attempts.drop(columns=["sha256"])
+    tlx = study.tlx.drop(columns=["synthetic"]).add_prefix("tlx_")
+    tlx = tlx.rename(columns={"tlx_subject": "subject", "tlx_condition": "condition"})
+    survey = study.survey.add_prefix("survey_")
+    survey = survey.rename(columns={"survey_subject": "subject", "survey_condition": "condition"})
+    tidy = rows.merge(tlx, on=["subject", "condition"], how="left").merge(
+        survey, on=["subject", "condition"], how="left"
+    )
+    tidy = tidy.sort_values(["protocol", "subject", "condition", "attempt"], kind="stable")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    if out.suffix == ".parquet":
+        tidy.to_parquet(tmp, index=False)
+    else:
+        tidy.to_csv(tmp, index=False)
+    tmp.replace(out)
+    return len(tidy)
+
+
+__all__ = ["ReportResult", "Table", "export", "write_report"]

@@ -1,0 +1,187 @@
+"""The seed's Tables 1 and 2 from the measured attempts, written as Markdown, LaTeX and CSV.
+
+Definitions (the seed gives the row names; how it pools over subjects is read from its captions):
+
+- Table 1 (performance experiment, Section 4.2) treats the measured runs of a condition as one
+  signal: RMS is the RMS over all their samples, MAX the largest value. With the seed's single
+  user these are that user's RMS and MAX.
+- Table 2 (human-subject study, Section 4.3): RMS is the RMS over all subjects' samples of the
+  degraded segment (each subject weighted by its samples, sqrt(sum n_i r_i^2 / sum n_i)); the
+  AVE-MAX rows are the mean over subjects of each subject's maximum (the caption's definition);
+  T is the completion time, with its mean, minimum, maximum and sample standard deviation
+  (n - 1) over subjects.
+
+Only measured attempts (the successful one per subject and condition) of subjects not excluded
+enter; the tables say N per condition.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+CONDITIONS = ("NH/NV", "H/NV", "NH/V", "H/V")
+
+#: (row label, metric, how): how is "rms" (pooled), "max" (largest), "avemax" (mean of maxima)
+TABLE1_ROWS = (
+    ("|eL|RMS (m)", "eL", "rms"),
+    ("|eL|MAX (m)", "eL", "max"),
+    ("|ev|RMS (m/s)", "ev", "rms"),
+    ("|ev|MAX (m/s)", "ev", "max"),
+    ("|ew|RMS (rad/s)", "ew", "rms"),
+    ("|ew|MAX (rad/s)", "ew", "max"),
+    ("||d||RMS (m)", "d", "rms"),
+    ("||d||MAX (m)", "d", "max"),
+)
+TABLE2_ROWS = (
+    ("|eL|RMS (m)", "eL", "rms"),
+    ("|eL|AVE-MAX (m)", "eL", "avemax"),
+    ("|ev|RMS (m/s)", "ev", "rms"),
+    ("|ev|AVE-MAX (m/s)", "ev", "avemax"),
+    ("|ew|RMS (rad/s)", "ew", "rms"),
+    ("|ew|AVE-MAX (rad/s)", "ew", "avemax"),
+    ("||d||RMS (m)", "d", "rms"),
+    ("||d||AVE-MAX (m)", "d", "avemax"),
+    ("TAVG (s)", "T", "mean"),
+    ("TMIN (s)", "T", "min"),
+    ("TMAX (s)", "T", "max"),
+    ("TSTDV (s)", "T", "std"),
+)
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of numbers: row labels, column labels, values (nan where undefined)."""
+
+    title: str
+    rows: tuple[str, ...]
+    columns: tuple[str, ...]
+    values: tuple[tuple[float, ...], ...]
+    n: tuple[int, ...]  #: subjects (Table 2) or runs (Table 1) per column
+    n_label: str
+    digits: tuple[int, ...]  #: decimals per row
+    notes: str = ""
+
+    def value(self, row: str, column: str) -> float:
+        return self.values[self.rows.index(row)][self.columns.index(column)]
+
+
+def _pool(group: pd.DataFrame, metric: str, how: str) -> float:
+    if group.empty:
+        return math.nan
+    if metric == "T":
+        t = group["time_s"].to_numpy(dtype=float)
+        if how == "std":
+            return float(np.std(t, ddof=1)) if t.size > 1 else math.nan
+        return float(t.mean() if how == "mean" else t.min() if how == "min" else t.max())
+    if how == "rms":
+        n = group["n"].to_numpy(dtype=float)
+        r = group[f"{metric}_rms"].to_numpy(dtype=float)
+        return float(np.sqrt(np.sum(n * r * r) / np.sum(n))) if np.sum(n) > 0 else math.nan
+    m = group[f"{metric}_max"].to_numpy(dtype=float)
+    return float(np.max(m) if how == "max" else np.mean(m))
+
+
+def make_table(
+    measured: pd.DataFrame,
+    which: int,
+    conditions: Sequence[str] = CONDITIONS,
+    title: str = "",
+) -> Table:
+    """Table 1 or 2 from measured attempts (one row each, with the extract metrics)."""
+    spec = TABLE1_ROWS if which == 1 else TABLE2_ROWS
+    groups = {c: measured[measured["condition"] == c] for c in conditions}
+    values = tuple(tuple(_pool(groups[c], m, how) for c in conditions) for _, m, how in spec)
+    n = tuple(
+        int(groups[c]["subject"].nunique()) if which == 2 else len(groups[c]) for c in conditions
+    )
+    digits = tuple(2 if m == "T" else 6 for _, m, _ in spec)
+    return Table(
+        title or f"Table {which}",
+        tuple(label for label, _, _ in spec),
+        tuple(conditions),
+        values,
+        n,
+        "N (subjects)" if which == 2 else "N (runs)",
+        digits,
+    )
+
+
+def _fmt(v: float, digits: int) -> str:
+    return "n/a" if not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def to_markdown(t: Table) -> str:
+    head = ["Criteria", *t.columns]
+    lines = [f"**{t.title}**", "", "| " + " | ".join(head) + " |"]
+    lines.append("|" + "|".join([":---"] + ["---:"] * len(t.columns)) + "|")
+    for label, row, d in zip(t.rows, t.values, t.digits, strict=True):
+        cells = [label.replace("|", "\\|"), *(_fmt(v, d) for v in row)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("| " + " | ".join([t.n_label, *map(str, t.n)]) + " |")
+    if t.notes:
+        lines += ["", t.notes]
+    return "\n".join(lines) + "\n"
+
+
+_LATEX_LABEL = {
+    "|eL|": r"$|e_L|",
+    "|ev|": r"$|e_v|",
+    "|ew|": r"$|e_\omega|",
+    "||d||": r"$\|d\|",
+}
+
+
+def _latex_row_label(label: str) -> str:
+    if label.startswith("T"):
+        stat, unit = label[1:].split(" ", 1)
+        return f"$T_{{\\mathrm{{{stat}}}}}$ {unit}"
+    for k, v in sorted(_LATEX_LABEL.items(), key=lambda kv: -len(kv[0])):
+        if label.startswith(k):
+            rest, unit = label[len(k) :].split(" ", 1)
+            if rest == "AVE-MAX":
+                return f"{v}^{{\\mathrm{{AVE}}}}_{{\\mathrm{{MAX}}}}$ {unit}"
+            return f"{v}_{{\\mathrm{{{rest}}}}}$ {unit}"
+    return label
+
+
+def to_latex(t: Table) -> str:
+    """A booktabs table (needs ``\\usepackage{booktabs}``)."""
+    cols = " & ".join(c for c in t.columns)
+    lines = [
+        r"\begin{table}[t]",
+        r"\centering",
+        f"\\caption{{{t.title}}}",
+        r"\begin{tabular}{l" + "r" * len(t.columns) + "}",
+        r"\toprule",
+        f"Criteria & {cols} \\\\",
+        r"\midrule",
+    ]
+    for label, row, d in zip(t.rows, t.values, t.digits, strict=True):
+        cells = " & ".join(_fmt(v, d) for v in row)
+        lines.append(f"{_latex_row_label(label)} & {cells} \\\\")
+    lines += [
+        r"\midrule",
+        f"{t.n_label} & " + " & ".join(map(str, t.n)) + r" \\",
+        r"\bottomrule",
+        r"\end{tabular}",
+        r"\end{table}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def to_csv(t: Table) -> str:
+    """Full precision (repr) values; an empty cell where undefined."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["criteria", *t.columns])
+    for label, row in zip(t.rows, t.values, strict=True):
+        w.writerow([label, *(repr(v) if math.isfinite(v) else "" for v in row)])
+    w.writerow([t.n_label, *t.n])
+    return buf.getvalue()
