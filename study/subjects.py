@@ -211,16 +211,18 @@ def status(data: Path, subject: str | None = None) -> list[str]:
             plan = load_plan(data, s)
             line += f"; protocol {plan.protocol}, order {' > '.join(plan.order)}"
             parts = []
-            for name in plan.order:
-                recs = [
-                    read(r)
-                    for r in sorted((data / s / name.replace("/", "-")).glob("attempt-*.json"))
-                ]
+            for i, name in enumerate(plan.order):
+                slug = name.replace("/", "-")
+                recs = [read(r) for r in sorted((data / s / slug).glob("attempt-*.json"))]
                 if not recs:
                     continue
                 ok = any(r["outcome"] == "success" for r in recs)
-                fails = sum(r["outcome"] in ("collision", "timeout") for r in recs)
-                state = "done" if ok else "in progress"
+                fails = sum(r["outcome"] in ("collision", "timeout", "failure") for r in recs)
+                # a condition left without a success ended in the ultimate failure: its form
+                # was filled, or the session went on to the next condition
+                later = any((data / s / n.replace("/", "-")).is_dir() for n in plan.order[i + 1 :])
+                ended = (data / s / f"tlx-{slug}.json").exists() or later
+                state = "done" if ok else "ultimate failure" if ended else "in progress"
                 parts.append(f"{name} {state} ({len(recs)} attempts, {fails} failed)")
             line += "; " + (", ".join(parts) if parts else "no attempts yet")
             if (data / s / "survey.json").exists():

@@ -34,6 +34,10 @@ from controller.feedback import feasible_direction, mismatch
 
 #: Logitech C170: 58 degrees diagonal, 4:3 picture, so 2 atan(tan(29 deg) * 4/5) = 47.8 degrees.
 C170_HORIZONTAL_FOV = 2.0 * math.atan(math.tan(math.radians(29.0)) * 0.8)
+#: Population ranges of the lapses of attention (per minute, s): a lapse at a bend is what makes
+#: a synthetic driver collide, so these set how often attempts fail and are re-done.
+LAPSE_RATE = (0.7, 2.5)
+LAPSE_DURATION = (1.5, 3.0)
 
 
 @dataclass(frozen=True)
@@ -53,6 +57,8 @@ class ParticipantParams:
     hand_damping: float
     haptic_yield: float  #: 0..1, how far the driver follows the haptic force on purpose
     visual_compliance: float  #: 1/s, how fast it moves its command onto the feasible line it sees
+    lapse_rate: float = 0.0  #: lapses of attention per minute (0 in logs from before lapses)
+    lapse_duration: float = 0.0  #: s a lapse lasts: the driver makes no new decision meanwhile
 
     @classmethod
     def draw(cls, rng: np.random.Generator) -> ParticipantParams:
@@ -72,6 +78,8 @@ class ParticipantParams:
             hand_damping=float(rng.uniform(4.0, 10.0)),
             haptic_yield=float(rng.uniform(0.2, 0.8)),
             visual_compliance=float(rng.uniform(1.0, 4.0)),
+            lapse_rate=float(rng.uniform(LAPSE_RATE[0], LAPSE_RATE[1])),
+            lapse_duration=float(rng.uniform(LAPSE_DURATION[0], LAPSE_DURATION[1])),
         )
 
     def as_dict(self) -> dict[str, float]:
@@ -115,6 +123,10 @@ class SyntheticParticipant:
         self._cue: tuple[float, float] | None = None  # feasible direction seen on the screen
         self._felt = (0.0, 0.0)
         self.hand_force_last = (0.0, 0.0)  #: the force of the last :meth:`hand_force`, N
+        self._lapse_until = 0
+        self._lapse_p = params.lapse_rate / 60.0  # per second of driving
+        self._lapse_ns = round(params.lapse_duration * 1e9)
+        self.lapses: list[int] = []  #: start times of the lapses so far, ns
 
     # Vision
     def _ahead(self, x: float, y: float) -> int:
@@ -138,6 +150,14 @@ class SyntheticParticipant:
     def see(self, now_ns: int, camera: tuple[float, float, float]) -> None:
         """Look through the camera (x, y, heading of the camera robot) and decide."""
         p = self.p
+        if now_ns < self._lapse_until:
+            return  # attention elsewhere: the hand keeps its last target
+        chance = self._lapse_p * (now_ns - self._last_ns) * 1e-9
+        if self._lapse_p > 0.0 and self._primed and self._rng.random() < chance:
+            self._lapse_until = now_ns + self._lapse_ns
+            self.lapses.append(now_ns)
+            self._last_ns = now_ns
+            return
         x, y, heading = camera
         i = self._ahead(x, y)
         near = self._angle(i + int(p.near_distance / self._spacing), x, y, heading)

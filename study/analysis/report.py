@@ -479,6 +479,13 @@ def _stats_markdown(
                 ],
             )
         )
+    if anova2 and not oneway:
+        n = min(r["n"] for r in anova2)
+        md += [
+            f"One-way ANOVA with Mauchly's test: not computed, it needs at least 3 subjects "
+            f"with every condition (N = {n}).",
+            "",
+        ]
     if mixed:
         md += [
             "Linear mixed model on every attempt that reached line 2 (measured and failed; "

@@ -141,10 +141,10 @@ def wilcoxon(x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
     from scipy import stats
 
     d = np.asarray(x, dtype=float) - np.asarray(y, dtype=float)
-    nz = int(np.count_nonzero(d))
+    n, nz = int(d.size), int(np.count_nonzero(d))
     if nz == 0:
         return {
-            "n": d.size,
+            "n": n,
             "n_nonzero": 0,
             "W": 0.0,
             "p": 1.0,
@@ -156,11 +156,15 @@ def wilcoxon(x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
         name = f"exact (all 2^{nz} sign assignments; ties kept, zeros dropped)"
     else:
         method, name = "asymptotic", "normal approximation, tie-corrected, no continuity correction"
+    d = d[d != 0]  # Wilcoxon's convention; and with zeros kept scipy would need 2^n_all flips
+    ranks = stats.rankdata(np.abs(d))
+    plus, minus = float(ranks[d > 0].sum()), float(ranks[d < 0].sum())
+    if nz == 1:  # both sign assignments are as extreme as the observed one
+        return {"n": n, "n_nonzero": 1, "W": min(plus, minus), "p": 1.0,
+                "r_rb": (plus - minus) / (plus + minus), "method": name}  # fmt: skip
     res = stats.wilcoxon(d, zero_method="wilcox", method=method)
-    ranks = stats.rankdata(np.abs(d[d != 0]))
-    plus, minus = float(ranks[d[d != 0] > 0].sum()), float(ranks[d[d != 0] < 0].sum())
     return {
-        "n": d.size,
+        "n": n,
         "n_nonzero": nz,
         "W": float(res.statistic),
         "p": float(res.pvalue),

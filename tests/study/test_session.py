@@ -17,6 +17,7 @@ from study.logread import read_log
 from study.protocol import load_protocol
 from study.session import run_session
 from study.subjects import add_subject, load_plan, make_plan
+from tests.study.conftest import DemoStudy, run_study
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -30,6 +31,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
     data = tmp_path_factory.mktemp("session") / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
     events: list[str] = []
+    make_plan(data, "A", load_protocol("paper"), seed=1)  # reproducible trials
     run_session(data, "A", load_protocol("paper"), on_event=events.append)
     return data, events
 
@@ -72,7 +74,9 @@ def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-u
     ]
     files = {e["file"] for e in entries}
     assert "survey.json" in files
-    assert sum(f.endswith(".mcap") for f in files) == 4
+    logs = {str(p.relative_to(data / "A")) for p in (data / "A").glob("*/attempt-*.mcap")}
+    assert len(logs) >= 4
+    assert {f for f in files if f.endswith(".mcap")} == logs
     for e in entries:
         assert hashlib.sha256((data / "A" / e["file"]).read_bytes()).hexdigest() == e["sha256"]
 
@@ -132,24 +136,36 @@ def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: P
     assert len(list(data.glob("R/tlx-*.json"))) == 4
 
 
-def test_study_demo_runs_a_synthetic_study_and_resumes(tmp_path: Path) -> None:
-    data = tmp_path / "data"
-    cmd = [sys.executable, "-m", "study", "demo", "--subjects", "2", "--data", str(data)]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "2/2 sessions" in r.stderr  # the progress bar
+def test_study_demo_runs_a_synthetic_study_writes_its_report_and_resumes(
+    demo_study: DemoStudy,
+) -> None:
+    data, r = demo_study.data, demo_study.result
+    assert "4/4 sessions" in r.stderr  # the progress bar
     lines = r.stdout.strip().splitlines()
     assert lines[0].startswith("S01: consent")
     assert lines[0].endswith("; complete")
     assert lines[1].startswith("S02: consent")
-    for sid in ("S01", "S02"):
+    for sid in ("S01", "S02", "S03", "S04"):
         rec = json.loads((data / sid / "subject.json").read_text())
         assert rec["synthetic"] is True
         assert len(list((data / sid).glob("tlx-*.json"))) == 4
+    assert f"report: {demo_study.reports / 'report.md'}" in lines
+    assert (demo_study.reports / "paper" / "table2.md").is_file()
     before = _tree(data)
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    again = run_study(
+        "demo",
+        "--subjects",
+        "4",
+        "--seed",
+        "4",
+        "--data",
+        str(data),
+        "--reports",
+        str(demo_study.reports),
+    )
     assert again.returncode == 0
     assert _tree(data) == before  # a finished study is left as it is
+    assert "unchanged since the last report" in again.stdout
 
 
 class ScriptedConsole:
@@ -185,26 +201,24 @@ def test_the_experimenter_aborts_and_marks_a_failure(tmp_path: Path) -> None:
     data = tmp_path / "data"
     add_subject(data, "E", consent_given=True, form_version="v1")
     proto = dataclasses.replace(
-        load_protocol("paper"), conditions=load_protocol("paper").conditions[:1]
-    )
+        load_protocol("paper"), conditions=load_protocol("paper").conditions[3:]
+    )  # H/V, where the synthetic driver rarely fails on its own
     console = ScriptedConsole()
     make_plan(data, "E", proto, seed=2)  # reproducible trials
     run_session(data, "E", proto, console=console)
-    recs = [
-        json.loads(p.read_text()) for p in sorted((data / "E" / "NH-NV").glob("attempt-*.json"))
-    ]
+    recs = [json.loads(p.read_text()) for p in sorted((data / "E" / "H-V").glob("attempt-*.json"))]
     assert [r["outcome"] for r in recs] == ["aborted", "failure", "success"]
     assert recs[0]["reason"] == "aborted by the experimenter"
     assert recs[0]["time_s"] == pytest.approx(3.0, abs=0.011)  # the 300th poll at 100 Hz
     assert recs[1]["reason"] == "failure marked by the experimenter"
-    assert read_log(data / "E" / "NH-NV" / "attempt-01.mcap").events()[-1][1:] == (
+    assert read_log(data / "E" / "H-V" / "attempt-01.mcap").events()[-1][1:] == (
         "abort",
         "aborted by the experimenter",
     )
-    tlx = json.loads((data / "E" / "tlx-NH-NV.json").read_text())
+    tlx = json.loads((data / "E" / "tlx-H-V.json").read_text())
     assert tlx["failures"] == 1  # the aborted attempt is not a failure; the marked one is
     assert tlx["performance_index"] == 20
-    assert console.titles == ["NH/NV, attempt 1", "NH/NV, attempt 2", "NH/NV, attempt 3"]
+    assert console.titles == ["H/V, attempt 1", "H/V, attempt 2", "H/V, attempt 3"]
     # The live status: trial time, progress along the course, eL and ||d||, twice a second.
     last = console.statuses[-1]
     assert set(last) == {"t", "progress", "eL", "d"}

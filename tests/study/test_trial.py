@@ -102,13 +102,18 @@ def study() -> list[tuple[str, int, str, float, float, float]]:
 
 
 def test_synthetic_participants_finish_most_of_the_time(study) -> None:  # type: ignore[no-untyped-def]
+    finished = {}
     for condition in CONDITIONS:
         rows = [r for r in study if r[0] == condition]
         successes = [r for r in rows if r[2] == "success"]
-        assert len(successes) >= 0.7 * len(rows), (condition, [r[2] for r in rows])
+        finished[condition] = len(successes) / len(rows)
+        # lapses of attention make some fail; without either cue many more (measured 12/20)
+        floor = 0.4 if condition == "NH/NV" else 0.8
+        assert finished[condition] >= floor, (condition, [r[2] for r in rows])
         times = [r[3] for r in successes]
         assert min(times) > 50.0
         assert max(times) < 100.0
+    assert finished["NH/NV"] < finished["H/V"]  # a lapse with no cue ends against a wall
 
 
 def test_grasp_error_stays_below_a_centimetre(study) -> None:  # type: ignore[no-untyped-def]

@@ -1,0 +1,359 @@
+"""``study report`` and ``study export``: tables checked by hand on constructed logs, the real
+command on a small synthetic study, the cache, and bad or missing files."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from study.analysis.collect import collect
+from study.analysis.extract import summarize_log
+from study.analysis.tables import make_table, to_csv, to_latex, to_markdown
+from study.log import LogError, TrialLog
+from study.logformat import SIGNALS
+from study.record import trial_metadata
+from study.trial import TrialSetup
+from tests.study.conftest import DemoStudy, run_study
+
+L = 0.575
+CONTROLLER_FIELDS = SIGNALS["/controller"].fields
+ESTIMATE_FIELDS = SIGNALS["/estimate"].fields
+
+
+def _write_log(
+    path: Path,
+    *,
+    subject: str,
+    condition: str,
+    e: float,
+    ev: float,
+    d: float,
+    end_s: float,
+    line2_s: float | None = 1.0,
+    degrade: bool = True,
+    outcome: str = "success",
+) -> None:
+    """A constructed attempt at 500 Hz: before line 2 the errors are 10x larger, after it the
+    grasp error is +-e (alternating), ev = ev, ew = 2 ev, ||d|| = d; xh = 0.01, yh = 0.03."""
+    setup = TrialSetup(condition=condition, degrade=degrade)
+    meta = trial_metadata(setup, subject=subject, attempt=1, protocol="paper")
+    n = round(end_s * 500)
+    with TrialLog(path, meta) as log:
+        log.event(0, "start", "constructed")
+        for k in range(n):
+            t_ns = k * 2_000_000
+            after = line2_s is None or t_ns * 1e-9 >= line2_s
+            scale = 1.0 if after or not degrade else 10.0
+            sign = 1.0 if k % 2 == 0 else -1.0
+            est = {f: 0.0 for f in ESTIMATE_FIELDS} | {"x1": L + sign * e * scale}
+            ctl = {f: 0.0 for f in CONTROLLER_FIELDS}
+            ctl |= {
+                "ev": ev * scale,
+                "ew": 2 * ev * scale,
+                "dx": 0.6 * d * scale,
+                "dy": 0.8 * d * scale,
+                "xh": 0.01,
+                "yh": 0.03,
+            }
+            log.signal("/estimate", t_ns, tuple(est[f] for f in ESTIMATE_FIELDS))
+            log.signal("/controller", t_ns, tuple(ctl[f] for f in CONTROLLER_FIELDS))
+            if line2_s is not None and k == round(line2_s * 500):
+                log.event(t_ns, "line2", "robot 1 crossed line 2")
+        log.event(n * 2_000_000, outcome, "constructed end")
+
+
+def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> None:
+    path = tmp_path / "a.mcap"
+    _write_log(path, subject="A", condition="H/V", e=0.002, ev=0.01, d=0.005, end_s=3.0)
+    s = summarize_log(path)
+    assert (s.outcome, s.segment) == ("success", "degraded")
+    assert s.time_s == pytest.approx(3.0)
+    assert s.line2_s == pytest.approx(1.0)
+    m = s.metrics
+    assert m["n"] == 1000  # samples from 1 s to 3 s at 500 Hz
+    assert m["eL_rms"] == pytest.approx(0.002, rel=1e-9)  # |eL| = e everywhere after line 2
+    assert m["eL_max"] == pytest.approx(0.002, rel=1e-9)
+    assert m["ev_rms"] == pytest.approx(0.01)
+    assert m["ew_max"] == pytest.approx(0.02)
+    assert m["d_rms"] == pytest.approx(0.005)
+    assert m["d_max"] == pytest.approx(0.005)
+    assert m["xh_rms"] == pytest.approx(0.01)
+    assert m["yh_rms"] == pytest.approx(0.03)
+    # without the degradation (the performance experiment) the whole run counts
+    whole = tmp_path / "b.mcap"
+    _write_log(
+        whole,
+        subject="A",
+        condition="H/V",
+        e=0.002,
+        ev=0.01,
+        d=0.005,
+        end_s=3.0,
+        degrade=False,
+        line2_s=None,
+    )
+    w = summarize_log(whole)
+    assert w.segment == "whole"
+    assert w.metrics["n"] == 1500
+
+
+def test_table_two_pools_rms_by_samples_and_averages_the_maxima(tmp_path: Path) -> None:
+    rows = []
+    spec = {
+        ("A", "NH/NV"): (0.001, 2.0),
+        ("B", "NH/NV"): (0.004, 4.0),
+        ("A", "H/V"): (0.002, 3.0),
+        ("B", "H/V"): (0.002, 5.0),
+    }
+    for (sid, cond), (e, end) in spec.items():
+        path = tmp_path / f"{sid}-{cond.replace('/', '-')}.mcap"
+        _write_log(path, subject=sid, condition=cond, e=e, ev=e * 5, d=e * 2, end_s=end)
+        s = summarize_log(path)
+        rows.append({"subject": sid, "condition": cond, "time_s": s.time_s, **s.metrics})
+    frame = pd.DataFrame(rows)
+    t2 = make_table(frame, 2, ["NH/NV", "H/V"])
+    # NH/NV: A has 500 samples at 0.001 (1 s after line 2), B 1500 at 0.004
+    pooled = math.sqrt((500 * 0.001**2 + 1500 * 0.004**2) / 2000)
+    assert t2.value("|eL|RMS (m)", "NH/NV") == pytest.approx(pooled)
+    assert t2.value("|eL|AVE-MAX (m)", "NH/NV") == pytest.approx((0.001 + 0.004) / 2)
+    assert t2.value("||d||AVE-MAX (m)", "H/V") == pytest.approx(0.004)
+    assert t2.value("TAVG (s)", "NH/NV") == pytest.approx(3.0)
+    assert t2.value("TMIN (s)", "H/V") == pytest.approx(3.0)
+    assert t2.value("TMAX (s)", "H/V") == pytest.approx(5.0)
+    assert t2.value("TSTDV (s)", "NH/NV") == pytest.approx(math.sqrt(2.0))  # n - 1
+    assert t2.n == (2, 2)
+    t1 = make_table(frame, 1, ["NH/NV", "H/V"])
+    assert t1.value("|eL|MAX (m)", "NH/NV") == pytest.approx(0.004)  # the largest of the runs
+    assert len(t1.rows) == 8
+    assert len(t2.rows) == 12
+    # every format carries the same numbers
+    md, tex, csv = to_markdown(t2), to_latex(t2), to_csv(t2)
+    assert "| \\|eL\\|AVE-MAX (m) | 0.002500 |" in md
+    assert r"\toprule" in tex
+    assert r"\bottomrule" in tex
+    assert "0.002500" in tex
+    back = pd.read_csv(__import__("io").StringIO(csv), index_col=0)
+    assert back.loc["|eL|RMS (m)", "NH/NV"] == pytest.approx(pooled, rel=1e-15)
+    assert back.loc["N (subjects)", "H/V"] == 2
+
+
+@pytest.mark.parametrize(
+    ("damage", "reason"),
+    [("truncate", "cut off"), ("garbage", None), ("empty", None)],
+)
+def test_an_unusable_log_is_an_error_with_its_reason(
+    tmp_path: Path, damage: str, reason: str | None
+) -> None:
+    path = tmp_path / "a.mcap"
+    _write_log(path, subject="A", condition="H/V", e=0.002, ev=0.01, d=0.005, end_s=2.0)
+    raw = path.read_bytes()
+    path.unlink()
+    path.write_bytes(
+        {"truncate": raw[: len(raw) // 2], "garbage": b"not an mcap file" * 9, "empty": b""}[damage]
+    )
+    with pytest.raises(LogError, match=reason):
+        summarize_log(path)
+
+
+def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
+    reports = demo_study.reports
+    md = (reports / "report.md").read_text()
+    assert "Table 2: human-subject study (paper)" in md
+    assert "smallest attainable p" in md
+    assert "Greenhouse-Geisser" in md
+    assert "no pairwise difference can reach significance" in md  # N <= 4, 6 pairs
+    pdir = reports / "paper"
+    for ext in ("md", "tex", "csv"):
+        assert (pdir / f"table2.{ext}").stat().st_size > 0
+    # Table 2's N and T rows against the session's own records (written as each trial ended)
+    table = pd.read_csv(pdir / "table2.csv", index_col=0)
+    ns = []
+    for cond in ("NH/NV", "H/NV", "NH/V", "H/V"):
+        slug = cond.replace("/", "-")
+        times = []
+        for rec_path in demo_study.data.glob(f"S0*/{slug}/attempt-*.json"):
+            rec = json.loads(rec_path.read_text())
+            if rec["counts"] == "measured":
+                times.append(rec["time_s"])
+        ns.append(len(times))
+        assert table.loc["N (subjects)", cond] == len(times)
+        assert table.loc["TAVG (s)", cond] == pytest.approx(np.mean(times), abs=1e-9)
+        assert table.loc["TSTDV (s)", cond] == pytest.approx(np.std(times, ddof=1), abs=1e-9)
+    assert "| N (subjects) | " + " | ".join(map(str, ns)) + " |" in md
+    # this study has an ultimate failure (S01, NH/NV: five collisions): performance index 100
+    tlx = pd.read_csv(pdir / "tlx.csv")
+    worst = tlx[tlx["performance_index"] == 100]
+    assert len(worst) >= 1
+    assert bool(worst["ultimate_failure"].all())
+    for name in ("anova_2x2", "anova_oneway", "friedman", "wilcoxon_holm", "mixed_model"):
+        frame = pd.read_csv(pdir / "stats" / f"{name}.csv")
+        assert len(frame) > 0
+    fried = pd.read_csv(pdir / "stats" / "friedman.csv")
+    assert set(fried["n"]) == {4}  # every subject filled every form
+    figures = sorted(p.name for p in (pdir / "figures").iterdir())
+    for stem in (
+        "trajectories",
+        "timeseries-eL",
+        "timeseries-yh",
+        "boxes-metrics",
+        "tlx",
+        "polygon",
+    ):
+        assert f"{stem}.png" in figures
+        assert f"{stem}.pdf" in figures
+        assert (pdir / "figures" / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (pdir / "figures" / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+def test_metrics_from_the_logs_equal_the_sessions_own(demo_study: DemoStudy) -> None:
+    study = collect(demo_study.data, None, jobs=1)
+    a = study.attempts[study.attempts["measured"]]
+    assert len(a) == len(list(demo_study.data.glob("S0*/tlx-*.json"))) - sum(
+        json.loads(p.read_text())["ultimate_failure"] for p in demo_study.data.glob("S0*/tlx-*")
+    )
+    for row in a.itertuples():
+        rec = json.loads((demo_study.data / str(row.log)).with_suffix(".json").read_text())
+        for key, value in rec["metrics_degraded"].items():  # computed in the trial's memory
+            assert getattr(row, key) == pytest.approx(value, rel=1e-12, abs=1e-15), key
+
+
+def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    data = demo_study.copy(tmp_path)
+    reports = tmp_path / "reports"
+    t0 = time.perf_counter()
+    cold = run_study("report", "--data", str(data), "--reports", str(reports))
+    t_cold = time.perf_counter() - t0
+    assert cold.returncode == 0, cold.stderr
+    n_logs = sum(
+        json.loads(p.read_text())["outcome"] != "aborted" for p in data.glob("S0*/*/attempt-*.json")
+    )
+    assert f"logs: {n_logs} read, 0 from the cache" in cold.stdout
+    first = (reports / "paper" / "table2.csv").read_text()
+    t0 = time.perf_counter()
+    warm = run_study("report", "--data", str(data), "--reports", str(reports))
+    t_warm = time.perf_counter() - t0
+    assert "unchanged since the last report" in warm.stdout
+    assert t_warm < t_cold
+    # exclude a subject: the same logs come from the cache, the tables change
+    ex = run_study(
+        "exclude", "S04", "--reason", "did not follow the instructions", "--data", str(data)
+    )
+    assert ex.returncode == 0, ex.stderr
+    again = run_study("report", "--data", str(data), "--reports", str(reports))
+    assert f"logs: 0 read, {n_logs} from the cache" in again.stdout
+    md = (reports / "report.md").read_text()
+    assert "subject S04 excluded: did not follow the instructions" in md
+    assert "| N (subjects) | 2 | 3 | 3 | 3 |" in md  # S01 has no measured NH/NV
+    assert (reports / "paper" / "table2.csv").read_text() != first
+
+
+def _measured_log(data: Path, subject: str) -> Path:
+    for rec in sorted((data / subject).glob("*/attempt-*.json")):
+        if json.loads(rec.read_text())["counts"] == "measured":
+            return rec.with_suffix(".mcap")
+    raise AssertionError(f"{subject} has no measured attempt")
+
+
+def test_bad_files_are_listed_and_left_out(demo_study: DemoStudy, tmp_path: Path) -> None:
+    data = demo_study.copy(tmp_path)
+    s1 = _measured_log(data, "S01")
+    raw = s1.read_bytes()
+    s1.unlink()
+    s1.write_bytes(raw[: len(raw) // 3])  # cut off after it was recorded
+    s2 = _measured_log(data, "S02")
+    rec2 = s2.with_suffix(".json")
+    rec = json.loads(rec2.read_text())
+    del rec["log_sha256"]  # an older record without the log's hash
+    rec2.unlink()
+    rec2.write_text(json.dumps(rec))
+    raw2 = s2.read_bytes()
+    s2.unlink()
+    s2.write_bytes(raw2[: len(raw2) // 2])
+    tlx = next((data / "S03").glob("tlx-*.json"))
+    tlx.unlink()
+    (data / "S03" / "survey.json").unlink()
+    (data / "S03" / "survey.json").write_text("{not json")
+    r = run_study("report", "--data", str(data), "--reports", str(tmp_path / "reports"))
+    assert r.returncode == 0, r.stderr
+    assert f"left out {s1.relative_to(data)}: changed since it was recorded (SHA-256)" in r.stdout
+    assert f"left out {s2.relative_to(data)}: cut off" in r.stdout
+    assert "left out S03/survey.json: not valid JSON" in r.stdout
+    md = (tmp_path / "reports" / "report.md").read_text()
+    cond = tlx.stem.removeprefix("tlx-").replace("-", "/")
+    assert f"missing form: S03: NASA-TLX for {cond}" in md
+    table = pd.read_csv(tmp_path / "reports" / "paper" / "table2.csv", index_col=0)
+    before = pd.read_csv(demo_study.reports / "paper" / "table2.csv", index_col=0)
+    lost = table.loc["N (subjects)"] - before.loc["N (subjects)"]
+    assert lost.sum() == -2  # the two damaged measured attempts are left out
+
+
+def test_export_writes_one_tidy_row_per_attempt(demo_study: DemoStudy, tmp_path: Path) -> None:
+    n_records = len(list(demo_study.data.glob("S0*/*/attempt-*.json")))
+    for ext, read in ((".csv", pd.read_csv), (".parquet", pd.read_parquet)):
+        out = tmp_path / f"attempts{ext}"
+        r = run_study("export", "--out", str(out), "--data", str(demo_study.data))
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == f"{out}: {n_records} attempts"
+        frame = read(out)
+        assert len(frame) == n_records
+        for col in (
+            "subject",
+            "condition",
+            "outcome",
+            "eL_rms",
+            "d_max",
+            "time_s",
+            "tlx_mental",
+            "tlx_performance_index",
+            "survey_satisfaction",
+        ):
+            assert col in frame.columns
+        one = frame[(frame["subject"] == "S02") & frame["measured"].astype(bool)].iloc[0]
+        tlx = json.loads(
+            (demo_study.data / "S02" / f"tlx-{one['condition'].replace('/', '-')}.json").read_text()
+        )
+        assert one["tlx_mental"] == tlx["ratings"]["mental"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("report", "--data", "/nonexistent/x"), "no such data folder"),
+        (("export", "--out", "x.txt"), "must end in .csv or .parquet"),
+        (("exclude", "NOPE", "--reason", "r", "--data", "/nonexistent/x"), "not registered"),
+        (("exclude", "S01", "--reason", "  "), ""),
+    ],
+)
+def test_bad_report_input_is_one_line_and_a_non_zero_exit(
+    args: tuple[str, ...], message: str, tmp_path: Path
+) -> None:
+    r = run_study(*args)
+    assert r.returncode != 0
+    assert message in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in r.stderr
+
+
+def test_an_exclusion_needs_a_reason_and_stands(demo_study: DemoStudy, tmp_path: Path) -> None:
+    data = demo_study.copy(tmp_path)
+    empty = run_study("exclude", "S01", "--reason", " ", "--data", str(data))
+    assert empty.returncode == 1
+    assert "needs a reason" in empty.stderr
+    assert not (data / "S01" / "exclusion.json").exists()
+    ok = run_study("exclude", "S01", "--reason", "equipment fault", "--data", str(data))
+    assert ok.returncode == 0
+    twice = run_study("exclude", "S01", "--reason", "other", "--data", str(data))
+    assert twice.returncode == 1
+    assert "already excluded (equipment fault)" in twice.stderr
+    rec = json.loads((data / "S01" / "exclusion.json").read_text())
+    assert rec["reason"] == "equipment fault"
+    shutil.rmtree(data)
