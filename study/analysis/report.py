@@ -81,6 +81,10 @@ def _p(v: float) -> str:
     return "n/a" if not math.isfinite(v) else ("< 0.001" if v < 0.001 else f"{v:.3f}")
 
 
+def _n(count: int, noun: str) -> str:
+    return f"{count} {noun}{'' if count == 1 else 's'}"
+
+
 def _md_table(head: list[str], rows: list[list[str]]) -> str:
     out = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
     out += ["| " + " | ".join(c.replace("|", "\\|") for c in r) + " |" for r in rows]
@@ -128,7 +132,8 @@ def write_report(
     md: list[str] = [
         "# Study report",
         "",
-        f"Data: `{data}` · {len(study.subjects)} subjects registered · {len(a)} attempts · "
+        f"Data: `{data}` · {_n(len(study.subjects), 'subject')} registered · "
+        f"{_n(len(a), 'attempt')} · "
         f"teleop-study {__version__}",
         "",
     ]
@@ -164,7 +169,7 @@ def write_report(
         md += [f"## Protocol `{protocol}`", ""]
         failures = int(pa["outcome"].isin(["collision", "timeout", "failure"]).sum())
         md.append(
-            f"{len(subjects)} subjects ({', '.join(subjects)}), {len(pa)} attempts, "
+            f"{_n(len(subjects), 'subject')} ({', '.join(subjects)}), {_n(len(pa), 'attempt')}, "
             f"{len(measured)} measured; failures {failures}, "
             f"aborted {int((pa['outcome'] == 'aborted').sum())}. Metrics over "
             + (
@@ -272,7 +277,7 @@ def write_report(
     lines = [
         f"report: {md_path}",
         *console,
-        f"{len(study.subjects)} subjects, {len(a)} attempts; "
+        f"{_n(len(study.subjects), 'subject')}, {_n(len(a), 'attempt')}; "
         f"{len(study.exclusions)} excluded, {len(study.problems)} files left out, "
         f"{len(study.missing_forms)} forms missing",
         f"logs: {study.cache_misses} read, {study.cache_hits} from the cache; figures: "

@@ -357,3 +357,40 @@ def test_an_exclusion_needs_a_reason_and_stands(demo_study: DemoStudy, tmp_path:
     rec = json.loads((data / "S01" / "exclusion.json").read_text())
     assert rec["reason"] == "equipment fault"
     shutil.rmtree(data)
+
+
+def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: Path) -> None:
+    data, reports = tmp_path / "data", tmp_path / "reports"
+    r = run_study(
+        "demo",
+        "--protocol",
+        "performance",
+        "--subjects",
+        "1",
+        "--data",
+        str(data),
+        "--reports",
+        str(reports),
+    )
+    assert r.returncode == 0, r.stderr
+    assert "performance: Table 1 (NH/NV N=1, H/NV N=1, NH/V N=1, H/V N=1)" in r.stdout
+    md = (reports / "report.md").read_text()
+    assert "Metrics over the whole run (Section 4.2)" in md
+    table = pd.read_csv(reports / "performance" / "table1.csv", index_col=0)
+    assert list(table.index) == [
+        "|eL|RMS (m)",
+        "|eL|MAX (m)",
+        "|ev|RMS (m/s)",
+        "|ev|MAX (m/s)",
+        "|ew|RMS (rad/s)",
+        "|ew|MAX (rad/s)",
+        "||d||RMS (m)",
+        "||d||MAX (m)",
+        "N (runs)",
+    ]
+    study = collect(data, None, jobs=1)
+    m = study.attempts[study.attempts["measured"]]
+    assert set(m["segment"]) == {"whole"}
+    for row in m.itertuples():  # one run per condition: the table is that run's values
+        assert table.loc["|eL|MAX (m)", row.condition] == pytest.approx(row.eL_max, rel=1e-15)
+    assert not (reports / "performance" / "tlx.csv").exists()  # this protocol has no forms
