@@ -3,7 +3,9 @@
 While a trial runs the terminal shows the condition and attempt, the trial time, the progress
 along the course and the live |eL| and ||d||. Keys: ``a`` aborts the attempt (it is kept, marked
 aborted, and run again), ``f`` marks it a failure by hand (it counts like a collision); the reason
-is logged. Ctrl-C stops the session (resumable).
+is logged. In practice ``e`` ends the practice (``f`` does nothing: practice cannot fail). Between
+trials the console asks questions (another practice run? which haptic gain?) on a normal line.
+Ctrl-C stops the session (resumable).
 """
 
 from __future__ import annotations
@@ -22,14 +24,16 @@ class TerminalConsole:
     def __init__(self) -> None:
         self.fd = sys.stdin.fileno()
         self.title = ""
+        self.practice = False
         self._saved: list[Any] | None = None
 
     @staticmethod
     def available() -> bool:
         return sys.stdin.isatty() and sys.stdout.isatty()
 
-    def start(self, title: str) -> None:
+    def start(self, title: str, practice: bool = False) -> None:
         self.title = title
+        self.practice = practice
         self._saved = termios.tcgetattr(self.fd)
         tty.setcbreak(self.fd)
 
@@ -45,7 +49,7 @@ class TerminalConsole:
         line = (
             f"\r{self.title}: t {info['t']:5.1f} s  progress {progress:3.0f} %  "
             f"|eL| {1000 * abs(info['eL']):4.1f} mm  ||d|| {1000 * info['d']:4.1f} mm"
-            "   [a] abort  [f] failure "
+            + ("   [e] end practice  [a] abort " if self.practice else "   [a] abort  [f] failure ")
         )
         sys.stdout.write(line)
         sys.stdout.flush()
@@ -57,6 +61,18 @@ class TerminalConsole:
         key = os.read(self.fd, 1).decode(errors="replace")
         if key == "a":
             return "aborted by the experimenter"
-        if key == "f":
+        if key == "e" and self.practice:
+            return ("practice-end", "practice ended by the experimenter")
+        if key == "f" and not self.practice:
             return ("failure", "failure marked by the experimenter")
         return None
+
+    def ask(self, question: str, default: str) -> str:
+        """A line typed by the experimenter (Enter alone gives ``default``)."""
+        hint = f" [{default}]" if default else ""
+        sys.stdout.write(f"{question}{hint}: ")  # input() would prompt on stderr here
+        sys.stdout.flush()
+        answer = sys.stdin.readline()
+        if not answer:  # end of input
+            return default
+        return answer.strip() or default

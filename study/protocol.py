@@ -48,6 +48,7 @@ class Protocol:
     order_policy: str  #: "random" (per subject, from a recorded seed) or "latin-square"
     practice_policy: str  #: "experimenter-ends"
     practice_gains: str  #: "high"
+    practice_synthetic_s: float  #: s of practice a synthetic participant gets without a console
     haptic_policy: str  #: "fixed" or "subject-chooses"
     haptic_gain: float | None  #: N/m when fixed
     haptic_min_gain: float  #: N/m, lowest a subject may choose (0 when fixed)
@@ -152,6 +153,11 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     practice = _table(data, "practice")
     practice_policy = _choice(practice, "policy", "practice", ("experimenter-ends",))
     practice_gains = _choice(practice, "gains", "practice", ("high",))
+    practice_synthetic_s = (
+        _num(practice, "synthetic_s", "practice", minimum=0.0, unit="s")
+        if "synthetic_s" in practice
+        else 20.0
+    )
 
     haptic = _table(data, "haptic")
     haptic_policy = _choice(haptic, "policy", "haptic", ("fixed", "subject-chooses"))
@@ -220,6 +226,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         order_policy=order,
         practice_policy=practice_policy,
         practice_gains=practice_gains,
+        practice_synthetic_s=practice_synthetic_s,
         haptic_policy=haptic_policy,
         haptic_gain=fixed,
         haptic_min_gain=min_gain,

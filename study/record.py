@@ -36,6 +36,7 @@ def trial_metadata(
     attempt: int = 1,
     protocol: str = "",
     protocol_sha256: str = "",
+    phase: str = "attempt",
 ) -> dict[str, str]:
     """The log's ``trial`` metadata record: everything needed to re-run the trial, and whose
     attempt it is (subject, attempt, protocol), so that the log explains itself."""
@@ -46,6 +47,7 @@ def trial_metadata(
         "subject": subject,
         "condition": setup.condition,
         "attempt": str(attempt),
+        "phase": phase,  # "attempt" or "practice"
         "seed": str(setup.seed),
         "participant": str(setup.participant),
         "profile": setup.profile,

@@ -14,6 +14,7 @@ the synthetic participant and marked ``synthetic``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,12 +58,18 @@ def synthetic_tlx(
 
 
 class Console(Protocol_):
-    """The experimenter's console during a trial (see study.console)."""
+    """The experimenter's console (see study.console): a live line during a trial, keys polled
+    by the trial (``a`` abort, ``f`` failure, ``e`` end practice), and questions between trials."""
 
-    def start(self, title: str) -> None: ...
+    def start(self, title: str, practice: bool = False) -> None: ...
     def status(self, info: dict[str, float]) -> None: ...
     def poll(self) -> object: ...
     def stop(self) -> None: ...
+    def ask(self, question: str, default: str) -> str: ...
+
+
+#: The outcome of a practice run ended by the experimenter's key.
+PRACTICE_END = "practice-end"
 
 
 @dataclass
@@ -92,7 +99,13 @@ def run_session(
         cond = protocol.condition(name)
         cdir = sdir / _slug(name)
         cdir.mkdir(parents=True, exist_ok=True)
-        kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci)
+        identity = {
+            "subject": subject,
+            "protocol": protocol.name,
+            "protocol_sha256": protocol.sha256,
+        }
+        _practice(cdir, name, protocol, plan, ci, params, console, say, identity)
+        kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci, console)
         records = _attempt_records(cdir)
         while not _condition_done(records, protocol):
             n = len(records) + 1
@@ -117,9 +130,9 @@ def run_session(
                 options = {"abort": console.poll, "on_status": console.status}
                 console.start(f"{name}, attempt {n}")
             try:
-                identity = {"subject": subject, "attempt": n, "protocol": protocol.name,
-                            "protocol_sha256": protocol.sha256}  # fmt: skip
-                result = record_trial(setup, log, trial_options=options, identity=identity)
+                result = record_trial(
+                    setup, log, trial_options=options, identity={**identity, "attempt": n}
+                )
             except KeyboardInterrupt:  # before the trial's loop started
                 _write_aborted(cdir, name, n, log, "interrupted before the start", None)
                 raise
@@ -165,12 +178,20 @@ def run_session(
                 cond.haptic,
                 cond.visual,
             )
-            write_new(tlx_path, {
-                "subject": subject, "condition": name, "protocol": protocol.name,
-                "protocol_sha256": protocol.sha256, "synthetic": True, **answers.as_dict(),
-                "failures": failures, "ultimate_failure": ultimate,
-                "performance_index": performance_index(failures, ultimate),
-            })  # fmt: skip
+            write_new(
+                tlx_path,
+                {
+                    "subject": subject,
+                    "condition": name,
+                    "protocol": protocol.name,
+                    "protocol_sha256": protocol.sha256,
+                    "synthetic": True,
+                    **answers.as_dict(),
+                    "failures": failures,
+                    "ultimate_failure": ultimate,
+                    "performance_index": performance_index(failures, ultimate),
+                },
+            )
             append_manifest(sdir, tlx_path)
             say(f"{name}: NASA-TLX saved (raw {answers.raw_score():.1f})")
     survey = sdir / "survey.json"
@@ -216,29 +237,219 @@ def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: flo
     append_manifest(cdir.parent, cdir / f"attempt-{n:02d}.json")
 
 
+def _chosen_gain(sdir: Path) -> float | None:
+    """The haptic gain the subject chose in an earlier condition (one value for H/NV and H/V)."""
+    for other in sorted(sdir.glob("*/haptic.json")):
+        prior = read(other)
+        if prior["kh"] > 0:
+            return float(prior["kh"])
+    return None
+
+
+def _synthetic_choice(protocol: Protocol, plan: Plan) -> float:
+    """The gain a synthetic subject prefers: at least the minimum."""
+    rng = np.random.default_rng([plan.trial_seeds[0], 3])
+    return float(max(protocol.haptic_min_gain, round(rng.uniform(protocol.haptic_min_gain, 70.0))))
+
+
+def _ask_gain(console: Console, question: str, default: float, minimum: float) -> float:
+    """A haptic gain typed at the console, asked again until it is a number >= minimum."""
+    prompt = question
+    while True:
+        text = console.ask(prompt, f"{default:g}").strip() or f"{default:g}"
+        try:
+            kh = float(text)
+        except ValueError:
+            kh = math.nan
+        if math.isfinite(kh) and kh >= minimum:
+            return kh
+        prompt = f"{text!r} is not a number >= {minimum:g} N/m; {question}"
+
+
+def _trial_gain(
+    cdir: Path, protocol: Protocol, haptic: bool, fixed: float | None, plan: Plan
+) -> float | None:
+    """The gain in force when it is not the subject's to choose (None: the subject chooses)."""
+    if not haptic:
+        return 0.0
+    if fixed is not None:
+        return fixed
+    if protocol.haptic_policy == "fixed":
+        return float(protocol.haptic_gain or 0.0)
+    return _chosen_gain(cdir.parent)
+
+
 def _haptic_gain(
-    cdir: Path, protocol: Protocol, haptic: bool, fixed: float | None, plan: Plan, ci: int
+    cdir: Path,
+    protocol: Protocol,
+    haptic: bool,
+    fixed: float | None,
+    plan: Plan,
+    ci: int,
+    console: Console | None = None,
 ) -> float:
+    """The gain for the condition's attempts, recorded in ``haptic.json`` once: 0 without the
+    cue, the protocol's fixed gain, or the one the subject picks after trying gains in practice
+    (at least the minimum; the same for H/NV and H/V)."""
     path = cdir / "haptic.json"
     if path.exists():
         return float(read(path)["kh"])
-    if not haptic:
-        kh = 0.0
-    elif fixed is not None:
-        kh = fixed
-    elif protocol.haptic_policy == "fixed":
-        kh = float(protocol.haptic_gain or 0.0)
-    else:  # the synthetic subject picks its gain during practice, at least the minimum
-        rng = np.random.default_rng([plan.trial_seeds[0], 3])
-        kh = float(
-            max(protocol.haptic_min_gain, round(rng.uniform(protocol.haptic_min_gain, 70.0)))
-        )
-        for other in cdir.parent.glob("*/haptic.json"):  # one value for H/NV and H/V
-            prior = read(other)
-            if prior["kh"] > 0:
-                kh = float(prior["kh"])
-    write_new(path, {"kh": kh, "policy": protocol.haptic_policy})
+    kh = _trial_gain(cdir, protocol, haptic, fixed, plan)
+    record: dict[str, Any] = {"policy": protocol.haptic_policy}
+    if kh is None:
+        tried = [float(r["kh"]) for r in _practice_records(cdir) if r.get("kh")]
+        synthetic = _synthetic_choice(protocol, plan)
+        if console is None:
+            kh, record["chosen_by"] = synthetic, "synthetic participant"
+        else:
+            question = (
+                f"haptic gain the participant chose, N/m (>= {protocol.haptic_min_gain:g}; "
+                f"tried: {', '.join(f'{t:g}' for t in tried) or 'none'})"
+            )
+            kh = _ask_gain(
+                console, question, tried[-1] if tried else synthetic, protocol.haptic_min_gain
+            )
+            record["chosen_by"] = "participant, typed by the experimenter"
+        record["tried"] = tried
+    elif haptic and _chosen_gain(cdir.parent) == kh:
+        record["chosen_by"] = "participant, in an earlier haptic condition"
+    write_new(path, {"kh": kh, **record})
     return kh
+
+
+def _practice_records(cdir: Path) -> list[dict[str, Any]]:
+    out = []
+    n = 1
+    while (cdir / f"practice-{n:02d}.json").exists():
+        out.append(read(cdir / f"practice-{n:02d}.json"))
+        n += 1
+    return out
+
+
+def _practice(
+    cdir: Path,
+    name: str,
+    protocol: Protocol,
+    plan: Plan,
+    ci: int,
+    params: ParticipantParams,
+    console: Console | None,
+    say: Callable[[str], None],
+    identity: dict[str, Any],
+) -> None:
+    """Preparatory practice with the high gain, no degradation, until the experimenter ends it
+    (key ``e``, or ``e`` when asked after a run); without a console a synthetic participant
+    practises ``practice.synthetic_s`` seconds. In a haptic condition whose gain the subject is
+    to choose, each run asks the gain to try. Each run is logged (``practice-NN.mcap``) and
+    recorded (``practice-NN.json``); ``practice.json`` marks the practice finished."""
+    done = cdir / "practice.json"
+    if done.exists():
+        return
+    cond = protocol.condition(name)
+    runs = _practice_records(cdir)
+    ended_by = "synthetic participant, after its practice time"
+    while True:
+        n = len(runs) + 1
+        log = cdir / f"practice-{n:02d}.mcap"
+        rec_path = cdir / f"practice-{n:02d}.json"
+        if log.exists():  # interrupted before its record: keep the log, record it, run again
+            write_new(
+                rec_path,
+                {
+                    "condition": name,
+                    "run": n,
+                    "outcome": "aborted",
+                    "reason": "interrupted",
+                    "log": log.name,
+                    "synthetic": True,
+                },
+            )
+            runs.append(read(rec_path))
+            continue
+        if console is None and n > 1:
+            break
+        kh = _trial_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan)
+        if kh is None:  # the subject tries gains
+            tried = [r["kh"] for r in runs if r.get("kh")]
+            last = tried[-1] if tried else protocol.haptic_default_gain
+            kh = (
+                last
+                if console is None
+                else _ask_gain(
+                    console,
+                    f"{name} practice run {n}: haptic gain to try, N/m "
+                    f"(>= {protocol.haptic_min_gain:g})",
+                    last,
+                    protocol.haptic_min_gain,
+                )
+            )
+        limit = protocol.time_limit_s if console is not None else protocol.practice_synthetic_s
+        setup = TrialSetup(
+            condition=name,
+            seed=plan.trial_seeds[ci] + 1000 + n,
+            participant=1,
+            profile="lab",
+            course=protocol.course,
+            high_gain=protocol.high_gain,
+            low_gain=protocol.low_gain,
+            degrade=False,
+            window=protocol.window_s,
+            kh=kh,
+            time_limit=max(1.0, limit),
+            participant_params=params,
+        )
+        options: dict[str, Any] = {}
+        if console is not None:
+            options = {"abort": console.poll, "on_status": console.status}
+            console.start(f"{name}, practice {n}" + (f" (kh {kh:g} N/m)" if kh else ""), True)
+        say(f"{name}: practice run {n}")
+        try:
+            result = record_trial(
+                setup,
+                log,
+                trial_options=options,
+                identity={**identity, "attempt": n, "phase": "practice"},
+            )
+        finally:
+            if console is not None:
+                console.stop()
+        rec = {
+            "condition": name,
+            "run": n,
+            "outcome": result.outcome,
+            "reason": result.reason,
+            "time_s": result.time,
+            "kh": kh,
+            "log": log.name,
+            "log_sha256": sha256_file(log),
+            "synthetic": True,
+        }
+        write_new(rec_path, rec)
+        append_manifest(cdir.parent, log)
+        append_manifest(cdir.parent, rec_path)
+        runs.append(rec)
+        say(f"{name}: practice run {n}: {result.outcome} ({result.reason}) at {result.time:.1f} s")
+        if result.outcome == "abort" and result.reason.startswith("interrupted"):
+            raise KeyboardInterrupt
+        if result.outcome == PRACTICE_END:
+            ended_by = "experimenter"
+            break
+        if console is not None:
+            again = console.ask(f"{name}: another practice run? [Enter] yes, [e] end practice", "")
+            if again.strip().lower().startswith("e"):
+                ended_by = "experimenter"
+                break
+    write_new(
+        done,
+        {
+            "condition": name,
+            "runs": len(runs),
+            "ended_by": ended_by,
+            "seconds": sum(float(r.get("time_s") or 0.0) for r in runs),
+        },
+    )
+    append_manifest(cdir.parent, done)
+    say(f"{name}: practice over after {len(runs)} run(s), ended by the {ended_by.split(',')[0]}")
 
 
 def _attempt_records(cdir: Path) -> list[dict[str, Any]]:

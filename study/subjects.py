@@ -99,8 +99,9 @@ def exclude_subject(data: Path, subject: str, reason: str) -> Path:
         raise SubjectError(f"subject: {subject} is already excluded ({read(path).get('reason')})")
     import datetime
 
-    write_new(path, {"subject": subject, "reason": reason,
-                     "date": datetime.date.today().isoformat()})  # fmt: skip
+    write_new(
+        path, {"subject": subject, "reason": reason, "date": datetime.date.today().isoformat()}
+    )
     from study.store import append_manifest
 
     append_manifest(sdir, path)
@@ -215,6 +216,13 @@ def status(data: Path, subject: str | None = None) -> list[str]:
                 slug = name.replace("/", "-")
                 recs = [read(r) for r in sorted((data / s / slug).glob("attempt-*.json"))]
                 if not recs:
+                    runs = len(list((data / s / slug).glob("practice-*.json")))
+                    if runs:
+                        over = (data / s / slug / "practice.json").exists()
+                        parts.append(
+                            f"{name} {'practice over' if over else 'practising'} "
+                            f"({runs} practice runs)"
+                        )
                     continue
                 ok = any(r["outcome"] == "success" for r in recs)
                 fails = sum(r["outcome"] in ("collision", "timeout", "failure") for r in recs)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -40,6 +41,7 @@ class Pty:
         )
         os.close(slave)
         self.screen = ""
+        self.pos = 0  # where expect() looks from
 
     def read(self, until: str, timeout: float = 20.0) -> str:
         end = time.monotonic() + timeout
@@ -54,6 +56,27 @@ class Pty:
                 except OSError:
                     break
         return self.screen
+
+    def pump(self, timeout: float) -> None:
+        """Read what the program writes within ``timeout`` s."""
+        r, _, _ = select.select([self.master], [], [], timeout)
+        if r:
+            with contextlib.suppress(OSError):
+                self.screen += os.read(self.master, 65536).decode(errors="replace")
+
+    def expect(self, *options: str, timeout: float = 30.0) -> str:
+        """Wait for the first of ``options`` to appear after the previous match; return it."""
+        end = time.monotonic() + timeout
+        while True:
+            found = [(self.screen.find(o, self.pos), o) for o in options]
+            hits = [(i, o) for i, o in found if i >= 0]
+            if hits:
+                i, o = min(hits)
+                self.pos = i + len(o)
+                return o
+            if time.monotonic() >= end:
+                raise AssertionError(f"did not see {options}; screen: {self.screen[-800:]!r}")
+            self.pump(0.05)
 
     def keys(self, *seq: str, settle: str | None = None) -> None:
         for k in seq:
@@ -80,6 +103,27 @@ def _planned(d: Path, seed: int = 5) -> None:
     from study.subjects import make_plan
 
     make_plan(d, "A", load_protocol("paper"), seed=seed)
+
+
+def _answer_until(t: Pty, stop: str) -> None:
+    """As the experimenter, until ``stop`` appears: Enter for the offered haptic gains, and ``e``
+    to end each condition's practice as soon as its first run is live."""
+    while True:
+        what = t.expect(
+            "gain to try", "[e] end practice", "gain the participant chose", stop, timeout=120
+        )
+        if what == stop:
+            return
+        if what == "[e] end practice":
+            os.write(t.master, b"e")
+            t.expect("practice over")  # past the status lines still on the way
+        else:
+            os.write(t.master, b"\r")
+
+
+def _through_practice(t: Pty) -> None:
+    """Through the first condition's practice, until its first measured attempt starts."""
+    _answer_until(t, "attempt 1")
 
 
 def _rate(t: Pty, steps: list[int]) -> None:
@@ -141,8 +185,10 @@ def test_answers_are_never_overwritten(data: Path) -> None:
     (data / "A" / "tlx-NH-V.json").write_text("{}")
     r = subprocess.run(
         [sys.executable, "-m", "study", "tlx", "A", "--condition", "NH/V", "--data", str(data)],
-        capture_output=True, text=True, stdin=subprocess.DEVNULL,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
     assert r.returncode == 1
     assert "already answered" in r.stderr
     assert (data / "A" / "tlx-NH-V.json").read_text() == "{}"
@@ -242,7 +288,7 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
 
     _planned(data)
     t = Pty("run", "--subject", "A", "--data", str(data))
-    t.read("attempt 1")  # the first trial is running
+    _through_practice(t)  # the first measured attempt is running
     time.sleep(0.4)
     os.write(t.master, b"\x03")  # Ctrl-C on the terminal: SIGINT
     code, err = t.finish()
@@ -265,10 +311,10 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
 def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path) -> None:
     _planned(data)
     t = Pty("run", "--subject", "A", "--data", str(data))
-    t.read("attempt 1")
-    t.read("progress")  # the live status line is up
+    _through_practice(t)
+    t.expect("progress")  # the live status line is up
     os.write(t.master, b"a")
-    t.read("session complete", timeout=120)
+    _answer_until(t, "session complete")  # the other conditions' practice
     code, err = t.finish()
     assert code == 0, err
     from study.subjects import load_plan

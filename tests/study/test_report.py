@@ -392,5 +392,6 @@ def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: P
     m = study.attempts[study.attempts["measured"]]
     assert set(m["segment"]) == {"whole"}
     for row in m.itertuples():  # one run per condition: the table is that run's values
-        assert table.loc["|eL|MAX (m)", row.condition] == pytest.approx(row.eL_max, rel=1e-15)
+        value = table.loc["|eL|MAX (m)", str(row.condition)]
+        assert value == pytest.approx(row.eL_max, rel=1e-15)
     assert not (reports / "performance" / "tlx.csv").exists()  # this protocol has no forms

@@ -74,8 +74,8 @@ def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-u
     ]
     files = {e["file"] for e in entries}
     assert "survey.json" in files
-    logs = {str(p.relative_to(data / "A")) for p in (data / "A").glob("*/attempt-*.mcap")}
-    assert len(logs) >= 4
+    logs = {str(p.relative_to(data / "A")) for p in (data / "A").glob("*/*.mcap")}
+    assert len(logs) >= 8  # a practice run and at least one attempt per condition
     assert {f for f in files if f.endswith(".mcap")} == logs
     for e in entries:
         assert hashlib.sha256((data / "A" / e["file"]).read_bytes()).hexdigest() == e["sha256"]
@@ -169,17 +169,23 @@ def test_study_demo_runs_a_synthetic_study_writes_its_report_and_resumes(
 
 
 class ScriptedConsole:
-    """A console whose experimenter aborts the first attempt and marks the second a failure."""
+    """An experimenter who, in practice, lets the participant try two haptic gains (after a
+    mistyped one), aborts the first practice run and ends the practice during the second; then
+    aborts the first attempt and marks the second a failure."""
 
-    def __init__(self) -> None:
-        self.attempt = 0
+    def __init__(self, answers: list[str]) -> None:
+        self.answers = list(answers)
+        self.questions: list[str] = []
+        self.run = 0  # which practice run or attempt is running, from 1
+        self.practice = False
         self.polls = 0
         self.statuses: list[dict[str, float]] = []
         self.titles: list[str] = []
 
-    def start(self, title: str) -> None:
+    def start(self, title: str, practice: bool = False) -> None:
         self.titles.append(title)
-        self.attempt += 1
+        self.practice = practice
+        self.run = sum(("practice" in t) == practice for t in self.titles)  # n-th of its kind
         self.polls = 0
 
     def status(self, info: dict[str, float]) -> None:
@@ -187,38 +193,71 @@ class ScriptedConsole:
 
     def poll(self) -> object:
         self.polls += 1
-        if self.attempt == 1 and self.polls == 300:  # 3 s into the first attempt
+        if self.practice and self.run == 1 and self.polls == 200:
             return "aborted by the experimenter"
-        if self.attempt == 2 and self.polls == 500:
+        if self.practice and self.run == 2 and self.polls == 150:
+            return ("practice-end", "practice ended by the experimenter")
+        if not self.practice and self.run == 1 and self.polls == 300:  # 3 s into attempt 1
+            return "aborted by the experimenter"
+        if not self.practice and self.run == 2 and self.polls == 500:
             return ("failure", "failure marked by the experimenter")
         return None
 
     def stop(self) -> None:
         pass
 
+    def ask(self, question: str, default: str) -> str:
+        self.questions.append(f"{question} [{default}]")
+        answer = self.answers.pop(0)
+        return answer or default
 
-def test_the_experimenter_aborts_and_marks_a_failure(tmp_path: Path) -> None:
+
+def test_the_experimenter_runs_practice_picks_the_gain_aborts_and_marks_a_failure(
+    tmp_path: Path,
+) -> None:
     data = tmp_path / "data"
     add_subject(data, "E", consent_given=True, form_version="v1")
     proto = dataclasses.replace(
         load_protocol("paper"), conditions=load_protocol("paper").conditions[3:]
     )  # H/V, where the synthetic driver rarely fails on its own
-    console = ScriptedConsole()
+    # gain to try: "30" (below 42: asked again), "45"; another run: Enter; gain to try: "60";
+    # (the experimenter ends practice with "e" during run 2); gain chosen: Enter (the last tried)
+    console = ScriptedConsole(["30", "45", "", "60", ""])
     make_plan(data, "E", proto, seed=2)  # reproducible trials
     run_session(data, "E", proto, console=console)
-    recs = [json.loads(p.read_text()) for p in sorted((data / "E" / "H-V").glob("attempt-*.json"))]
+    cdir = data / "E" / "H-V"
+    assert "'30' is not a number >= 42 N/m" in console.questions[1]
+    practice = [json.loads(p.read_text()) for p in sorted(cdir.glob("practice-*.json"))]
+    assert [(r["outcome"], r["kh"]) for r in practice] == [("abort", 45.0), ("practice-end", 60.0)]
+    assert practice[1]["time_s"] == pytest.approx(1.5, abs=0.011)  # the 150th poll at 100 Hz
+    done = json.loads((cdir / "practice.json").read_text())
+    assert (done["runs"], done["ended_by"]) == (2, "experimenter")
+    haptic = json.loads((cdir / "haptic.json").read_text())
+    assert haptic["kh"] == 60.0
+    assert haptic["tried"] == [45.0, 60.0]
+    assert haptic["chosen_by"].startswith("participant")
+    meta = read_log(cdir / "practice-02.mcap").metadata["trial"]
+    assert (meta["phase"], meta["degrade"], meta["kh"]) == ("practice", "false", "60.0")
+    recs = [json.loads(p.read_text()) for p in sorted(cdir.glob("attempt-*.json"))]
     assert [r["outcome"] for r in recs] == ["aborted", "failure", "success"]
     assert recs[0]["reason"] == "aborted by the experimenter"
     assert recs[0]["time_s"] == pytest.approx(3.0, abs=0.011)  # the 300th poll at 100 Hz
     assert recs[1]["reason"] == "failure marked by the experimenter"
-    assert read_log(data / "E" / "H-V" / "attempt-01.mcap").events()[-1][1:] == (
+    assert read_log(cdir / "attempt-01.mcap").events()[-1][1:] == (
         "abort",
         "aborted by the experimenter",
     )
+    assert read_log(cdir / "attempt-03.mcap").metadata["trial"]["kh"] == "60.0"
     tlx = json.loads((data / "E" / "tlx-H-V.json").read_text())
     assert tlx["failures"] == 1  # the aborted attempt is not a failure; the marked one is
     assert tlx["performance_index"] == 20
-    assert console.titles == ["H/V, attempt 1", "H/V, attempt 2", "H/V, attempt 3"]
+    assert console.titles == [
+        "H/V, practice 1 (kh 45 N/m)",
+        "H/V, practice 2 (kh 60 N/m)",
+        "H/V, attempt 1",
+        "H/V, attempt 2",
+        "H/V, attempt 3",
+    ]
     # The live status: trial time, progress along the course, eL and ||d||, twice a second.
     last = console.statuses[-1]
     assert set(last) == {"t", "progress", "eL", "d"}
