@@ -74,25 +74,28 @@ def demo(
     jobs: Annotated[int, typer.Option(help="Sessions run at once (processes).")] = 2,
     data: DataOption = Path("data"),
     reports: ReportsOption = Path("reports"),
+    rig: RigOption = "sim-lab",
 ) -> None:
     """Run a whole synthetic study on the simulated lab into --data (resumes if interrupted),
     then write its report into --reports."""
     from study.demo import run_synthetic_study
     from study.log import LogError
     from study.protocol import ProtocolError, load_protocol
+    from study.rig import RigError, load_rig
     from study.store import StoreError
     from study.subjects import SubjectError
 
     try:
         proto = load_protocol(protocol)
+        the_rig = load_rig(rig)
         if subjects < 1 or jobs < 1 or seed < 0:
             raise SubjectError("subjects and jobs: must be >= 1; seed: must be >= 0")
         with _terminate_as_interrupt():
-            lines = run_synthetic_study(data, proto, subjects, seed, jobs)
+            lines = run_synthetic_study(data, proto, subjects, seed, jobs, the_rig)
     except KeyboardInterrupt:
         typer.echo("error: interrupted; run 'study demo' again to resume", err=True)
         raise typer.Exit(code=130) from None
-    except (ProtocolError, SubjectError, StoreError, LogError) as exc:
+    except (ProtocolError, SubjectError, StoreError, LogError, RigError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
     _report(data, reports, jobs)
@@ -267,6 +270,9 @@ app.add_typer(subjects_app, name="subjects")
 DataOption = Annotated[Path, typer.Option("--data", help="Folder of session data.")]
 ProtocolOption = Annotated[str, typer.Option(help="Protocol name or file.")]
 ReportsOption = Annotated[Path, typer.Option("--reports", help="Folder for the report.")]
+RigOption = Annotated[
+    str, typer.Option(help="Rig: a name in protocols/rigs (sim-lab, sim-ideal) or a file.")
+]
 
 
 def _left_form() -> typer.Exit:
@@ -385,8 +391,10 @@ def run(
     subject: Annotated[str, typer.Option(help="A registered subject.")],
     protocol: ProtocolOption = "paper",
     data: DataOption = Path("data"),
+    rig: RigOption = "sim-lab",
 ) -> None:
-    """Run or resume a subject's session (simulated lab, synthetic participant for now)."""
+    """Run or resume a subject's session (on the simulated lab with a synthetic participant until
+    the hardware drivers and the operator station exist)."""
     from study.log import LogError
     from study.protocol import ProtocolError, load_protocol
     from study.session import run_session
@@ -394,16 +402,19 @@ def run(
     from study.subjects import SubjectError
 
     try:
-        proto = load_protocol(protocol)
         from study.console import TerminalConsole
+        from study.rig import RigError, load_rig
+
+        proto = load_protocol(protocol)
+        the_rig = load_rig(rig)
 
         console = TerminalConsole() if TerminalConsole.available() else None
         with _terminate_as_interrupt():
-            run_session(data, subject, proto, on_event=typer.echo, console=console)
+            run_session(data, subject, proto, on_event=typer.echo, console=console, rig=the_rig)
     except KeyboardInterrupt:
         typer.echo(f"error: interrupted; 'study run --subject {subject}' resumes", err=True)
         raise typer.Exit(code=130) from None
-    except (ProtocolError, SubjectError, StoreError, LogError) as exc:
+    except (ProtocolError, SubjectError, StoreError, LogError, RigError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"{subject}: session complete")
 

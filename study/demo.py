@@ -90,17 +90,18 @@ def format_demo(result: DemoResult) -> str:
     return "\n".join(lines)
 
 
-def _session_job(args: tuple[str, str, str]) -> str:
+def _session_job(args: tuple[str, str, str, str]) -> str:
     from study.protocol import load_protocol
+    from study.rig import load_rig
     from study.session import run_session
 
-    data, subject, protocol_path = args
-    run_session(Path(data), subject, load_protocol(protocol_path))
+    data, subject, protocol_path, rig_path = args
+    run_session(Path(data), subject, load_protocol(protocol_path), rig=load_rig(rig_path))
     return subject
 
 
 def run_synthetic_study(
-    data: Path, protocol: Any, subjects: int, seed: int, jobs: int
+    data: Path, protocol: Any, subjects: int, seed: int, jobs: int, rig: Any = None
 ) -> list[str]:
     """Register S01..Snn (synthetic consent), plan and run every session, with a progress bar on
     stderr; returns a summary. Re-running resumes: finished sessions are left as they are."""
@@ -117,6 +118,7 @@ def run_synthetic_study(
             add_subject(data, sid, consent_given=True, form_version="synthetic", synthetic=True)
         make_plan(data, sid, protocol, seed=seed * 1000 + i)
     path = str(protocol.path) if protocol.path is not None else protocol.name
+    rig_path = str(rig.path) if rig is not None else "sim-lab"
     done = 0
 
     def bar() -> None:
@@ -128,7 +130,7 @@ def run_synthetic_study(
         sys.stderr.flush()
 
     bar()
-    jobs_list = [(str(data), sid, path) for sid in ids]
+    jobs_list = [(str(data), sid, path, rig_path) for sid in ids]
     # close() and join(), not the context manager's terminate(): terminate sends the workers
     # SIGTERM, which a session treats as an interruption
     pool = get_context("fork").Pool(max(1, min(jobs, len(ids))))

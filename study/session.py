@@ -29,6 +29,7 @@ from study.log import LogError
 from study.logread import read_log
 from study.protocol import Protocol
 from study.record import record_trial, recover
+from study.rig import Rig, load_rig
 from study.store import append_manifest, read, sha256_file, write_new
 from study.subjects import Plan, make_plan, subject_dir
 from study.trial import TrialSetup
@@ -88,9 +89,11 @@ def run_session(
     *,
     on_event: Callable[[str], None] | None = None,
     console: Console | None = None,
+    rig: Rig | None = None,
 ) -> SessionProgress:
-    """Run (or resume) a subject's whole session with a synthetic participant."""
+    """Run (or resume) a subject's whole session on ``rig`` (the simulated lab by default)."""
     say = on_event or (lambda _msg: None)
+    rig = rig or load_rig()
     plan = make_plan(data, subject, protocol)  # written before anything else, or the existing one
     sdir = subject_dir(data, subject)
     params = synthetic_params(plan)
@@ -104,7 +107,7 @@ def run_session(
             "protocol": protocol.name,
             "protocol_sha256": protocol.sha256,
         }
-        _practice(cdir, name, protocol, plan, ci, params, console, say, identity)
+        _practice(cdir, name, protocol, plan, ci, params, console, say, identity, rig.profile)
         kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci, console)
         records = _attempt_records(cdir)
         while not _condition_done(records, protocol):
@@ -115,7 +118,7 @@ def run_session(
                 condition=name,
                 seed=plan.trial_seeds[ci] + n,
                 participant=1,
-                profile="lab",
+                profile=rig.profile,
                 course=protocol.course,
                 high_gain=protocol.high_gain,
                 low_gain=protocol.low_gain,
@@ -336,6 +339,7 @@ def _practice(
     console: Console | None,
     say: Callable[[str], None],
     identity: dict[str, Any],
+    profile: str = "lab",
 ) -> None:
     """Preparatory practice with the high gain, no degradation, until the experimenter ends it
     (key ``e``, or ``e`` when asked after a run); without a console a synthetic participant
@@ -388,7 +392,7 @@ def _practice(
             condition=name,
             seed=plan.trial_seeds[ci] + 1000 + n,
             participant=1,
-            profile="lab",
+            profile=profile,
             course=protocol.course,
             high_gain=protocol.high_gain,
             low_gain=protocol.low_gain,
