@@ -243,7 +243,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         npz = store / f"{row['sha256']}-{CACHE_VERSION}.npz"
         try:
             s = LogSummary.from_npz(npz)
-        except (OSError, ValueError, KeyError) as exc:  # a damaged cache entry: recompute
+        except (OSError, ValueError, KeyError):  # a damaged cache entry: recompute
             npz.unlink(missing_ok=True)
             _, err = _summarize_job((path, str(npz)))
             if err is not None:
@@ -251,9 +251,10 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 row["usable"] = False
                 continue
             s = LogSummary.from_npz(npz)
-            del exc
         m = s.meta
-        if (m["subject"], m["condition"], m["attempt"]) != (
+        # a session's log names its subject, condition and attempt (older logs, without a
+        # protocol in their metadata, are taken to be what their record says)
+        if m["protocol"] and (m["subject"], m["condition"], m["attempt"]) != (
             row["subject"],
             row["condition"],
             row["attempt"],

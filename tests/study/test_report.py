@@ -296,6 +296,31 @@ def test_bad_files_are_listed_and_left_out(demo_study: DemoStudy, tmp_path: Path
     assert lost.sum() == -2  # the two damaged measured attempts are left out
 
 
+def test_a_log_in_the_wrong_place_and_a_damaged_cache_are_handled(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    data = demo_study.copy(tmp_path)
+    s1, s2 = _measured_log(data, "S01"), _measured_log(data, "S02")
+    rec_path = s2.with_suffix(".json")
+    rec = json.loads(rec_path.read_text())
+    del rec["log_sha256"]
+    rec_path.unlink()
+    rec_path.write_text(json.dumps(rec))
+    s2.unlink()
+    shutil.copyfile(s1, s2)  # S01's log where S02's should be
+    cache = tmp_path / "cache"
+    first = collect(data, cache, jobs=1)
+    [problem] = first.problems
+    assert problem.path == str(s2.relative_to(data))
+    assert problem.reason.startswith("belongs to S01 ")
+    for npz in (cache / "logs").glob("*.npz"):  # damage every cache entry
+        npz.unlink()
+        npz.write_bytes(b"garbage")
+    again = collect(data, cache, jobs=1)
+    assert again.cache_hits == first.cache_misses  # the entries were found ...
+    pd.testing.assert_frame_equal(again.attempts, first.attempts)  # ... and recomputed
+
+
 def test_export_writes_one_tidy_row_per_attempt(demo_study: DemoStudy, tmp_path: Path) -> None:
     n_records = len(list(demo_study.data.glob("S0*/*/attempt-*.json")))
     for ext, read in ((".csv", pd.read_csv), (".parquet", pd.read_parquet)):
