@@ -557,12 +557,21 @@ def _stats_markdown(
             ]
         md.append(
             _md_table(
-                ["item", "pair", "N", "W", "p", "p (Holm)", "rank-biserial r", "median diff"],
+                [
+                    "item",
+                    "pair",
+                    "N (non-zero)",
+                    "W",
+                    "p",
+                    "p (Holm)",
+                    "rank-biserial r",
+                    "median diff",
+                ],
                 [
                     [
                         r["item"],
                         f"{r['a']} vs {r['b']}",
-                        str(r["n"]),
+                        f"{r['n']} ({r['n_nonzero']})",
                         _g(r["W"], 3),
                         _p(r["p"]),
                         _p(r["p_holm"]),

@@ -226,16 +226,18 @@ def mixed_model(attempts: pd.DataFrame, dv: str) -> dict[str, Any] | None:
         except (ValueError, np.linalg.LinAlgError) as exc:
             return {"error": str(exc), "n_attempts": len(d), "n_subjects": d["subject"].nunique()}
     coef = []
-    for name in fit.fe_params.index:
-        coef.append(
-            {
-                "term": name.replace(":", " x "),
-                "estimate": float(fit.fe_params[name]),
-                "se": float(fit.bse_fe[name]),
-                "z": float(fit.tvalues[name]),
-                "p": float(fit.pvalues[name]),
-            }
-        )
+    with warnings.catch_warnings():  # the standard errors are computed lazily, here
+        warnings.simplefilter("ignore")
+        for name in fit.fe_params.index:
+            coef.append(
+                {
+                    "term": name.replace(":", " x "),
+                    "estimate": float(fit.fe_params[name]),
+                    "se": float(fit.bse_fe[name]),
+                    "z": float(fit.tvalues[name]),
+                    "p": float(fit.pvalues[name]),
+                }
+            )
     return {
         "n_attempts": len(d),
         "n_subjects": int(d["subject"].nunique()),
