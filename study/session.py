@@ -320,6 +320,10 @@ def _haptic_gain(
     return kh
 
 
+def _interrupted(rec: dict[str, Any]) -> bool:
+    return str(rec.get("reason", "")).startswith("interrupted")
+
+
 def _practice_records(cdir: Path) -> list[dict[str, Any]]:
     out = []
     n = 1
@@ -370,8 +374,8 @@ def _practice(
             )
             runs.append(read(rec_path))
             continue
-        if console is None and n > 1:
-            break
+        if console is None and any(not _interrupted(r) for r in runs):
+            break  # a synthetic participant's one practice run is done
         kh = _trial_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan)
         if kh is None:  # the subject tries gains
             tried = [r["kh"] for r in runs if r.get("kh")]

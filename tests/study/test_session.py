@@ -136,6 +136,34 @@ def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: P
     assert len(list(data.glob("R/tlx-*.json"))) == 4
 
 
+def test_an_interrupted_practice_run_is_kept_and_practice_resumes(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    add_subject(data, "P", consent_given=True, form_version="v1")
+    proto = load_protocol("paper")
+    plan = make_plan(data, "P", proto, seed=12)
+    slug = plan.order[0].replace("/", "-")
+    cmd = [sys.executable, "-m", "study", "run", "--subject", "P", "--data", str(data)]
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = data / "P" / slug / "practice-01.mcap"
+    while not log.exists():  # interrupt the first practice run as soon as its log exists
+        assert child.poll() is None, child.communicate()
+        time.sleep(0.005)
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130, err
+    assert not (data / "P" / slug / "practice.json").exists()
+    kept = log.read_bytes()
+    run_session(data, "P", proto)  # resume
+    assert log.read_bytes() == kept
+    first = json.loads(log.with_suffix(".json").read_text())
+    assert first["reason"].startswith("interrupted")
+    second = json.loads((data / "P" / slug / "practice-02.json").read_text())
+    assert not second["reason"].startswith("interrupted")  # practice ran again after resuming
+    done = json.loads((data / "P" / slug / "practice.json").read_text())
+    assert done["runs"] == 2
+    assert len(list(data.glob("P/*/practice.json"))) == 4
+
+
 def test_study_demo_runs_a_synthetic_study_writes_its_report_and_resumes(
     demo_study: DemoStudy,
 ) -> None:
