@@ -148,7 +148,7 @@ def test_kendalls_w_equals_the_rank_sum_formula_without_ties() -> None:
     assert r["kendall_W"] == pytest.approx(12 * s / (n**2 * (k**3 - k)))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=25, deadline=None)  # statsmodels runs gc.collect per call
 @given(st.lists(st.floats(0.0, 1.0, allow_nan=False), min_size=1, max_size=12))
 def test_holm_matches_statsmodels(p: list[float]) -> None:
     from statsmodels.stats.multitest import multipletests
