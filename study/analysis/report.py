@@ -450,7 +450,8 @@ def _stats_markdown(
     if oneway:
         md += [
             f"One-way repeated-measures ANOVA over the {k} conditions, Mauchly's test of "
-            "sphericity and the Greenhouse-Geisser correction.",
+            "sphericity (n/a with fewer subjects than conditions, where W = 0 whatever the data) "
+            "and the Greenhouse-Geisser correction.",
             "",
         ]
         md.append(

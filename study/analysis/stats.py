@@ -94,6 +94,9 @@ def rm_anova_oneway(wide: pd.DataFrame) -> dict[str, Any] | None:
         )
     eff, err = t.iloc[0], t.iloc[1]
     F, df1, df2 = float(eff["F"]), float(eff["DF"]), float(err["DF"])
+    # With fewer subjects than conditions the contrasts' covariance is singular: Mauchly's W is
+    # 0 by construction, not evidence against sphericity, so the test is not reported.
+    spherical_test = n >= k
     return {
         "n": n,
         "k": k,
@@ -103,8 +106,8 @@ def rm_anova_oneway(wide: pd.DataFrame) -> dict[str, Any] | None:
         "p": float(eff["p_unc"]),
         "gg_epsilon": float(eff["eps"]),
         "p_gg": float(eff["p_GG_corr"]),
-        "mauchly_W": float(eff["W_spher"]),
-        "mauchly_p": float(eff["p_spher"]),
+        "mauchly_W": float(eff["W_spher"]) if spherical_test else math.nan,
+        "mauchly_p": float(eff["p_spher"]) if spherical_test else math.nan,
         "partial_eta2": partial_eta_squared(F, df1, df2),
         "generalized_eta2": float(eff["ng2"]),
     }

@@ -245,6 +245,16 @@ def test_one_way_anova_mauchly_and_greenhouse_geisser_by_the_textbook(seed: int)
     assert r["p_gg"] == pytest.approx(sps.f.sf(F, eps * p, eps * p * (n - 1)), rel=1e-6)
 
 
+def test_mauchly_is_not_reported_with_fewer_subjects_than_conditions() -> None:
+    # 3 subjects, 4 conditions: the 3 x 3 covariance of the contrasts has rank 2, W = 0 always
+    r = stats.rm_anova_oneway(_design(7, n=3))
+    assert r is not None
+    assert math.isnan(r["mauchly_W"])
+    assert math.isnan(r["mauchly_p"])
+    assert 1 / 3 <= r["gg_epsilon"] <= 1.0  # epsilon is still defined, within its bounds
+    assert math.isfinite(r["p_gg"])
+
+
 def test_mixed_model_recovers_the_cell_contrasts_of_a_balanced_design() -> None:
     # balanced (every subject every condition twice): REML fixed effects are the cell-mean
     # contrasts of the 2 x 2 design, whatever the variance components
