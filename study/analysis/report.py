@@ -212,6 +212,7 @@ def write_report(
         # Statistics
         sdir = pdir / "stats"
         md += ["### Statistics", ""]
+        skipped: list[str] = []
         anova2: list[dict[str, Any]] = []
         oneway: list[dict[str, Any]] = []
         nonpar: list[dict[str, Any]] = []
@@ -221,15 +222,16 @@ def write_report(
         for col, label, _unit in (*MEASURES, *COMMANDS):
             wide = stats.complete_wide(measured, col, conds)
             if full:
-                anova2 += [{"measure": label, **r} for r in stats.rm_anova_2x2(wide)]
-            one = stats.rm_anova_oneway(wide)
+                rows2 = _try(skipped, f"2 x 2 ANOVA of {label}", stats.rm_anova_2x2, wide)
+                anova2 += [{"measure": label, **r} for r in rows2 or []]
+            one = _try(skipped, f"one-way ANOVA of {label}", stats.rm_anova_oneway, wide)
             if one is not None:
                 oneway.append({"measure": label, **one})
             attempts = pa[pa["usable"].eq(True) & pa["outcome"].ne("aborted")]
             if col == "time_s":
                 attempts = attempts[attempts["outcome"] == "success"]
             if full:
-                mm = stats.mixed_model(attempts, col)
+                mm = _try(skipped, f"mixed model of {label}", stats.mixed_model, attempts, col)
                 if mm is not None and "coefficients" in mm:
                     for c in mm["coefficients"]:
                         mixed.append(
@@ -246,10 +248,11 @@ def write_report(
                 if frame.empty or col not in frame or frame[col].isna().all():
                     continue
                 wide = stats.complete_wide(frame, col, conds)
-                fr = stats.friedman(wide)
+                fr = _try(skipped, f"Friedman test of {label}", stats.friedman, wide)
                 if fr is not None:
                     nonpar.append({"item": label, **fr})
-                pairs += [{"item": label, **r} for r in stats.pairwise_wilcoxon(wide)]
+                rows_w = _try(skipped, f"Wilcoxon tests of {label}", stats.pairwise_wilcoxon, wide)
+                pairs += [{"item": label, **r} for r in rows_w or []]
         for name, rows in (
             ("anova_2x2", anova2),
             ("anova_oneway", oneway),
@@ -260,6 +263,7 @@ def write_report(
             if rows:
                 files.append(_write(sdir / f"{name}.csv", pd.DataFrame(rows).to_csv(index=False)))
         md += _stats_markdown(anova2, oneway, nonpar, pairs, mixed, len(conds))
+        md += [f"- not computed: {s}" for s in skipped] + ([""] if skipped else [])
 
         # Figures
         if figures:
@@ -313,6 +317,16 @@ def _unchanged_report(
                 return None
         return list(record["lines"]), files
     except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _try(skipped: list[str], what: str, fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``, or None with a note when these data do not allow the statistic (a
+    degenerate table must not stop the report)."""
+    try:
+        return fn(*args)
+    except Exception as exc:
+        skipped.append(f"{what} ({type(exc).__name__}: {exc})")
         return None
 
 

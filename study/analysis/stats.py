@@ -86,6 +86,9 @@ def rm_anova_oneway(wide: pd.DataFrame) -> dict[str, Any] | None:
     n, k = wide.shape
     if n < 3 or k < 2:
         return None
+    y = wide.to_numpy(dtype=float)
+    if np.allclose(y - y.mean(axis=1, keepdims=True), 0.0):
+        return None  # no subject's values differ between conditions: nothing to test
     long = wide.reset_index().melt(id_vars="subject", var_name="condition", value_name="y")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -420,3 +420,13 @@ def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: P
         value = table.loc["|eL|MAX (m)", str(row.condition)]
         assert value == pytest.approx(row.eL_max, rel=1e-15)
     assert not (reports / "performance" / "tlx.csv").exists()  # this protocol has no forms
+
+
+def test_a_statistic_that_fails_is_noted_not_fatal() -> None:
+    from study.analysis.report import _try
+
+    skipped: list[str] = []
+    assert _try(skipped, "one-way ANOVA of T", lambda: 1 / 0) is None
+    assert skipped == ["one-way ANOVA of T (ZeroDivisionError: division by zero)"]
+    assert _try(skipped, "sum", sum, [1, 2]) == 3
+    assert len(skipped) == 1

@@ -300,3 +300,13 @@ def test_complete_wide_keeps_only_subjects_with_every_condition() -> None:
     wide = stats.complete_wide(long, "y", ["NH/NV", "H/V"])
     assert list(wide.index) == ["A"]
     assert list(wide.columns) == ["NH/NV", "H/V"]
+
+
+def test_constant_data_give_no_test_rather_than_a_crash() -> None:
+    w = _wide(np.ones((5, 4)))
+    assert stats.rm_anova_oneway(w) is None
+    assert all(math.isnan(r["F"]) for r in stats.rm_anova_2x2(w))
+    fr = stats.friedman(w)
+    assert fr is not None
+    assert (fr["Q"], fr["p"]) == (0.0, 1.0)
+    assert {r["p_holm"] for r in stats.pairwise_wilcoxon(w)} == {1.0}
