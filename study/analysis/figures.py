@@ -92,7 +92,14 @@ def fig_trajectories(
                 )
             ax.set_title(f"{sid} {c}: T = {run.time_s:.1f} s", fontsize=8)
             ax.tick_params(labelsize=7)
-    axes[0, 0].legend(loc="lower left", fontsize=6)
+    from matplotlib.lines import Line2D
+
+    handles = [
+        Line2D([], [], color="tab:blue", lw=0.8, label="robot 1 (fore)"),
+        Line2D([], [], color="tab:orange", lw=0.8, label="robot 2 (camera)"),
+        Line2D([], [], color="k", lw=1.4, alpha=0.6, label="grasp, every 3 s"),
+    ]
+    fig.legend(handles=handles, loc="upper right", fontsize=7, ncol=3)
     fig.supxlabel("x (m)")
     fig.supylabel("y (m)")
     fig.subplots_adjust(

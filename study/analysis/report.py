@@ -95,11 +95,19 @@ def _md_table(head: list[str], rows: list[list[str]]) -> str:
 _FIGURE_JOBS: list[tuple[Path, Callable[[], Any]]] = []
 
 
-def _draw(i: int) -> None:
+def _draw(i: int) -> str | None:
+    """Draw job ``i``; the reason if it could not be drawn (it must not stop the report)."""
     from study.analysis.figures import save
 
     stem, make = _FIGURE_JOBS[i]
-    save(make(), stem)
+    try:
+        save(make(), stem)
+    except Exception as exc:
+        import matplotlib.pyplot as plt
+
+        plt.close("all")
+        return f"{type(exc).__name__}: {exc}"
+    return None
 
 
 def _key(*parts: Any) -> str:
@@ -273,8 +281,13 @@ def write_report(
             md += [f"- `{stem.relative_to(reports)}.png` / `.pdf`" for stem, _, _ in drawings]
             md.append("")
 
-    drawn, reused = _render_figures(jobs_list, cache_dir, jobs)
-    files += [j[0].with_suffix(ext) for j in jobs_list for ext in (".png", ".pdf")]
+    drawn, reused, failed = _render_figures(jobs_list, cache_dir, jobs)
+    files += [
+        s.with_suffix(e) for s, _, _ in jobs_list if s not in failed for e in (".png", ".pdf")
+    ]
+    if failed:
+        md += ["## Figures not drawn", ""]
+        md += [f"- `{s.relative_to(reports)}`: {why}" for s, why in failed.items()] + [""]
     md_path = _write(reports / "report.md", "\n".join(md) + "\n")
     files.insert(0, md_path)
     seconds = time.perf_counter() - t0
@@ -285,9 +298,12 @@ def write_report(
         f"{len(study.exclusions)} excluded, {len(study.problems)} files left out, "
         f"{len(study.missing_forms)} forms missing",
         f"logs: {study.cache_misses} read, {study.cache_hits} from the cache; figures: "
-        f"{drawn} drawn, {reused} unchanged; {seconds:.1f} s",
+        f"{drawn} drawn, {reused} unchanged"
+        + (f", {len(failed)} not drawn" if failed else "")
+        + f"; {seconds:.1f} s",
     ]
     lines += [f"left out {p.path}: {p.reason}" for p in study.problems]
+    lines += [f"figure {s.relative_to(reports)} not drawn: {why}" for s, why in failed.items()]
     if cache:
         from study.store import sha256_file
 
@@ -384,7 +400,7 @@ def _figure_jobs(
 
 def _render_figures(
     jobs_list: list[tuple[Path, Callable[[], Any], str]], cache_dir: Path, jobs: int
-) -> tuple[int, int]:
+) -> tuple[int, int, dict[Path, str]]:
     index_path = cache_dir / "figures.json"
     try:
         index: dict[str, str] = json.loads(index_path.read_text())
@@ -400,16 +416,20 @@ def _render_figures(
     _FIGURE_JOBS = [(stem, make) for stem, make, _ in todo]
     if jobs > 1 and len(todo) > 1:
         with get_context("fork").Pool(min(jobs, len(todo))) as pool:
-            pool.map(_draw, range(len(todo)), chunksize=1)
+            errors = pool.map(_draw, range(len(todo)), chunksize=1)
     else:
-        for i in range(len(todo)):
-            _draw(i)
+        errors = [_draw(i) for i in range(len(todo))]
     _FIGURE_JOBS = []
-    for stem, _, key in todo:
-        index[str(stem)] = key
+    failed = {}
+    for (stem, _, key), err in zip(todo, errors, strict=True):
+        if err is None:
+            index[str(stem)] = key
+        else:
+            failed[stem] = err
+            index.pop(str(stem), None)
     cache_dir.mkdir(parents=True, exist_ok=True)
     _write(index_path, json.dumps(index, indent=0, sort_keys=True))
-    return len(todo), len(jobs_list) - len(todo)
+    return len(todo) - len(failed), len(jobs_list) - len(todo), failed
 
 
 def _forms_table(frame: pd.DataFrame, items: Any, conds: list[str]) -> str:

@@ -430,3 +430,21 @@ def test_a_statistic_that_fails_is_noted_not_fatal() -> None:
     assert skipped == ["one-way ANOVA of T (ZeroDivisionError: division by zero)"]
     assert _try(skipped, "sum", sum, [1, 2]) == 3
     assert len(skipped) == 1
+
+
+def test_a_figure_that_fails_is_listed_and_the_rest_is_written(
+    demo_study: DemoStudy, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from study.analysis import figures
+    from study.analysis.report import write_report
+
+    def broken(*args: object) -> None:
+        raise ValueError("no polygon today")
+
+    monkeypatch.setattr(figures, "fig_polygon", broken)
+    reports = tmp_path / "reports"
+    result = write_report(demo_study.data, reports, jobs=1)
+    assert "figure paper/figures/polygon not drawn: ValueError: no polygon today" in result.lines
+    assert (reports / "paper" / "figures" / "tlx.png").is_file()
+    assert not (reports / "paper" / "figures" / "polygon.png").exists()
+    assert "## Figures not drawn" in (reports / "report.md").read_text()
