@@ -74,12 +74,32 @@ def load_replay(path: str | Path) -> ReplayData:
     )
 
 
+def draw_course(
+    ax: Any,
+    course: Course,
+    wall: tuple[str, float] = ("0.4", 1.5),
+    obstacle: str = "0.6",
+    line_width: float = 2.0,
+) -> None:
+    """The course seen from above: walls, obstacles, line 2 (red) and the finish (green)."""
+    from matplotlib.patches import Polygon
+
+    for side in course.walls():
+        ax.plot(side[:, 0], side[:, 1], color=wall[0], lw=wall[1])
+    for ob in course.obstacles:
+        ax.add_patch(Polygon(np.array(ob.vertices), closed=True, color=obstacle))
+    for station, colour in ((course.line2_station, "red"), (course.finish_station, "green")):
+        a, b = course.line_segment(station)
+        ax.plot([a[0], b[0]], [a[1], b[1]], color=colour, lw=line_width)
+    ax.set_aspect("equal")
+
+
 class Viewer:
     """The figure and its animated artists."""
 
     def __init__(self, data: ReplayData) -> None:
         import matplotlib.pyplot as plt
-        from matplotlib.patches import Circle, Polygon
+        from matplotlib.patches import Circle
 
         self.data = data
         fig = plt.figure(figsize=(12, 6.5))
@@ -88,16 +108,7 @@ class Viewer:
         dev = fig.add_subplot(gs[0:2, 1])
         err = fig.add_subplot(gs[2, 1])
         self.fig = fig
-        c = data.course
-        left, right = c.walls()
-        for wall in (left, right):
-            top.plot(wall[:, 0], wall[:, 1], color="0.4", lw=1.5)
-        for ob in c.obstacles:
-            top.add_patch(Polygon(np.array(ob.vertices), closed=True, color="0.6"))
-        for station, colour in ((c.line2_station, "red"), (c.finish_station, "green")):
-            (a, b) = c.line_segment(station)
-            top.plot([a[0], b[0]], [a[1], b[1]], color=colour, lw=2)
-        top.set_aspect("equal")
+        draw_course(top, data.course)
         top.set_title("top-down view")
         top.set_xlabel("x (m)")
         top.set_ylabel("y (m)")
@@ -152,8 +163,18 @@ class Viewer:
         self.mismatch.set_data([p * ex, xh], [p * ey, yh])
         self.cursor.set_xdata([d.t[k], d.t[k]])
         self.clock.set_text(f"{d.title}   t = {d.t[k]:5.1f} s")
-        return [self.robot1, self.robot2, self.obj, self.trail, self.heading, self.feasible,
-                self.command, self.mismatch, self.cursor, self.clock]  # fmt: skip
+        return [
+            self.robot1,
+            self.robot2,
+            self.obj,
+            self.trail,
+            self.heading,
+            self.feasible,
+            self.command,
+            self.mismatch,
+            self.cursor,
+            self.clock,
+        ]
 
 
 def frame_steps(data: ReplayData, fps: float, speed: float) -> list[int]:

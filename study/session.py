@@ -32,7 +32,7 @@ from study.record import record_trial, recover
 from study.rig import Rig, load_rig
 from study.store import append_manifest, read, sha256_file, write_new
 from study.subjects import Plan, make_plan, subject_dir
-from study.trial import TrialSetup
+from study.trial import TrialResult, TrialSetup
 
 
 def _slug(condition: str) -> str:
@@ -114,34 +114,23 @@ def run_session(
             n = len(records) + 1
             log = cdir / f"attempt-{n:02d}.mcap"
             say(f"{name}: attempt {n}")
-            setup = TrialSetup(
-                condition=name,
-                seed=plan.trial_seeds[ci] + n,
-                participant=1,
-                profile=rig.profile,
-                course=protocol.course,
-                high_gain=protocol.high_gain,
-                low_gain=protocol.low_gain,
-                degrade=protocol.degrade_at_line2,
-                window=protocol.window_s,
-                kh=kh,
-                time_limit=protocol.time_limit_s,
-                participant_params=params,
+            setup = _setup(
+                protocol,
+                name,
+                plan.trial_seeds[ci] + n,
+                rig.profile,
+                params,
+                kh,
+                protocol.degrade_at_line2,
+                protocol.time_limit_s,
             )
-            options: dict[str, Any] = {}
-            if console is not None:
-                options = {"abort": console.poll, "on_status": console.status}
-                console.start(f"{name}, attempt {n}")
             try:
-                result = record_trial(
-                    setup, log, trial_options=options, identity={**identity, "attempt": n}
+                result = _run(
+                    setup, log, console, f"{name}, attempt {n}", False, {**identity, "attempt": n}
                 )
             except KeyboardInterrupt:  # before the trial's loop started
                 _write_aborted(cdir, name, n, log, "interrupted before the start", None)
                 raise
-            finally:
-                if console is not None:
-                    console.stop()
             if result.outcome == "abort":
                 _write_aborted(cdir, name, n, log, result.reason, result.time)
                 records.append(read(cdir / f"attempt-{n:02d}.json"))
@@ -220,6 +209,53 @@ def run_session(
         append_manifest(sdir, survey)
         say("survey saved")
     return SessionProgress(done)
+
+
+def _setup(
+    protocol: Protocol,
+    name: str,
+    seed: int,
+    profile: str,
+    params: ParticipantParams,
+    kh: float,
+    degrade: bool,
+    time_limit: float,
+) -> TrialSetup:
+    """A trial of condition ``name`` under ``protocol`` (practice: no degradation)."""
+    return TrialSetup(
+        condition=name,
+        seed=seed,
+        participant=1,
+        profile=profile,
+        course=protocol.course,
+        high_gain=protocol.high_gain,
+        low_gain=protocol.low_gain,
+        degrade=degrade,
+        window=protocol.window_s,
+        kh=kh,
+        time_limit=time_limit,
+        participant_params=params,
+    )
+
+
+def _run(
+    setup: TrialSetup,
+    log: Path,
+    console: Console | None,
+    title: str,
+    practice: bool,
+    identity: dict[str, Any],
+) -> TrialResult:
+    """Record one trial, with the console's live line and keys when there is a console."""
+    options: dict[str, Any] = {}
+    if console is not None:
+        options = {"abort": console.poll, "on_status": console.status}
+        console.start(title, practice)
+    try:
+        return record_trial(setup, log, trial_options=options, identity=identity)
+    finally:
+        if console is not None:
+            console.stop()
 
 
 def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: float | None) -> None:
@@ -392,35 +428,21 @@ def _practice(
                 )
             )
         limit = protocol.time_limit_s if console is not None else protocol.practice_synthetic_s
-        setup = TrialSetup(
-            condition=name,
-            seed=plan.trial_seeds[ci] + 1000 + n,
-            participant=1,
-            profile=profile,
-            course=protocol.course,
-            high_gain=protocol.high_gain,
-            low_gain=protocol.low_gain,
-            degrade=False,
-            window=protocol.window_s,
-            kh=kh,
-            time_limit=max(1.0, limit),
-            participant_params=params,
+        setup = _setup(
+            protocol,
+            name,
+            plan.trial_seeds[ci] + 1000 + n,
+            profile,
+            params,
+            kh,
+            False,
+            max(1.0, limit),
         )
-        options: dict[str, Any] = {}
-        if console is not None:
-            options = {"abort": console.poll, "on_status": console.status}
-            console.start(f"{name}, practice {n}" + (f" (kh {kh:g} N/m)" if kh else ""), True)
         say(f"{name}: practice run {n}")
-        try:
-            result = record_trial(
-                setup,
-                log,
-                trial_options=options,
-                identity={**identity, "attempt": n, "phase": "practice"},
-            )
-        finally:
-            if console is not None:
-                console.stop()
+        title = f"{name}, practice {n}" + (f" (kh {kh:g} N/m)" if kh else "")
+        result = _run(
+            setup, log, console, title, True, {**identity, "attempt": n, "phase": "practice"}
+        )
         rec = {
             "condition": name,
             "run": n,

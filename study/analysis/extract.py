@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from controller.metrics import grasp_distance_error, max_abs, rms
+from controller.metrics import grasp_distance_error, rms, trial_metrics
 from study.log import LogError
 from study.logread import read_log
 
@@ -111,20 +111,9 @@ def segment_metrics(
     xh: NDArray[np.float64],
     yh: NDArray[np.float64],
 ) -> dict[str, float]:
-    """RMS and maximum of |eL|, |ev|, |ew|, ||d||, the RMS command, and the sample count."""
-    return {
-        "eL_rms": rms(eL),
-        "eL_max": max_abs(eL),
-        "ev_rms": rms(ev),
-        "ev_max": max_abs(ev),
-        "ew_rms": rms(ew),
-        "ew_max": max_abs(ew),
-        "d_rms": rms(d),
-        "d_max": max_abs(d),
-        "xh_rms": rms(xh),
-        "yh_rms": rms(yh),
-        "n": float(eL.size),
-    }
+    """The Table 1 metrics (controller.metrics), the RMS command, and the sample count."""
+    table = trial_metrics(eL, ev, ew, d)._asdict()
+    return {**table, "xh_rms": rms(xh), "yh_rms": rms(yh), "n": float(eL.size)}
 
 
 def _thin(t: NDArray[np.floating[Any]], rate_hz: float) -> NDArray[np.intp]:

@@ -20,11 +20,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.patches import Polygon
 
 from study.analysis.extract import LogSummary
 from study.course import Course
 from study.forms import TLX_ITEMS
+from study.replay import draw_course
 
 COLOURS = {"NH/NV": "tab:gray", "H/NV": "tab:red", "NH/V": "tab:blue", "H/V": "tab:purple"}
 
@@ -43,18 +43,6 @@ def save(fig: Figure, stem: Path) -> list[Path]:
     return out
 
 
-def _draw_course(ax: Any, course: Course) -> None:
-    left, right = course.walls()
-    for wall in (left, right):
-        ax.plot(wall[:, 0], wall[:, 1], color="0.35", lw=1.2)
-    for ob in course.obstacles:
-        ax.add_patch(Polygon(np.array(ob.vertices), closed=True, color="0.7"))
-    for station, colour in ((course.line2_station, "red"), (course.finish_station, "green")):
-        a, b = course.line_segment(station)
-        ax.plot([a[0], b[0]], [a[1], b[1]], color=colour, lw=1.5)
-    ax.set_aspect("equal")
-
-
 def fig_trajectories(
     runs: Mapping[str, Mapping[str, LogSummary]],
     conditions: Sequence[str],
@@ -71,7 +59,7 @@ def fig_trajectories(
         for j, c in enumerate(conditions):
             ax = axes[i, j]
             if course is not None:
-                _draw_course(ax, course)
+                draw_course(ax, course, wall=("0.35", 1.2), obstacle="0.7", line_width=1.5)
             run = runs[sid].get(c)
             if run is None:
                 ax.set_title(f"{sid} {c}: no measured run", fontsize=8)
