@@ -416,9 +416,13 @@ def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: P
     study = collect(data, None, jobs=1)
     m = study.attempts[study.attempts["measured"]]
     assert set(m["segment"]) == {"whole"}
-    for row in m.itertuples():  # one run per condition: the table is that run's values
+    from study.logread import read_log
+
+    for row in m.itertuples():  # one run per condition: the table is that run's whole-run max
+        est = read_log(data / str(row.log), ["/estimate"]).signal("/estimate")
+        e_l = np.hypot(est["x1"] - est["x2"], est["y1"] - est["y2"]) - L  # from the raw log
         value = table.loc["|eL|MAX (m)", str(row.condition)]
-        assert value == pytest.approx(row.eL_max, rel=1e-15)
+        assert value == pytest.approx(float(np.max(np.abs(e_l))), rel=1e-12)
     assert not (reports / "performance" / "tlx.csv").exists()  # this protocol has no forms
 
 
