@@ -6,6 +6,7 @@ Times are integer nanoseconds on the trial's clock; positions in m, angles in ra
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple, Protocol, runtime_checkable
 
 
@@ -29,6 +30,11 @@ class MotionCapture(Protocol):
 
     def poll(self, now_ns: int) -> list[PoseFrame]:
         """Frames that have arrived since the last poll, oldest first."""
+        ...
+
+    def drain_into(self, now_ns: int, sink: Callable[[PoseFrame], None]) -> None:
+        """Hand the frames that have arrived to ``sink``, oldest first (:meth:`poll` without the
+        list: the trial loop's path)."""
         ...
 
 
@@ -59,6 +65,10 @@ class MasterDevice(Protocol):
         """Force on the handle, N (clipped by the device to ``force_limit``)."""
         ...
 
+    def force(self) -> tuple[float, float]:
+        """The force the device displays now, N (nan where it cannot say), for the log."""
+        ...
+
 
 @runtime_checkable
 class Camera(Protocol):
@@ -69,4 +79,42 @@ class Camera(Protocol):
 
     def frame(self, now_ns: int) -> object:
         """The latest frame (an image for a real camera, a scene description in simulation)."""
+        ...
+
+
+class CueState(NamedTuple):
+    """What the visual cue shows at one instant (seed Figures 6 and 9), in the master device's
+    space: the feasible line span[e_f] and the command point (xh, yh). ``shown`` is False in NV
+    conditions (the cue is computed and logged, but nobody sees it)."""
+
+    t_ns: int
+    a: float  #: rad, phi1 - phi2 as estimated
+    efx: float  #: unit feasible direction e_f (eq 23's line), master space
+    efy: float
+    xh: float  #: m, the command point
+    yh: float
+    shown: bool
+
+
+@runtime_checkable
+class Operator(Protocol):
+    """Who drives: a synthetic participant on the simulated master, or a person at the
+    participant's screen with an input device. The loop calls :meth:`see` at the camera rate,
+    :meth:`cue` at the visual-cue rate and :meth:`act` at the master device's rate (after the
+    haptic force is set), and polls :meth:`absent` at the monitor rate."""
+
+    def see(self, now_ns: int, view: object) -> None:
+        """A camera frame (what the participant's screen shows)."""
+        ...
+
+    def cue(self, now_ns: int, cue: CueState) -> None:
+        """The visual cue's latest state (drawn only when ``cue.shown``)."""
+        ...
+
+    def act(self, now_ns: int) -> tuple[float, float]:
+        """The hand acts on the master device; returns the hand's force, N (nan if unknown)."""
+        ...
+
+    def absent(self) -> str | None:
+        """Why the operator can no longer take part (a closed window), else None."""
         ...

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -233,7 +234,7 @@ def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, A
     return {"deletions": [], "entities": entities}
 
 
-def frame_transforms(t_ns: int, q: tuple[float, ...]) -> dict[str, Any]:
+def frame_transforms(t_ns: int, q: Sequence[float]) -> dict[str, Any]:
     """A foxglove.FrameTransforms placing ``robot1`` and ``robot2`` in ``world``."""
     stamp = _time(t_ns)
     return {

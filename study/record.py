@@ -237,7 +237,7 @@ def verify(path: str | Path) -> Verification:
         setup = setup_from_metadata(meta)
         steps, command_diff = recheck_controller(log, setup.controller)
         ctl = log.signal("/controller")
-        replay = list(zip(ctl["xh"].tolist(), ctl["yh"].tolist(), strict=True))
+        replay = list(zip(ctl.t_ns.tolist(), ctl["xh"].tolist(), ctl["yh"].tolist(), strict=True))
         with tempfile.TemporaryDirectory() as tmp:
             again = Path(tmp) / "rerun.mcap"
             with TrialLog(again, meta) as rerun_log:

@@ -121,6 +121,7 @@ class Lateness:
     missed: int = 0  #: instants that started after the next instant's deadline
     max_s: float = 0.0
     samples: list[float] = field(default_factory=list)  #: lateness of every instant, s
+    last_ns: int = 0  #: scheduled time of the last instant run
 
     def p99(self) -> float:
         """99th percentile of the lateness, s."""
@@ -161,6 +162,7 @@ def run_wall_clock(
             now = cycle_start + offset
             if now > limit:
                 return total
+            total.last_ns = now
             deadline = start + now * 1e-9
             wait = deadline - clock() - spin_s
             if wait > 0:

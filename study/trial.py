@@ -28,14 +28,11 @@ from controller import (
 from controller.feedback import haptic_cue, mismatch
 from controller.gains import gain_schedule
 from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
+from devices.interfaces import CueState
 from devices.pose import PoseEstimator
-from devices.sim.camera import SimCamera
-from devices.sim.master import SimMaster
-from devices.sim.mocap import SimMocap
-from devices.sim.participant import ParticipantParams, SyntheticParticipant
-from devices.sim.profiles import PROFILES, LabProfile
-from devices.sim.robots import SimRobots
+from devices.sim.participant import ParticipantParams
 from study.course import Course, default_course, footprint_points
+from study.lab import Lab, replay_operator, simulated_lab, synthetic_operator
 from study.log import TrialLog
 from study.logformat import SCENE_TOPIC, TF_RATE_HZ, TF_TOPIC, frame_transforms, scene_update
 from study.scheduler import Lateness, Rate, Schedule, StopSchedule, run_wall_clock
@@ -93,7 +90,7 @@ class TrialResult:
     line2_time: float | None  #: s at which robot 1 crossed line 2 (gain degradation start)
     metrics: TrialMetrics  #: whole trial
     metrics_degraded: TrialMetrics | None  #: from line 2 on
-    participant: ParticipantParams
+    participant: ParticipantParams | None  #: the synthetic participant (None: a person)
     signals: dict[str, NDArray[np.float64]]  #: controller-rate samples
 
     def summary(self) -> dict[str, Any]:
@@ -109,7 +106,7 @@ class TrialResult:
             "line2_time_s": self.line2_time,
             "metrics": m(self.metrics),
             "metrics_degraded": m(self.metrics_degraded),
-            "participant": self.participant.as_dict(),
+            "participant": None if self.participant is None else self.participant.as_dict(),
         }
 
 
@@ -138,41 +135,37 @@ def run_trial(
     abort: Callable[[], object] | None = None,
     timings: dict[str, float] | None = None,
     log: TrialLog | None = None,
-    replay_master: Sequence[tuple[float, float]] | None = None,
-    wall_clock: bool = False,
+    replay_master: Sequence[tuple[int, float, float]] | None = None,
+    wall_clock: bool | None = None,
     on_status: Callable[[dict[str, float]], None] | None = None,
+    lab: Lab | None = None,
 ) -> TrialResult:
-    """Run one trial on the simulated lab; deterministic for a given ``setup``.
+    """Run one trial on ``lab`` (the simulated lab with a synthetic participant by default).
 
-    ``abort`` is polled at the monitor rate: a true value ends the trial as aborted (a string is
-    the reason), ``("failure", reason)`` ends it as a failure marked by hand. ``on_status`` gets
-    the elapsed time, progress, eL and ||d|| twice a second of trial time (the console).
-    ``timings``, if given, receives the wall time spent in each task (s), for the benchmark.
-    ``log`` records every signal at its own rate. ``replay_master`` replaces the participant:
-    the controller reads these master positions, one per controller step, as recorded (for
-    ``study replay --verify``). ``wall_clock`` runs the same schedule against real time (as on
-    hardware), logging deadline statistics each second.
+    The loop talks only to the lab's slots (motion capture, robot drive, master device, camera,
+    operator), so it is the same on every rig; on the simulated lab it is deterministic for a
+    given ``setup``. ``abort`` is polled at the monitor rate: a true value ends the trial as
+    aborted (a string is the reason), ``("failure", reason)`` ends it as a failure marked by
+    hand; an operator who becomes absent (the participant's window closed) aborts it too.
+    ``on_status`` gets the elapsed time, progress, eL and ||d|| twice a second of trial time
+    (the console). ``timings``, if given, receives the wall time spent in each task (s), for the
+    benchmark. ``log`` records every signal at its own rate. ``replay_master`` (time in ns, xh,
+    yh per controller step, as recorded) replaces the participant on the simulated lab (for
+    ``study replay --verify``). ``wall_clock`` runs the schedule against real time, logging
+    deadline statistics each second; by default the lab says (a person's lab runs on it).
+    The robots are commanded to stop on every way out.
     """
     haptic, visual = parse_condition(setup.condition)
-    profile: LabProfile = PROFILES.get(setup.profile)  # type: ignore[assignment]
-    if profile is None:
-        raise TrialError(f"profile: must be one of {', '.join(PROFILES)}, got {setup.profile!r}")
+    if lab is None:
+        seat = synthetic_operator if replay_master is None else replay_operator(replay_master)
+        lab = simulated_lab(setup, seat, wall_clock=bool(wall_clock))
+    on_wall = lab.wall_clock if wall_clock is None else wall_clock
     cfg = setup.controller
     course = setup.course
-    root = np.random.SeedSequence([setup.seed, setup.participant, 1])
-    rng_robots, rng_mocap, rng_person = (np.random.default_rng(s) for s in root.spawn(3))
-    params = setup.participant_params or participant_params(setup.seed, setup.participant)
-    duration = setup.time_limit + 1.0
-
-    robots = SimRobots(
-        profile.robot, start_pose(course, cfg.L), profile.plant_rate_hz, rng_robots, duration
-    )
-    mocap = SimMocap(profile.mocap, robots.pose, rng_mocap, duration)
-    master = SimMaster(profile.master, 1000)
-    person = SyntheticParticipant(
-        params, course.route(), cfg.eta1, cfg.eta2, cfg.L, haptic, visual, rng_person
-    )
-    camera = SimCamera(robots.pose)
+    mocap, drive, master, camera, operator = (
+        lab.mocap, lab.drive, lab.master, lab.camera, lab.operator
+    )  # fmt: skip
+    world = lab.pose
     estimator = PoseEstimator()
 
     rows = array("d")  # flat controller-rate record, SIGNALS per step
@@ -183,50 +176,41 @@ def run_trial(
     kh = setup.kh if haptic else 0.0
     high, low, window = setup.high_gain, setup.low_gain, setup.window
     limit_ns = int(setup.time_limit * 1e9)
-    radius = profile.robot.footprint_radius
-    half_len, half_wid = profile.object_half_length, profile.object_half_width
+    radius = lab.footprint_radius
+    half_len, half_wid = lab.object_half_length, lab.object_half_width
+    force_limit = master.force_limit
 
     ef = [0.0, 1.0]  # feasible direction for the latest estimate of a (set by the controller)
     last_d = [0.0, 0.0]  # the controller's latest mismatch, for the console
+    hand = [(0.0, 0.0)]  # the operator's latest force on the handle, N
+
+    read, apply_force, act = master.read, master.apply_force, operator.act
 
     def device(now: int) -> None:
         if kh > 0.0:
-            x, y = master.read(now)
+            x, y = read(now)
             d1, d2 = mismatch(x, y, ef[0], ef[1])
-            f1, f2 = haptic_cue(d1, d2, kh, master.force_limit)  # limited to the device's force
-            master.hold_force(f1, f2)
-        hx, hy = person.hand_force(
-            now, master.x, master.y, master.vx, master.vy, master.fx, master.fy
-        )
-        master.advance(hx, hy)
+            f1, f2 = haptic_cue(d1, d2, kh, force_limit)  # limited to the device's force
+            apply_force(now, f1, f2)
+        hand[0] = act(now)
 
     gains_high = TrackingGains(high, True, kh)
     gains_low = TrackingGains(low, False, kh)
     window_ns = int(window * 1e9)
     ready = [False]
-    replay = list(replay_master) if replay_master is not None else None
-    replay_k = [0]
-    replay_end = [False]
+    send, update = drive.send, estimator.update
 
     def control(now: int) -> None:
         nonlocal state, a_est
-        mocap.drain_into(now, estimator.update)
+        mocap.drain_into(now, update)
         if not ready[0]:
             if not estimator.ready():
-                robots.send(now, (0.0, 0.0, 0.0, 0.0))
+                send(now, (0.0, 0.0, 0.0, 0.0))
                 return
             ready[0] = True
         q = estimator.configuration(now)
         rate2 = estimator.yaw_rate(2)
-        if replay is None:
-            xh, yh = master.read(now)
-        else:
-            k = replay_k[0]
-            if k >= len(replay):
-                replay_end[0] = True
-                raise StopSchedule
-            xh, yh = replay[k]
-            replay_k[0] = k + 1
+        xh, yh = read(now)
         if not setup.degrade or line2_ns < 0:
             gains = gains_high
         elif now - line2_ns >= window_ns:
@@ -237,11 +221,11 @@ def run_trial(
         lam, ff = gains.lam, gains.feedforward
         out = controller_step(q, rate2, xh, yh, gains, cfg, state)
         state = out.state
-        robots.send(now, out.u)
+        send(now, out.u)
         a_est = q[2] - q[5]
         ef[0], ef[1] = out.ef
         last_d[0], last_d[1] = out.d
-        qt = robots.q
+        qt = world()
         rows.extend(
             (now * 1e-9, *qt, *q, rate2, xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d,
              *lam, float(ff), float(out.mode))
@@ -256,19 +240,21 @@ def run_trial(
                  float(st.primed)),
             )  # fmt: skip
 
+    frame, see = camera.frame, operator.see
+
     def vision(now: int) -> None:
-        view = camera.frame(now)
-        person.see(now, (view.x, view.y, view.heading))
+        see(now, frame(now))
 
     def cue(now: int) -> None:
-        person.cue(now, a_est)
+        x, y = read(now)
+        operator.cue(now, CueState(now, a_est, ef[0], ef[1], x, y, visual))
 
     hint = [course.piece_index(course.start_station)] * 2  # pieces of robots 1 and 2
     status_k = [0]
 
     def monitor(now: int) -> None:
         nonlocal line2_ns
-        q = robots.q
+        q = world()
         for k, (what, x, y, r) in enumerate(footprint_points(q, radius, half_len, half_wid)):
             hit = course.circle_hit(x, y, r, hint[0] if k == 0 else hint[1])
             if hit is not None:
@@ -285,8 +271,10 @@ def run_trial(
             end.append(("success", "robot 1 crossed the finish line", now))
         elif now >= limit_ns:
             end.append(("timeout", f"over the {setup.time_limit:g} s limit", now))
-        elif abort is not None:
-            verdict = abort()
+        else:
+            verdict = abort() if abort is not None else None
+            if not verdict:
+                verdict = operator.absent()
             if verdict:  # True, a reason, or ("failure", reason) for a failure marked by hand
                 kind, why = verdict if isinstance(verdict, tuple) else ("abort", verdict)
                 end.append((kind, why if isinstance(why, str) else "aborted", now))
@@ -301,62 +289,70 @@ def run_trial(
                 on_status({"t": now * 1e-9, "progress": (s1 - course.start_station) / span,
                            "eL": el, "d": math.hypot(*last_d)})  # fmt: skip
 
-    plant_task: Callable[[int], object] = robots.advance
-    mocap_task: Callable[[int], object] = mocap.capture
-    device_task, cue_task = device, cue
+    device_task: Callable[[int], object] = device
+    cue_task: Callable[[int], object] = cue
     extra: list[Rate] = []
     if log is not None:
-        plant_dt_ns = round(1e9 / profile.plant_rate_hz)
-        instants = [0]
-
-        def plant_task(now: int) -> None:
-            robots.advance(now)
-            log.signal("/sim/truth", now + plant_dt_ns, robots.pose())
-
-        def mocap_task(now: int) -> None:
-            for f in mocap.capture(now):
-                log.signal(
-                    "/mocap/frame", f.t_ns, (float(f.robot), f.x, f.y, f.yaw, float(f.valid))
-                )
 
         def device_task(now: int) -> None:
             device(now)
-            x, y = master.read(now)
-            hx, hy = person.hand_force_last
-            log.signal("/master", now, (x, y, master.fx, master.fy, hx, hy))
+            x, y = read(now)
+            log.signal("/master", now, (x, y, *master_force(), *hand[0]))
 
         def cue_task(now: int) -> None:
             cue(now)
-            x, y = master.read(now)
+            x, y = read(now)
             log.signal("/cue", now, (ef[0], ef[1], x, y, 1.0 if visual else 0.0))
 
         def tf_task(now: int) -> None:
-            log.json(TF_TOPIC, now, frame_transforms(now, robots.pose()))
+            log.json(TF_TOPIC, now, frame_transforms(now, world()))
 
         def timing_task(now: int) -> None:
-            log.signal("/timing", now, (float(instants[0]), 0.0, 0.0, 0.0, 0.0, 1.0))
+            log.signal("/timing", now, (0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
 
+        master_force = master.force
         extra = [Rate("tf", TF_RATE_HZ, tf_task)]
-        if not wall_clock:
+        if not on_wall:
             extra.append(Rate("timing", 1, timing_task))
         log.json(SCENE_TOPIC, 0, scene_update(course, radius))
         log.event(
             0, "start", f"{setup.condition} seed {setup.seed} participant {setup.participant}"
         )
     tasks = [
-        Rate("plant", profile.plant_rate_hz, plant_task),
-        Rate("mocap", profile.mocap.rate_hz, mocap_task),
+        *lab.tasks(log),
+        Rate("device", 1000, device_task),
+        Rate("vision", camera.rate_hz, vision),
+        Rate("cue", 10, cue_task),
+        Rate("controller", round(1.0 / cfg.dt), control),
+        Rate("monitor", 100, monitor),
     ]
-    if replay is None:  # the participant's side: the recorded master positions replace it
-        tasks += [
-            Rate("device", 1000, device_task),
-            Rate("vision", camera.rate_hz, vision),
-            Rate("cue", 10, cue_task),
-        ]
-    tasks += [Rate("controller", round(1.0 / cfg.dt), control), Rate("monitor", 100, monitor)]
     schedule = Schedule(tasks + extra)
     if timings is not None:
         schedule, spent = schedule.timed()
+    last_ns = _run_schedule(schedule, setup, log, on_wall, end)
+    if last_ns is None:  # interrupted: the time of the last controller step
+        last_ns = int(rows[-len(SIGNALS)] * 1e9) if rows else 0
+        end.append(("abort", "interrupted", last_ns))
+    drive.stop(last_ns)
+    if timings is not None:
+        timings.update(spent)
+    if not end:
+        gone = operator.absent() or "the loop ended without an outcome"
+        end.append(("abort", gone, int(rows[-len(SIGNALS)] * 1e9) if rows else 0))
+    if log is not None:
+        log.event(end[0][2], end[0][0], end[0][1])
+    return _result(setup, rows, end[0], line2_ns, lab.participant)
+
+
+def _run_schedule(
+    schedule: Schedule,
+    setup: TrialSetup,
+    log: TrialLog | None,
+    wall_clock: bool,
+    end: list[tuple[str, str, int]],
+) -> int | None:
+    """Run the trial's schedule on the virtual or the wall clock; the time of the last instant,
+    or None when Ctrl-C or SIGTERM interrupted it (the devices are stopped by the caller)."""
     # The loop allocates many small tuples and no reference cycles: the cyclic garbage collector
     # would only stall it (about 8 % of the run time), so it is paused for the trial.
     gc_was_enabled = gc.isenabled()
@@ -369,26 +365,33 @@ def run_trial(
                     row = (float(s.instants), float(s.late), float(s.missed), s.max_s, s.p99(), 0.0)
                     log.signal("/timing", now, row)
 
-            run_wall_clock(schedule, setup.time_limit + 1.0, on_second=each_second)
-        else:
-            schedule.run()
+            stats = run_wall_clock(schedule, setup.time_limit + 1.0, on_second=each_second)
+            return stats.last_ns
+        return schedule.run()
     except KeyboardInterrupt:
-        end.append(("abort", "interrupted", int(rows[-len(SIGNALS)] * 1e9) if rows else 0))
+        return None
     finally:
         if gc_was_enabled:
             gc.enable()
-    robots.stop(0)
-    if timings is not None:
-        timings.update(spent)
-    if not end and replay_end[0]:
-        end.append(("abort", "replay: recorded inputs ended", int(rows[-len(SIGNALS)] * 1e9)))
-    outcome, reason, end_ns = end[0]
-    if log is not None:
-        log.event(end_ns, outcome, reason)
+
+
+def _result(
+    setup: TrialSetup,
+    rows: array[float],
+    end: tuple[str, str, int],
+    line2_ns: int,
+    participant: ParticipantParams | None,
+) -> TrialResult:
+    """The trial's outcome and its metrics (whole run, and from line 2 on)."""
+    outcome, reason, end_ns = end
     data = np.frombuffer(rows, dtype=np.float64).reshape(-1, len(SIGNALS)).copy()
     signals = {name: data[:, i] for i, name in enumerate(SIGNALS)}
     eL = grasp_distance_error(
-        signals["x1_est"], signals["y1_est"], signals["x2_est"], signals["y2_est"], cfg.L
+        signals["x1_est"],
+        signals["y1_est"],
+        signals["x2_est"],
+        signals["y2_est"],
+        setup.controller.L,
     )
     dn = np.hypot(signals["dx"], signals["dy"])
     metrics = trial_metrics(eL, signals["ev"], signals["ew"], dn)
@@ -398,5 +401,5 @@ def run_trial(
         mask = signals["t"] >= line2_time
         degraded = trial_metrics(eL[mask], signals["ev"][mask], signals["ew"][mask], dn[mask])
     return TrialResult(
-        outcome, reason, end_ns * 1e-9, line2_time, metrics, degraded, params, signals
+        outcome, reason, end_ns * 1e-9, line2_time, metrics, degraded, participant, signals
     )

@@ -1,7 +1,9 @@
 """Simulated first-person-view camera: the view from the over-seeing robot.
 
-It renders no pixels: a frame is the camera's pose and field of view, which is all the synthetic
-participant's vision model uses (it looks up the route it sees from there).
+A frame is a scene description, not pixels: the camera's pose and field of view (all the synthetic
+participant's vision model uses: it looks up the route it sees from there) and the pose of the
+fore-running robot it films. The participant's screen (``devices.screen``) renders the picture from
+it.
 """
 
 from __future__ import annotations
@@ -22,6 +24,9 @@ class CameraView(NamedTuple):
     y: float
     heading: float  #: rad, optical axis (robot 2's heading)
     horizontal_fov: float  #: rad
+    x1: float = 0.0  #: m, the fore-running robot (robot 1) in view, axle centre
+    y1: float = 0.0
+    phi1: float = 0.0  #: rad
 
 
 class SimCamera:
@@ -36,4 +41,4 @@ class SimCamera:
     def frame(self, now_ns: int) -> CameraView:
         """The view now."""
         q = self._truth()
-        return CameraView(now_ns, q[3], q[4], q[5], self.horizontal_fov)
+        return CameraView(now_ns, q[3], q[4], q[5], self.horizontal_fov, q[0], q[1], q[2])

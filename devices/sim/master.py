@@ -36,11 +36,15 @@ class SimMaster:
 
     def apply_force(self, now_ns: int, fx: float, fy: float) -> None:
         """Set the device force (N), limited in norm to the force limit."""
-        n = math.hypot(fx, fy)
         lim = self.force_limit
-        if n > lim:
+        if fx * fx + fy * fy > lim * lim:
+            n = math.hypot(fx, fy)
             fx, fy = fx * lim / n, fy * lim / n
         self.fx, self.fy = fx, fy
+
+    def force(self) -> tuple[float, float]:
+        """The device force in effect, N."""
+        return self.fx, self.fy
 
     def hold_force(self, fx: float, fy: float) -> None:
         """Set a device force already within the limit (the simulation's fast path)."""

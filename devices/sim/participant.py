@@ -31,6 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.feedback import feasible_direction, mismatch
+from devices.interfaces import CueState
+from devices.sim.master import SimMaster
 
 #: Logitech C170: 58 degrees diagonal, 4:3 picture, so 2 atan(tan(29 deg) * 4/5) = 47.8 degrees.
 C170_HORIZONTAL_FOV = 2.0 * math.atan(math.tan(math.radians(29.0)) * 0.8)
@@ -88,8 +90,9 @@ class ParticipantParams:
 
 
 class SyntheticParticipant:
-    """Drives the route; :meth:`see` at the camera rate, :meth:`cue` at the visual-cue rate,
-    :meth:`hand_force` at the device rate."""
+    """Drives the route: an :class:`devices.interfaces.Operator` holding the handle of a
+    :class:`SimMaster`; :meth:`see` at the camera rate, :meth:`cue` at the visual-cue rate,
+    :meth:`act` at the device rate."""
 
     def __init__(
         self,
@@ -101,6 +104,8 @@ class SyntheticParticipant:
         haptic: bool,
         visual: bool,
         rng: np.random.Generator,
+        *,
+        master: SimMaster,
         fov: float = C170_HORIZONTAL_FOV,
     ) -> None:
         self.p = params
@@ -122,7 +127,8 @@ class SyntheticParticipant:
         self.target = (0.0, 0.0)  # hand target on the handle (xh, yh), m
         self._cue: tuple[float, float] | None = None  # feasible direction seen on the screen
         self._felt = (0.0, 0.0)
-        self.hand_force_last = (0.0, 0.0)  #: the force of the last :meth:`hand_force`, N
+        self.hand_force_last = (0.0, 0.0)  #: the force of the last :meth:`act`, N
+        self._master = master  # the handle it holds: :meth:`act` moves it
         self._lapse_until = 0
         self._lapse_p = params.lapse_rate / 60.0  # per second of driving
         self._lapse_ns = round(params.lapse_duration * 1e9)
@@ -147,8 +153,8 @@ class SyntheticParticipant:
         a = math.atan2(ry - y, rx - x) - heading
         return (a + math.pi) % (2.0 * math.pi) - math.pi
 
-    def see(self, now_ns: int, camera: tuple[float, float, float]) -> None:
-        """Look through the camera (x, y, heading of the camera robot) and decide."""
+    def see(self, now_ns: int, view: object) -> None:
+        """Look through the camera (a :class:`CameraView`: the camera robot's pose) and decide."""
         p = self.p
         if now_ns < self._lapse_until:
             return  # attention elsewhere: the hand keeps its last target
@@ -158,7 +164,7 @@ class SyntheticParticipant:
             self.lapses.append(now_ns)
             self._last_ns = now_ns
             return
-        x, y, heading = camera
+        x, y, heading = view.x, view.y, view.heading  # type: ignore[attr-defined]
         i = self._ahead(x, y)
         near = self._angle(i + int(p.near_distance / self._spacing), x, y, heading)
         far = self._angle(i + int(p.far_distance / self._spacing), x, y, heading)
@@ -191,27 +197,32 @@ class SyntheticParticipant:
         noise = self._rng.normal(0.0, p.motor_noise, size=2)
         self._queue.append((now_ns + self._delay_ns, xh + float(noise[0]), yh + float(noise[1])))
 
-    def cue(self, now_ns: int, a: float) -> None:
-        """See the visual cue (the feasible line for relative heading ``a``), when shown."""
+    def cue(self, now_ns: int, cue: CueState) -> None:
+        """See the visual cue (the feasible line for the relative heading ``cue.a``), when shown."""
         if self.visual:
+            a = cue.a
             self._cue = feasible_direction(math.cos(a), math.sin(a), self.eta1, self.eta2, self.L)
 
     # Hand
-    def hand_force(
-        self, now_ns: int, x: float, y: float, vx: float, vy: float, fx: float, fy: float
-    ) -> tuple[float, float]:
-        """The hand's force on the handle at position (x, y) and velocity (vx, vy); ``(fx, fy)``
-        is the device's force the hand feels."""
+    def act(self, now_ns: int) -> tuple[float, float]:
+        """One device step: the hand's force on the handle (N), from the hand target, the
+        handle's position and velocity, and the device force it feels; the handle moves."""
         queue = self._queue
         while queue and queue[0][0] <= now_ns:
             _, tx, ty = queue.popleft()
             self.target = (tx, ty)
-        self._felt = (fx, fy)
+        m = self._master
+        self._felt = (m.fx, m.fy)
         p = self.p
         tx, ty = self.target
         force = (
-            p.hand_stiffness * (tx - x) - p.hand_damping * vx,
-            p.hand_stiffness * (ty - y) - p.hand_damping * vy,
+            p.hand_stiffness * (tx - m.x) - p.hand_damping * m.vx,
+            p.hand_stiffness * (ty - m.y) - p.hand_damping * m.vy,
         )
         self.hand_force_last = force
+        m.advance(*force)
         return force
+
+    def absent(self) -> str | None:
+        """A synthetic participant never leaves."""
+        return None

@@ -126,6 +126,11 @@ class SimRobots:
         q[4] += chord * sin(mid)
         q[5] += rate * dt
 
+    def configuration(self) -> list[float]:
+        """The true configuration as the live list (read it, never change it): no copy, for the
+        loop's 500 Hz and 100 Hz readers."""
+        return self.q
+
     def pose(self) -> Pose6:
         """The true configuration."""
         q = self.q

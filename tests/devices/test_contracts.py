@@ -61,6 +61,14 @@ def test_motion_capture_contract(make) -> None:  # type: ignore[no-untyped-def]
     assert {f.robot for f in seen} == {1, 2}
     assert len(seen) == 2 * 240  # every frame once, dropped ones marked invalid
     assert mocap.poll(10**12) == []
+    # drain_into hands over the same frames as poll, in the same order
+    again, tick = make()
+    drained: list[object] = []
+    for k in range(240):
+        now = round(k * 1e9 / again.rate_hz)
+        tick(now)
+        again.drain_into(now + 50_000_000, drained.append)
+    assert [(f.robot, f.t_ns) for f in drained] == [(f.robot, f.t_ns) for f in seen]
 
 
 @pytest.mark.parametrize("make", DRIVES)
@@ -85,7 +93,11 @@ def test_master_device_contract(make) -> None:  # type: ignore[no-untyped-def]
     assert isinstance(x, float)
     assert isinstance(y, float)
     dev.apply_force(0, 3 * dev.force_limit, 0.0)  # more than it can: clipped, not refused
+    fx, fy = dev.force()
+    assert fx == pytest.approx(dev.force_limit)
+    assert fy == 0.0
     dev.apply_force(0, 0.0, 0.0)
+    assert dev.force() == (0.0, 0.0)
 
 
 CAMERAS = [pytest.param(lambda: SimCamera(lambda: Q0), id="sim")]

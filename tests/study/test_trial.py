@@ -124,3 +124,37 @@ def test_cues_reduce_the_mismatch(study) -> None:  # type: ignore[no-untyped-def
     mean = {c: float(np.mean([r[5] for r in study if r[0] == c])) for c in CONDITIONS}
     assert mean["NH/NV"] > mean["H/V"]
     assert math.isfinite(mean["NH/V"])
+
+
+# Digests of every recorded signal (SIGNALS order, float64 bytes) and of the outcome, computed
+# with the loop as it was at f13f861, before it took its devices from the rig (the loop then
+# built the simulated devices inside itself): the rig-slot loop must reproduce them bit for bit.
+# Computed by: for each setup, run_trial(TrialSetup(**kw)), sha256 over
+# r.signals[name].tobytes() for name in SIGNALS, then json.dumps([outcome, reason, time, line2]).
+BEFORE_THE_LAB = [
+    (
+        {"condition": "H/V", "seed": 4, "participant": 2, "time_limit": 20.0},
+        "207349479d4f1856884db9247c896bc358399c1c5321f2db38fdc13ae6b7542d",
+    ),
+    (
+        {"condition": "NH/NV", "seed": 1, "participant": 1, "profile": "ideal", "time_limit": 12.0},
+        "cbbaaaf6da49fbdc70717fe4893bc77d8c86b4bef975dd9f297c00bb986abf12",
+    ),
+]
+
+
+@pytest.mark.parametrize(("kw", "digest"), BEFORE_THE_LAB)
+def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
+    kw: dict[str, object], digest: str
+) -> None:
+    import hashlib
+    import json
+
+    from study.trial import SIGNALS
+
+    r = run_trial(TrialSetup(**kw))  # type: ignore[arg-type]
+    h = hashlib.sha256()
+    for name in SIGNALS:
+        h.update(r.signals[name].tobytes())
+    h.update(json.dumps([r.outcome, r.reason, r.time, r.line2_time]).encode())
+    assert h.hexdigest() == digest
