@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from devices.interfaces import Camera, CueState, MasterDevice, MotionCapture, Operator, RobotDrive
+from devices.screen.scene import Scene
+from devices.screen.station import ParticipantScreen, PersonOperator, ScreenMaster
 from devices.sim.camera import SimCamera
 from devices.sim.master import SimMaster
 from devices.sim.mocap import SimMocap
@@ -245,3 +247,45 @@ def simulated_lab(
             **seat.devices,
         },
     )
+
+
+def screen_scene(setup: TrialSetup) -> Scene:
+    """What the participant's screen films on the simulated lab: the course's walls, obstacles,
+    line 2 (red) and the finish line (green), and the robots and sponge of ``setup.profile``."""
+    from devices.screen.scene import FINISH, LINE2
+
+    profile = _profile(setup.profile)
+    course = setup.course
+    left, right = course.walls(0.1)
+
+    def pts(a: np.ndarray) -> tuple[tuple[float, float], ...]:
+        return tuple((float(x), float(y)) for x, y in a.tolist())
+
+    return Scene(
+        left_wall=pts(left),
+        right_wall=pts(right),
+        obstacles=tuple(tuple(ob.vertices) for ob in course.obstacles),
+        lines=(
+            (*course.line_segment(course.line2_station), LINE2),
+            (*course.line_segment(course.finish_station), FINISH),
+        ),
+        robot_radius=profile.robot.footprint_radius,
+        sponge_half_length=profile.object_half_length,
+        sponge_half_width=profile.object_half_width,
+        L=setup.controller.L,
+    )
+
+
+def person_seat(screen: ParticipantScreen, substitute: str | None = None) -> OperatorFactory:
+    """A person at the participant's screen, driving with the screen's input (mouse, gamepad
+    or keyboard); the haptic force goes to ``substitute`` (None: it is not displayed)."""
+
+    def make(setup: TrialSetup, rng: np.random.Generator, profile: LabProfile) -> Seat:
+        master = ScreenMaster(screen, profile.master.force_limit, substitute)
+        return Seat(
+            PersonOperator(screen),
+            master,
+            {"operator": "person", "input": screen.input, "haptic_display": substitute or "none"},
+        )
+
+    return make

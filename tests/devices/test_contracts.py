@@ -11,7 +11,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from devices.interfaces import Camera, MasterDevice, MotionCapture, RobotDrive
+from devices.interfaces import Camera, MasterDevice, MotionCapture, PoseFrame, RobotDrive
 from devices.sim.camera import SimCamera
 from devices.sim.master import SimMaster
 from devices.sim.mocap import SimMocap
@@ -63,7 +63,7 @@ def test_motion_capture_contract(make) -> None:  # type: ignore[no-untyped-def]
     assert mocap.poll(10**12) == []
     # drain_into hands over the same frames as poll, in the same order
     again, tick = make()
-    drained: list[object] = []
+    drained: list[PoseFrame] = []
     for k in range(240):
         now = round(k * 1e9 / again.rate_hz)
         tick(now)

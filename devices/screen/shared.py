@@ -1,0 +1,52 @@
+"""The memory the trial loop and the participant's window share, slot by slot.
+
+Two arrays of doubles, each written by one side only, each guarded by a sequence number (odd
+while a write is under way: a seqlock), so neither side ever waits for the other:
+
+- ``VIEW`` (loop -> window): the camera frame at 30 Hz, the visual cue at 10 Hz, the haptic force
+  (for a substitute display), the phase of the session;
+- ``INPUT`` (window -> loop): the participant's command (xh, yh) at the window's input rate, the
+  frames drawn, and whether the window was closed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+# VIEW slots
+SEQ = 0
+PHASE = 1  #: 0 between trials, 1 a trial runs
+VIEW_T = 2  #: s, trial time of the camera frame
+CAM_X, CAM_Y, CAM_H = 3, 4, 5  #: the camera robot (robot 2): m, m, rad
+R1_X, R1_Y, R1_H = 6, 7, 8  #: the fore-running robot (robot 1)
+CUE_T = 9  #: s, trial time of the cue
+CUE_EFX, CUE_EFY, CUE_XH, CUE_YH = 10, 11, 12, 13
+CUE_SHOWN = 14  #: 1 in V conditions
+FORCE_X, FORCE_Y = 15, 16  #: N, the haptic force (for a substitute display)
+TRIAL = 17  #: counts the trials begun (the window restarts its input script on a new one)
+VIEW_SIZE = 18
+
+# INPUT slots (SEQ = 0 as well)
+XH, YH = 1, 2  #: m, the command in the master device's plane
+CLOSED = 3  #: 1 once the participant closed the window
+FRAMES = 4  #: frames drawn so far
+READY = 5  #: 1 once the window is up
+ENGAGED = 6  #: 1 while the participant holds the command (mouse button down, stick off centre)
+INPUT_SIZE = 7
+
+
+def write(arr: Any, values: dict[int, float]) -> None:
+    """Write ``values`` (slot -> value) under the sequence number."""
+    arr[SEQ] += 1.0  # odd: a write is under way
+    for k, v in values.items():
+        arr[k] = v
+    arr[SEQ] += 1.0
+
+
+def read(arr: Any, slots: tuple[int, ...]) -> tuple[float, ...]:
+    """A consistent snapshot of ``slots`` (retried while a write is under way)."""
+    while True:
+        s0 = arr[SEQ]
+        out = tuple(arr[k] for k in slots)
+        if s0 == arr[SEQ] and int(s0) % 2 == 0:
+            return out

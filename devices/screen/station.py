@@ -1,0 +1,238 @@
+"""The operator station on the loop's side: the participant's window, a person as the loop's
+operator, and their input as the loop's master device.
+
+:class:`ParticipantScreen` starts the window (:mod:`devices.screen.window`) in a process of its
+own and talks to it only through shared memory (:mod:`devices.screen.shared`): writing the
+camera frame or the cue, or reading the command, is a few memory accesses and never waits for the
+window. :class:`PersonOperator` and :class:`ScreenMaster` put a person in the loop's operator and
+master-device slots.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import multiprocessing as mp
+import time
+from typing import Any
+
+from devices.interfaces import CueState
+from devices.screen import shared as sh
+from devices.screen.scene import Camera, Scene
+
+#: Inputs a person can drive with on the simulated lab, and whether each can display a force.
+INPUTS = {"mouse": False, "gamepad": False, "keyboard": False}
+#: Substitutes for the haptic force on inputs that cannot display one (named by the protocol):
+#: ``rumble`` shakes a gamepad in proportion to |tau_h| (gamepad only); ``pull`` moves the command
+#: as the force would move a hand of :data:`PULL_STIFFNESS` holding the handle (any input).
+SUBSTITUTES = {"rumble": ("gamepad",), "pull": ("mouse", "gamepad", "keyboard")}
+PULL_STIFFNESS = 300.0  #: N/m, a relaxed grip (the synthetic hands' range is 150-400 N/m)
+
+
+class ScreenError(RuntimeError):
+    """The participant's window cannot be opened (no display, no pygame)."""
+
+
+class ParticipantScreen:
+    """The participant's window for a session: opened once, kept across trials, re-opened if the
+    participant closed it."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        *,
+        input: str = "mouse",
+        workspace_radius: float = 0.08,
+        camera: Camera | None = None,
+        substitute: str | None = None,
+        force_limit: float = 12.0,
+        script: list[list[dict[str, Any]]] | None = None,
+        caption: str = "teleop-study: participant",
+    ) -> None:
+        if input not in INPUTS:
+            raise ScreenError(f"input: must be one of {', '.join(INPUTS)}, got {input!r}")
+        self.input = input
+        self.config: dict[str, Any] = {
+            "scene": scene,
+            "camera": camera or Camera(),
+            "input": input,
+            "workspace_radius": workspace_radius,
+            "substitute": substitute,
+            "force_limit": force_limit,
+            "script": script,
+            "caption": caption,
+        }
+        self._ctx = mp.get_context("spawn")  # a clean process for SDL, whatever the loop holds
+        self.view: Any = self._ctx.Array("d", sh.VIEW_SIZE, lock=False)
+        self.inp: Any = self._ctx.Array("d", sh.INPUT_SIZE, lock=False)
+        self._proc: Any = None
+        self._conn: Any = None
+        self._trials = 0
+
+    # The window's life
+    def open(self, timeout_s: float = 20.0) -> None:
+        """Start the window if it is not up (again, after the participant closed it)."""
+        if self._proc is not None and self._proc.is_alive() and self.inp[sh.CLOSED] == 0.0:
+            return
+        self.close()
+        for k in range(sh.INPUT_SIZE):
+            self.inp[k] = 0.0
+        from devices.screen.window import run_window
+
+        ours, theirs = self._ctx.Pipe()
+        proc = self._ctx.Process(
+            target=run_window, args=(self.view, self.inp, theirs, self.config), daemon=True
+        )
+        proc.start()
+        self._proc, self._conn = proc, ours
+        deadline = time.monotonic() + timeout_s
+        while self.inp[sh.READY] != 1.0:
+            if not proc.is_alive():
+                raise ScreenError(
+                    f"the participant's window did not open (exit code {proc.exitcode}); "
+                    "is there a display (DISPLAY, or SDL_VIDEODRIVER=dummy)?"
+                )
+            if time.monotonic() > deadline:
+                self.close()
+                raise ScreenError(f"the participant's window did not open within {timeout_s} s")
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        """Close the window (if open) and end its process."""
+        proc, conn = self._proc, self._conn
+        self._proc = self._conn = None
+        if proc is None:
+            return
+        if proc.is_alive():
+            with contextlib.suppress(OSError, ValueError):
+                conn.send(("quit",))
+            proc.join(2.0)
+            if proc.is_alive():
+                proc.terminate()
+                proc.join(1.0)
+        conn.close()
+
+    def gone(self) -> str | None:
+        """Why the window is no longer there, else None."""
+        if self.inp[sh.CLOSED] == 1.0:
+            return "the participant closed the window"
+        proc = self._proc
+        if proc is None or not proc.is_alive():
+            code = None if proc is None else proc.exitcode
+            return f"the participant's window stopped (exit code {code})"
+        return None
+
+    # Between trials
+    def message(self, lines: list[str]) -> None:
+        """Text the window shows between trials."""
+        if self._conn is not None:
+            self._conn.send(("message", list(lines)))
+
+    def begin(self) -> None:
+        """A trial starts: the window draws the view (and plays its script's next part)."""
+        self._trials += 1
+        sh.write(
+            self.view,
+            {sh.PHASE: 1.0, sh.TRIAL: float(self._trials), sh.CUE_SHOWN: 0.0, sh.VIEW_T: 0.0},
+        )
+
+    def end(self) -> None:
+        """The trial is over: the window shows its message again."""
+        sh.write(self.view, {sh.PHASE: 0.0, sh.CUE_SHOWN: 0.0, sh.FORCE_X: 0.0, sh.FORCE_Y: 0.0})
+
+    def screenshot(self, path: str, timeout_s: float = 5.0) -> None:
+        """Save the picture the window last drew as a PNG."""
+        if self._conn is None:
+            raise ScreenError("the participant's window is not open")
+        self._conn.send(("screenshot", str(path)))
+        if not self._conn.poll(timeout_s):
+            raise ScreenError("the participant's window did not answer")
+        self._conn.recv()
+
+    # During a trial (the loop's side: memory writes only)
+    def show_view(
+        self, t_ns: int, cam: tuple[float, float, float], r1: tuple[float, float, float]
+    ) -> None:
+        v = self.view
+        v[sh.SEQ] += 1.0
+        v[sh.VIEW_T] = t_ns * 1e-9
+        v[sh.CAM_X], v[sh.CAM_Y], v[sh.CAM_H] = cam
+        v[sh.R1_X], v[sh.R1_Y], v[sh.R1_H] = r1
+        v[sh.SEQ] += 1.0
+
+    def show_cue(self, cue: CueState) -> None:
+        v = self.view
+        v[sh.SEQ] += 1.0
+        v[sh.CUE_T] = cue.t_ns * 1e-9
+        v[sh.CUE_EFX], v[sh.CUE_EFY] = cue.efx, cue.efy
+        v[sh.CUE_XH], v[sh.CUE_YH] = cue.xh, cue.yh
+        v[sh.CUE_SHOWN] = 1.0 if cue.shown else 0.0
+        v[sh.SEQ] += 1.0
+
+    def show_force(self, fx: float, fy: float) -> None:
+        v = self.view
+        v[sh.FORCE_X], v[sh.FORCE_Y] = fx, fy
+
+    def command(self) -> tuple[float, float]:
+        """The participant's command (xh, yh), m."""
+        xh, yh = sh.read(self.inp, (sh.XH, sh.YH))
+        return xh, yh
+
+    def frames(self) -> int:
+        """Frames the window has drawn since it opened."""
+        return int(self.inp[sh.FRAMES])
+
+
+class PersonOperator:
+    """Operator: a person at the participant's screen. The camera frame and the cue go to the
+    window; the person's hand is not in the simulation (their input is the master device)."""
+
+    def __init__(self, screen: ParticipantScreen) -> None:
+        self.screen = screen
+
+    def see(self, now_ns: int, view: object) -> None:
+        v: Any = view
+        self.screen.show_view(now_ns, (v.x, v.y, v.heading), (v.x1, v.y1, v.phi1))
+
+    def cue(self, now_ns: int, cue: CueState) -> None:
+        self.screen.show_cue(cue)
+
+    def act(self, now_ns: int) -> tuple[float, float]:
+        return math.nan, math.nan  # a person's hand force is not measured
+
+    def absent(self) -> str | None:
+        return self.screen.gone()
+
+
+class ScreenMaster:
+    """MasterDevice: the person's input on the participant's screen, in the Omega 3's horizontal
+    workspace. It displays no force; with the ``pull`` substitute the force moves the command as
+    it would move a relaxed hand (tau_h / :data:`PULL_STIFFNESS`), with ``rumble`` the window
+    shakes the gamepad; either way the force is kept for the log."""
+
+    def __init__(
+        self, screen: ParticipantScreen, force_limit: float, substitute: str | None
+    ) -> None:
+        self.screen = screen
+        self.force_limit = force_limit
+        self.substitute = substitute
+        self._f = (0.0, 0.0)
+
+    def read(self, now_ns: int) -> tuple[float, float]:
+        xh, yh = self.screen.command()
+        if self.substitute == "pull":
+            fx, fy = self._f
+            return xh + fx / PULL_STIFFNESS, yh + fy / PULL_STIFFNESS
+        return xh, yh
+
+    def apply_force(self, now_ns: int, fx: float, fy: float) -> None:
+        lim = self.force_limit
+        if fx * fx + fy * fy > lim * lim:
+            n = math.hypot(fx, fy)
+            fx, fy = fx * lim / n, fy * lim / n
+        self._f = (fx, fy)
+        if self.substitute == "rumble":
+            self.screen.show_force(fx, fy)
+
+    def force(self) -> tuple[float, float]:
+        return self._f
