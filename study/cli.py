@@ -393,8 +393,9 @@ def run(
     data: DataOption = Path("data"),
     rig: RigOption = "sim-lab",
 ) -> None:
-    """Run or resume a subject's session (on the simulated lab with a synthetic participant until
-    the hardware drivers and the operator station exist)."""
+    """Run or resume a subject's session on the rig: a synthetic participant on the simulated lab
+    by default, or a person at the participant's screen (--rig sim-person)."""
+    from devices.screen.station import ScreenError
     from study.log import LogError
     from study.protocol import ProtocolError, load_protocol
     from study.session import run_session
@@ -414,7 +415,7 @@ def run(
     except KeyboardInterrupt:
         typer.echo(f"error: interrupted; 'study run --subject {subject}' resumes", err=True)
         raise typer.Exit(code=130) from None
-    except (ProtocolError, SubjectError, StoreError, LogError, RigError) as exc:
+    except (ProtocolError, SubjectError, StoreError, LogError, RigError, ScreenError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"{subject}: session complete")
 

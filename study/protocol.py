@@ -46,7 +46,7 @@ class Protocol:
     course: Course
     conditions: tuple[Condition, ...]
     order_policy: str  #: "random" (per subject, from a recorded seed) or "latin-square"
-    practice_policy: str  #: "experimenter-ends"
+    practice_policy: str  #: "block" (all conditions before the first) or "experimenter-ends"
     practice_gains: str  #: "high"
     practice_synthetic_s: float  #: s of practice a synthetic participant gets without a console
     haptic_policy: str  #: "fixed" or "subject-chooses"
@@ -69,6 +69,9 @@ class Protocol:
     source_text: str
     sha256: str
     path: Path | None
+    #: how a person's input without force display shows the haptic force ("pull", "rumble"); None:
+    #: it cannot, and H conditions are refused on such an input
+    haptic_substitute: str | None = None
 
     def condition(self, name: str) -> Condition:
         """The condition called ``name``."""
@@ -151,7 +154,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
 
     order = _choice(_table(data, "order"), "policy", "order", ("random", "latin-square"))
     practice = _table(data, "practice")
-    practice_policy = _choice(practice, "policy", "practice", ("experimenter-ends",))
+    practice_policy = _choice(practice, "policy", "practice", ("block", "experimenter-ends"))
     practice_gains = _choice(practice, "gains", "practice", ("high",))
     practice_synthetic_s = (
         _num(practice, "synthetic_s", "practice", minimum=0.0, unit="s")
@@ -161,6 +164,11 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
 
     haptic = _table(data, "haptic")
     haptic_policy = _choice(haptic, "policy", "haptic", ("fixed", "subject-chooses"))
+    substitute = (
+        _choice(haptic, "substitute", "haptic", ("pull", "rumble"))
+        if "substitute" in haptic
+        else None
+    )
     if haptic_policy == "fixed":
         fixed: float | None = _num(haptic, "gain", "haptic", minimum=0.0, unit="N/m")
         min_gain = 0.0
@@ -225,6 +233,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         conditions=tuple(conditions),
         order_policy=order,
         practice_policy=practice_policy,
+        haptic_substitute=substitute,
         practice_gains=practice_gains,
         practice_synthetic_s=practice_synthetic_s,
         haptic_policy=haptic_policy,

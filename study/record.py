@@ -37,12 +37,22 @@ def trial_metadata(
     protocol: str = "",
     protocol_sha256: str = "",
     phase: str = "attempt",
+    devices: dict[str, Any] | None = None,
 ) -> dict[str, str]:
     """The log's ``trial`` metadata record: everything needed to re-run the trial, and whose
-    attempt it is (subject, attempt, protocol), so that the log explains itself."""
+    attempt it is (subject, attempt, protocol), so that the log explains itself. ``devices``
+    (from the session) says who drove: a person's ``operator``, ``input`` and
+    ``haptic_display`` (how the haptic force was shown: ``none`` or a substitute)."""
+    person = devices is not None and devices.get("operator") == "person"
     params = setup.participant_params or participant_params(setup.seed, setup.participant)
     cfg = dataclasses.asdict(setup.controller)
+    who = {
+        "operator": "person" if person else "synthetic participant",
+        "input": str((devices or {}).get("input", "simulated hand")),
+        "haptic_display": str((devices or {}).get("haptic_display", "simulated device")),
+    }
     return {
+        **who,
         "kind": "simulation",
         "subject": subject,
         "condition": setup.condition,
@@ -58,7 +68,7 @@ def trial_metadata(
         "high_gain": json.dumps(list(setup.high_gain)),
         "low_gain": json.dumps(list(setup.low_gain)),
         "controller": json.dumps(cfg),
-        "participant_params": json.dumps(params.as_dict()),
+        "participant_params": "null" if person else json.dumps(params.as_dict()),
         "course_name": setup.course.name,
         "course_sha256": setup.course.sha256,
         "course": setup.course.source_text,
@@ -75,6 +85,8 @@ def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
         cfg["grasp_gain"] = SymmetricGain(*cfg["grasp_gain"])
         from devices.sim.participant import ParticipantParams
 
+        p_params = json.loads(meta["participant_params"])
+
         return TrialSetup(
             condition=meta["condition"],
             seed=int(meta["seed"]),
@@ -88,7 +100,7 @@ def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
             window=float(meta["window_s"]),
             kh=float(meta["kh"]),
             time_limit=float(meta["time_limit_s"]),
-            participant_params=ParticipantParams(**json.loads(meta["participant_params"])),
+            participant_params=(None if p_params is None else ParticipantParams(**p_params)),
         )
     except (KeyError, ValueError, TypeError) as exc:
         raise LogError(f"trial metadata incomplete or invalid: {exc}") from None
@@ -100,12 +112,14 @@ def record_trial(
     *,
     trial_options: dict[str, Any] | None = None,
     identity: dict[str, Any] | None = None,
+    devices: dict[str, Any] | None = None,
     **log_options: Any,
 ) -> TrialResult:
     """Run a trial and record it to ``path``; the file is finished even on Ctrl-C/SIGTERM.
     ``trial_options`` go to :func:`run_trial` (``abort``, ``on_status``, ...); ``identity``
     (subject, attempt, protocol, protocol_sha256) to :func:`trial_metadata`."""
-    with TrialLog(path, trial_metadata(setup, **(identity or {})), **log_options) as log:
+    meta = trial_metadata(setup, **(identity or {}), devices=devices)
+    with TrialLog(path, meta, **log_options) as log:
         try:
             return run_trial(setup, log=log, **(trial_options or {}))
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)

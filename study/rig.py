@@ -1,20 +1,28 @@
 """The rig a session runs on, from a small TOML file (``protocols/rigs/<name>.toml``).
 
-A rig says what drives the trials: the simulated lab (with a device profile) and whose input
-(a synthetic participant). Loading checks each key and says what is not available yet: the
-hardware drivers and the operator station for a person's input are still to come.
+A rig says what fills the trial loop's slots: the simulated lab (with a device profile), and who
+drives: a synthetic participant, or a person at the participant's screen with an input device
+(``input = "mouse" | "gamepad" | "keyboard"``; an optional ``script`` plays a recorded input path
+into the window, for tests and demonstrations). Loading checks each key; the hardware drivers are
+still to come. :func:`check_rig_protocol` refuses a protocol the rig cannot run (H conditions on
+an input that cannot display a force, unless the protocol names a substitute).
 """
 
 from __future__ import annotations
 
+import json
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from study.protocol import PROTOCOLS
+from study.protocol import PROTOCOLS, Protocol
 
 RIGS = PROTOCOLS / "rigs"
 DEFAULT_RIG = "sim-lab"
+INPUTS = ("mouse", "gamepad", "keyboard")
+#: Substitutes a protocol may name for the haptic force, and the inputs each works with.
+SUBSTITUTES = {"rumble": ("gamepad",), "pull": INPUTS}
 
 
 class RigError(ValueError):
@@ -26,8 +34,14 @@ class Rig:
     name: str
     kind: str  #: "simulated"
     profile: str  #: simulated device profile
-    participant: str  #: "synthetic"
+    participant: str  #: "synthetic" or "person"
     path: Path
+    input: str | None = None  #: a person's input device
+    script: tuple[tuple[dict[str, Any], ...], ...] | None = None  #: scripted input, per trial
+
+    @property
+    def person(self) -> bool:
+        return self.participant == "person"
 
 
 def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
@@ -52,14 +66,62 @@ def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
     if profile not in PROFILES:
         raise RigError(f"{p}: profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
     participant = data.get("participant")
-    if participant == "person":
-        raise RigError(
-            f"{p}: participant: a person's input needs the operator station, which is not built "
-            'yet; use "synthetic"'
-        )
-    if participant != "synthetic":
-        raise RigError(f'{p}: participant: must be "synthetic", got {participant!r}')
-    unknown = sorted(set(data) - {"kind", "profile", "participant"})
+    if participant not in ("synthetic", "person"):
+        raise RigError(f'{p}: participant: must be "synthetic" or "person", got {participant!r}')
+    unknown = sorted(set(data) - {"kind", "profile", "participant", "input", "script"})
     if unknown:
         raise RigError(f"{p}: unknown key {unknown[0]!r}")
-    return Rig(p.stem, str(kind), str(profile), str(participant), p)
+    device = data.get("input")
+    if participant == "synthetic" and ("input" in data or "script" in data):
+        key = "input" if "input" in data else "script"
+        raise RigError(f'{p}: {key}: only for a person (participant = "person")')
+    if participant == "person" and device not in INPUTS:
+        raise RigError(f"{p}: input: must be one of {', '.join(INPUTS)}, got {device!r}")
+    script = _script(p, data["script"]) if "script" in data else None
+    return Rig(p.stem, str(kind), str(profile), str(participant), p, device, script)
+
+
+def _script(rig: Path, ref: object) -> tuple[tuple[dict[str, Any], ...], ...]:
+    """A scripted input: a JSON file (relative to the rig file) ``{"trials": [[event, ...], ...]}``
+    where each event is ``{"t": s, "type": ..., ...}`` (see docs/participant.md)."""
+    if not isinstance(ref, str):
+        raise RigError(f"{rig}: script: must be a file name, got {ref!r}")
+    path = (rig.parent / ref).resolve()
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise RigError(f"{rig}: script: cannot read {path} ({exc.strerror})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise RigError(f"{rig}: script: {path} is not JSON ({exc})") from None
+    trials = data.get("trials") if isinstance(data, dict) else None
+    kinds = {"mousedown", "mouseup", "motion", "keydown", "keyup", "axis", "quit"}
+    if not isinstance(trials, list) or not trials:
+        raise RigError(f"{rig}: script: {path} needs a non-empty list 'trials'")
+    for i, events in enumerate(trials):
+        if not isinstance(events, list):
+            raise RigError(f"{rig}: script: trials[{i}] must be a list of events")
+        for j, e in enumerate(events):
+            ok = isinstance(e, dict) and e.get("type") in kinds
+            t = e.get("t") if isinstance(e, dict) else None
+            if not ok or isinstance(t, bool) or not isinstance(t, int | float):
+                raise RigError(f"{rig}: script: trials[{i}][{j}] is not an event with a time 't'")
+    return tuple(tuple(dict(e) for e in events) for events in trials)
+
+
+def check_rig_protocol(rig: Rig, protocol: Protocol) -> None:
+    """Refuse a protocol the rig cannot run, before anything is written."""
+    if not rig.person:
+        return
+    haptic = [c.name for c in protocol.conditions if c.haptic]
+    sub = protocol.haptic_substitute
+    if haptic and sub is None:
+        raise RigError(
+            f"protocol {protocol.name}: conditions {', '.join(haptic)} need a haptic force, which "
+            f"the rig's input {rig.input!r} cannot display; name a substitute in the protocol "
+            '([haptic] substitute = "pull" or "rumble") or leave out the H conditions'
+        )
+    if haptic and sub is not None and rig.input not in SUBSTITUTES[sub]:
+        raise RigError(
+            f"protocol {protocol.name}: haptic substitute {sub!r} needs "
+            f"{' or '.join(SUBSTITUTES[sub])}, and the rig's input is {rig.input!r}"
+        )

@@ -8,8 +8,12 @@ of a session is what these files say, so ``run_session`` after a crash continues
 missing file. An attempt whose log exists without its outcome record was interrupted: it is
 recorded as aborted (its log kept, recovered if it was cut off) and run again.
 
-Only synthetic participants on the simulated lab are run here so far; the forms are answered by
-the synthetic participant and marked ``synthetic``.
+The participant is whoever the rig names: a synthetic participant (its forms answered
+synthetically and marked ``synthetic``), or a person at the participant's screen
+(``devices.screen``), who drives with the rig's input and answers every form in the terminal.
+With the ``block`` practice policy (the seed's) all conditions are practised, in the planned
+order, before the first condition's attempts; with ``experimenter-ends`` each condition's practice
+comes just before its attempts.
 """
 
 from __future__ import annotations
@@ -24,12 +28,21 @@ from typing import Protocol as Protocol_
 import numpy as np
 
 from devices.sim.participant import ParticipantParams
-from study.forms import TLX_ITEMS, TlxAnswers, performance_index
+from study.forms import (
+    TLX_ITEMS,
+    FormAborted,
+    Terminal,
+    TlxAnswers,
+    performance_index,
+    run_form,
+    run_tlx,
+    survey_items,
+)
 from study.log import LogError
 from study.logread import read_log
 from study.protocol import Protocol
 from study.record import record_trial, recover
-from study.rig import Rig, load_rig
+from study.rig import Rig, RigError, check_rig_protocol, load_rig
 from study.store import append_manifest, read, sha256_file, write_new
 from study.subjects import Plan, make_plan, subject_dir
 from study.trial import TrialResult, TrialSetup
@@ -91,23 +104,104 @@ def run_session(
     console: Console | None = None,
     rig: Rig | None = None,
 ) -> SessionProgress:
-    """Run (or resume) a subject's whole session on ``rig`` (the simulated lab by default)."""
-    say = on_event or (lambda _msg: None)
+    """Run (or resume) a subject's whole session on ``rig`` (the simulated lab by default).
+
+    A rig the protocol cannot run on (H conditions on an input that cannot display a force) and
+    a person's session without the experimenter's console are refused before anything is
+    written."""
     rig = rig or load_rig()
+    check_rig_protocol(rig, protocol)
+    if rig.person and console is None:
+        raise RigError(
+            "a person's session needs the experimenter's console: run 'study run' in a terminal"
+        )
     plan = make_plan(data, subject, protocol)  # written before anything else, or the existing one
+    seat = Seat(rig, protocol, plan, console, on_event or (lambda _msg: None))
+    try:
+        return _conditions(data, subject, protocol, plan, seat)
+    finally:
+        seat.close()
+
+
+class Seat:
+    """Who takes part in a session and how: a synthetic participant, or a person at the
+    participant's screen (opened for the session, re-opened if they close it)."""
+
+    def __init__(
+        self,
+        rig: Rig,
+        protocol: Protocol,
+        plan: Plan,
+        console: Console | None,
+        say: Callable[[str], None],
+    ) -> None:
+        self.rig, self.console, self.say = rig, console, say
+        self.synthetic = not rig.person
+        self.params = synthetic_params(plan)
+        self.screen: Any = None
+        self.substitute = protocol.haptic_substitute if rig.person else None
+        if rig.person:
+            from devices.screen.station import ParticipantScreen
+            from study.lab import screen_scene
+
+            sample = _setup(protocol, plan.order[0], 0, rig.profile, self.params, 0.0, False, 1.0)
+            self.screen = ParticipantScreen(
+                screen_scene(sample),
+                input=str(rig.input),
+                substitute=self.substitute,
+                script=[list(t) for t in rig.script] if rig.script else None,
+            )
+
+    def describe(self) -> dict[str, Any]:
+        """What the records say of the participant and the force display."""
+        if self.synthetic:
+            return {"synthetic": True}
+        return {
+            "synthetic": False,
+            "operator": "person",
+            "input": self.rig.input,
+            "haptic_display": self.substitute or "none",
+        }
+
+    def lab(self, setup: TrialSetup, title: str) -> Any:
+        """The lab of one trial: None (the default simulated lab with the synthetic participant)
+        or the simulated lab with the person at the screen, whose window shows ``title``."""
+        if self.screen is None:
+            return None
+        from study.lab import person_seat, simulated_lab
+
+        self.screen.open()
+        self.screen.message([title, "", "Wait for the experimenter to start."])
+        return simulated_lab(setup, person_seat(self.screen, self.substitute), wall_clock=True)
+
+    def close(self) -> None:
+        if self.screen is not None:
+            self.screen.close()
+
+
+def _conditions(
+    data: Path, subject: str, protocol: Protocol, plan: Plan, seat: Seat
+) -> SessionProgress:
+    """The practice, attempts and forms of every condition in the planned order, then the
+    survey; whatever already exists on disk is not done again."""
+    say, console, params, profile = seat.say, seat.console, seat.params, seat.rig.profile
     sdir = subject_dir(data, subject)
-    params = synthetic_params(plan)
     done: list[dict[str, Any]] = []
+    identity = {"subject": subject, "protocol": protocol.name, "protocol_sha256": protocol.sha256}
+    block = protocol.practice_policy == "block"
+    if block:  # the seed's preparatory period: every condition practised before the first
+        for ci, name in enumerate(plan.order):
+            cond = protocol.condition(name)
+            cdir = sdir / _slug(name)
+            cdir.mkdir(parents=True, exist_ok=True)
+            _practice(cdir, name, protocol, plan, ci, seat, identity)
+            _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci, console)
     for ci, name in enumerate(plan.order):
         cond = protocol.condition(name)
         cdir = sdir / _slug(name)
         cdir.mkdir(parents=True, exist_ok=True)
-        identity = {
-            "subject": subject,
-            "protocol": protocol.name,
-            "protocol_sha256": protocol.sha256,
-        }
-        _practice(cdir, name, protocol, plan, ci, params, console, say, identity, rig.profile)
+        if not block:
+            _practice(cdir, name, protocol, plan, ci, seat, identity)
         kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci, console)
         records = _attempt_records(cdir)
         while not _condition_done(records, protocol):
@@ -118,21 +212,20 @@ def run_session(
                 protocol,
                 name,
                 plan.trial_seeds[ci] + n,
-                rig.profile,
+                profile,
                 params,
                 kh,
                 protocol.degrade_at_line2,
                 protocol.time_limit_s,
             )
             try:
-                result = _run(
-                    setup, log, console, f"{name}, attempt {n}", False, {**identity, "attempt": n}
-                )
+                title = f"{name}, attempt {n}"
+                result = _run(setup, log, seat, title, False, {**identity, "attempt": n})
             except KeyboardInterrupt:  # before the trial's loop started
-                _write_aborted(cdir, name, n, log, "interrupted before the start", None)
+                _write_aborted(cdir, name, n, log, "interrupted before the start", None, seat)
                 raise
             if result.outcome == "abort":
-                _write_aborted(cdir, name, n, log, result.reason, result.time)
+                _write_aborted(cdir, name, n, log, result.reason, result.time, seat)
                 records.append(read(cdir / f"attempt-{n:02d}.json"))
                 if result.reason.startswith("interrupted"):  # Ctrl-C or SIGTERM: stop the session
                     say(f"{name}: attempt {n} interrupted at {result.time:.1f} s; stopping")
@@ -150,7 +243,7 @@ def run_session(
                 "log": log.name,
                 "log_sha256": sha256_file(log),
                 "metrics_degraded": (result.metrics_degraded or result.metrics)._asdict(),
-                "synthetic": True,
+                **seat.describe(),
             }
             write_new(cdir / f"attempt-{n:02d}.json", rec)
             append_manifest(sdir, log)
@@ -162,14 +255,18 @@ def run_session(
         if protocol.tlx and not tlx_path.exists():
             failures = sum(1 for r in records if r["outcome"] in _failures(protocol))
             ultimate = _ultimate(records, protocol)
-            last = records[-1]["metrics_degraded"]
-            answers = synthetic_tlx(
-                np.random.default_rng([plan.trial_seeds[ci], 5]),
-                last["d_rms"],
-                failures,
-                cond.haptic,
-                cond.visual,
-            )
+            if seat.synthetic:
+                last = records[-1]["metrics_degraded"]
+                answers = synthetic_tlx(
+                    np.random.default_rng([plan.trial_seeds[ci], 5]),
+                    last["d_rms"],
+                    failures,
+                    cond.haptic,
+                    cond.visual,
+                )
+            else:
+                title = f"subject {subject}, condition {name}"
+                answers = _person_form(seat, run_tlx, title, protocol.tlx_weights)
             write_new(
                 tlx_path,
                 {
@@ -177,7 +274,7 @@ def run_session(
                     "condition": name,
                     "protocol": protocol.name,
                     "protocol_sha256": protocol.sha256,
-                    "synthetic": True,
+                    "synthetic": seat.synthetic,
                     **answers.as_dict(),
                     "failures": failures,
                     "ultimate_failure": ultimate,
@@ -188,20 +285,16 @@ def run_session(
             say(f"{name}: NASA-TLX saved (raw {answers.raw_score():.1f})")
     survey = sdir / "survey.json"
     if protocol.survey and not survey.exists():
-        rng = np.random.default_rng([plan.trial_seeds[0], 6])
-        answers_s = {}
-        for name in plan.order:
-            c = protocol.condition(name)
-            base = 60.0 - 15.0 * c.haptic - 15.0 * c.visual
-            answers_s[name] = {
-                k: int(5 * round(min(100.0, max(0.0, base + rng.normal(0, 8))) / 5))
-                for k in ("satisfaction", "helpfulness")
-            }
+        answers_s = (
+            _synthetic_survey(protocol, plan)
+            if seat.synthetic
+            else _person_form(seat, _survey, subject, plan)
+        )
         write_new(
             survey,
             {
                 "subject": subject,
-                "synthetic": True,
+                "synthetic": seat.synthetic,
                 "smaller_is_better": True,
                 "answers": answers_s,
             },
@@ -209,6 +302,45 @@ def run_session(
         append_manifest(sdir, survey)
         say("survey saved")
     return SessionProgress(done)
+
+
+def _synthetic_survey(protocol: Protocol, plan: Plan) -> dict[str, dict[str, int | str]]:
+    """A synthetic participant's closing survey (smaller is better)."""
+    rng = np.random.default_rng([plan.trial_seeds[0], 6])
+    answers: dict[str, dict[str, int | str]] = {}
+    for name in plan.order:
+        c = protocol.condition(name)
+        base = 60.0 - 15.0 * c.haptic - 15.0 * c.visual
+        answers[name] = {
+            k: int(5 * round(min(100.0, max(0.0, base + rng.normal(0, 8))) / 5))
+            for k in ("satisfaction", "helpfulness")
+        }
+    return answers
+
+
+def _survey(term: Terminal, subject: str, plan: Plan) -> dict[str, dict[str, int | str]]:
+    """The closing survey filled by the participant in the terminal."""
+    values = run_form(
+        term, f"Survey (subject {subject}): smaller is better", survey_items(list(plan.order))
+    )
+    answers: dict[str, dict[str, int | str]] = {}
+    for key, value in values.items():
+        cond, item = key.split("|")
+        answers.setdefault(cond, {})[item] = value
+    return answers
+
+
+def _person_form(seat: Seat, fill: Callable[..., Any], *args: Any) -> Any:
+    """A form the person fills in the terminal; leaving it (Ctrl-C) stops the session, which
+    asks it again on resume (nothing is saved until the answers are confirmed)."""
+    if seat.screen is not None:
+        seat.screen.message(["Please answer the questions in the terminal."])
+    try:
+        with Terminal() as term:
+            return fill(term, *args)
+    except FormAborted:
+        seat.say("the form was left without saving; 'study run' asks it again")
+        raise KeyboardInterrupt from None
 
 
 def _setup(
@@ -241,24 +373,37 @@ def _setup(
 def _run(
     setup: TrialSetup,
     log: Path,
-    console: Console | None,
+    seat: Seat,
     title: str,
     practice: bool,
     identity: dict[str, Any],
 ) -> TrialResult:
-    """Record one trial, with the console's live line and keys when there is a console."""
+    """Record one trial on the seat's lab, with the console's live line and keys when there is a
+    console (and the person's window when a person takes part)."""
+    console = seat.console
     options: dict[str, Any] = {}
+    lab = seat.lab(setup, title)
+    if lab is not None:
+        options["lab"] = lab
     if console is not None:
-        options = {"abort": console.poll, "on_status": console.status}
+        options |= {"abort": console.poll, "on_status": console.status}
         console.start(title, practice)
+    if seat.screen is not None:
+        seat.screen.begin()
     try:
-        return record_trial(setup, log, trial_options=options, identity=identity)
+        return record_trial(
+            setup, log, trial_options=options, identity=identity, devices=seat.describe()
+        )
     finally:
+        if seat.screen is not None:
+            seat.screen.end()
         if console is not None:
             console.stop()
 
 
-def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: float | None) -> None:
+def _write_aborted(
+    cdir: Path, name: str, n: int, log: Path, reason: str, t: float | None, seat: Seat
+) -> None:
     rec = {
         "condition": name,
         "attempt": n,
@@ -268,7 +413,7 @@ def _write_aborted(cdir: Path, name: str, n: int, log: Path, reason: str, t: flo
         "counts": "practice",
         "log": log.name,
         "log_sha256": sha256_file(log) if log.exists() else None,
-        "synthetic": True,
+        **seat.describe(),
     }
     write_new(cdir / f"attempt-{n:02d}.json", rec)
     if log.exists():
@@ -375,11 +520,8 @@ def _practice(
     protocol: Protocol,
     plan: Plan,
     ci: int,
-    params: ParticipantParams,
-    console: Console | None,
-    say: Callable[[str], None],
+    seat: Seat,
     identity: dict[str, Any],
-    profile: str = "lab",
 ) -> None:
     """Preparatory practice with the high gain, no degradation, until the experimenter ends it
     (key ``e``, or ``e`` when asked after a run); without a console a synthetic participant
@@ -389,6 +531,7 @@ def _practice(
     done = cdir / "practice.json"
     if done.exists():
         return
+    console, say, params, profile = seat.console, seat.say, seat.params, seat.rig.profile
     cond = protocol.condition(name)
     runs = _practice_records(cdir)
     ended_by = "synthetic participant, after its practice time"
@@ -405,7 +548,7 @@ def _practice(
                     "outcome": "aborted",
                     "reason": "interrupted",
                     "log": log.name,
-                    "synthetic": True,
+                    **seat.describe(),
                 },
             )
             runs.append(read(rec_path))
@@ -441,7 +584,7 @@ def _practice(
         say(f"{name}: practice run {n}")
         title = f"{name}, practice {n}" + (f" (kh {kh:g} N/m)" if kh else "")
         result = _run(
-            setup, log, console, title, True, {**identity, "attempt": n, "phase": "practice"}
+            setup, log, seat, title, True, {**identity, "attempt": n, "phase": "practice"}
         )
         rec = {
             "condition": name,
@@ -452,7 +595,7 @@ def _practice(
             "kh": kh,
             "log": log.name,
             "log_sha256": sha256_file(log),
-            "synthetic": True,
+            **seat.describe(),
         }
         write_new(rec_path, rec)
         append_manifest(cdir.parent, log)

@@ -148,6 +148,8 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "reason": rec.get("reason", ""),
                 "time_s": rec.get("time_s"),
                 "synthetic": bool(rec.get("synthetic", False)),
+                "operator": str(rec.get("operator", "synthetic participant")),
+                "haptic_display": str(rec.get("haptic_display", "device")),
                 "log": _rel(data, rec_path.with_name(str(rec.get("log", "")))),
                 "kh": None,
                 "line2_s": None,

@@ -151,6 +151,15 @@ def write_report(
             "simulated lab.",
             "",
         ]
+    if "haptic_display" in a and len(a):
+        shown = a[a["haptic"].astype(bool)]
+        for display in sorted(set(shown["haptic_display"]) - {"device"}):
+            n = int((shown["haptic_display"] == display).sum())
+            md += [
+                f"**Haptic substitute**: {_n(n, 'attempt')} in H conditions displayed the haptic "
+                f"force as `{display}` (an input without force display; see docs/participant.md).",
+                "",
+            ]
     md += ["## Exclusions and problems", ""]
     if study.exclusions:
         md += [f"- subject {s} excluded: {r}" for s, r in sorted(study.exclusions.items())]

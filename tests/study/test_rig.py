@@ -32,7 +32,16 @@ def test_the_named_rigs_load() -> None:
         ('kind = "hardware"\nprofile = "lab"\nparticipant = "synthetic"\n', "hardware drivers"),
         ('kind = "robot"\nprofile = "lab"\nparticipant = "synthetic"\n', "kind: must be"),
         ('kind = "simulated"\nprofile = "moon"\nparticipant = "synthetic"\n', "profile: must be"),
-        ('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\n', "operator station"),
+        ('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\n', "input: must be one of"),
+        (
+            'kind = "simulated"\nprofile = "lab"\nparticipant = "synthetic"\ninput = "mouse"\n',
+            "input: only for a person",
+        ),
+        (
+            'kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n'
+            'script = "nowhere.json"\n',
+            "script: cannot read",
+        ),
         ('kind = "simulated"\nprofile = "lab"\nparticipant = "cat"\n', "participant: must be"),
         (
             'kind = "simulated"\nprofile = "lab"\nparticipant = "synthetic"\nspeed = 2\n',
@@ -48,17 +57,44 @@ def test_a_bad_rig_file_names_its_key(tmp_path: Path, text: str, message: str) -
         load_rig(path)
 
 
-def test_study_run_refuses_a_bad_rig_before_writing_anything(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("rig_text", "message"),
+    [
+        ('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\n', "input: must be"),
+        # the paper's H conditions on a mouse, which cannot display a force, with no substitute
+        (
+            'kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n',
+            "H/NV, H/V need a haptic force, which the rig's input 'mouse' cannot display",
+        ),
+    ],
+)
+def test_study_run_refuses_a_rig_it_cannot_run_before_writing_anything(
+    tmp_path: Path, rig_text: str, message: str
+) -> None:
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
     before = sorted(p.name for p in (data / "A").iterdir())
     rig = tmp_path / "person.toml"
-    rig.write_text('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\n')
+    rig.write_text(rig_text)
     r = run_study("run", "--subject", "A", "--data", str(data), "--rig", str(rig))
     assert r.returncode == 1
     assert r.stderr.count("\n") == 1
-    assert "operator station" in r.stderr
+    assert message in r.stderr
     assert sorted(p.name for p in (data / "A").iterdir()) == before  # not even the plan
+
+
+def test_a_substitute_must_suit_the_input(tmp_path: Path) -> None:
+    from study.rig import check_rig_protocol
+
+    paper = load_protocol("paper")
+    rig = tmp_path / "person.toml"
+    rig.write_text('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n')
+    mouse = load_rig(rig)
+    with pytest.raises(RigError, match="substitute 'rumble' needs gamepad"):
+        check_rig_protocol(mouse, dataclasses.replace(paper, haptic_substitute="rumble"))
+    check_rig_protocol(mouse, dataclasses.replace(paper, haptic_substitute="pull"))
+    no_h = dataclasses.replace(paper, conditions=(paper.conditions[0], paper.conditions[2]))
+    check_rig_protocol(mouse, no_h)  # NH conditions need no force
 
 
 def test_a_session_runs_on_the_rig_it_is_given(tmp_path: Path) -> None:
