@@ -97,7 +97,9 @@ def draw_cue(
     dx, dy = -ef[0] * r_px, -ef[1] * r_px  # +xh leftwards, +yh upwards
     pygame.draw.line(surface, CUE_LINE, (c[0] - dx, c[1] - dy), (c[0] + dx, c[1] + dy), 3)
     px, py = device_to_px(rect, radius_m, *point)
-    pygame.draw.circle(surface, CUE_POINT, (px, py), 6)
+    # pygame centres a disc on the corner of pixel (i, j), i.e. at (i, j): rounding puts it
+    # within 0.71 px of the point
+    pygame.draw.circle(surface, CUE_POINT, (round(px), round(py)), 6)
 
 
 def draw_pad(surface: pygame.Surface, rect: pygame.Rect, radius_m: float, engaged: bool) -> None:
