@@ -675,7 +675,9 @@ def _ultimate(records: list[dict[str, Any]], protocol: Protocol) -> bool:
 
 
 def _condition_done(records: list[dict[str, Any]], protocol: Protocol) -> bool:
-    if any(r["outcome"] == "success" for r in records):
+    # A success ends the condition, and so does any other outcome the protocol does not count as
+    # a failure (a timeout under failure = ["collision"]): it is a measured attempt.
+    if any(r["outcome"] not in (*_failures(protocol), "aborted") for r in records):
         return True
     if not protocol.redo_failures:
         return any(r["outcome"] in _failures(protocol) for r in records)

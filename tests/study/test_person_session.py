@@ -1,0 +1,115 @@
+"""A person's whole session through the real ``study run`` in a pseudo-terminal: the participant's
+window (SDL's dummy video driver) driven by a recorded mouse path fed through SDL events, the
+experimenter's keys and answers, the TLX and the survey answered by key presses."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from study.record import verify
+from study.subjects import add_subject
+from tests.study.test_forms import ENTER, RIGHT, Pty, _answer_until
+
+ROOT = Path(__file__).resolve().parents[2]
+# The pad's centre is (800, 240) px; 0.08 m is 144 px: 20 mm forward is 36 px up.
+DRIVE = [
+    {"t": 0.1, "type": "mousedown", "pos": [800, 204]},
+    {"t": 1.0, "type": "motion", "pos": [798, 200]},
+]
+CLOSE = [*DRIVE, {"t": 1.2, "type": "quit"}]
+
+
+def _protocol(tmp: Path) -> Path:
+    """The paper's protocol cut short: H/V and NH/NV, 3 s trials whose timeout is a measured
+    attempt, the haptic force shown by the pull substitute (a mouse displays no force)."""
+    text = (ROOT / "protocols" / "paper.toml").read_text()
+    text = text.replace(
+        '"courses/s-corridor.toml"', json.dumps(str(ROOT / "protocols/courses/s-corridor.toml"))
+    )
+    text = text.replace("time_limit_s = 100.0", "time_limit_s = 3.0")
+    text = text.replace('failure = ["collision", "timeout"]', 'failure = ["collision"]')
+    text = text.replace("demographics = true", "demographics = false")
+    text = text.replace("default_gain = 52.0", 'default_gain = 52.0\nsubstitute = "pull"')
+    head, _, _ = text.partition("[[conditions]]")
+    head += '[[conditions]]\nname = "H/V"\nhaptic = true\nvisual = true\n\n'
+    head += '[[conditions]]\nname = "NH/NV"\nhaptic = false\nvisual = false\n'
+    path = tmp / "short.toml"
+    path.write_text(head)
+    return path
+
+
+def _rig(tmp: Path) -> Path:
+    # trials 1-2 are the practice runs, 3 the first attempt (closed after 1.2 s), then driving
+    (tmp / "path.json").write_text(json.dumps({"trials": [DRIVE, DRIVE, CLOSE, DRIVE]}))
+    rig = tmp / "person.toml"
+    rig.write_text(
+        'kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n'
+        'script = "path.json"\n'
+    )
+    return rig
+
+
+def _form(t: Pty, items: int) -> None:
+    """Answer every item 50 (Right), each confirmed with Enter, then review and save."""
+    for _ in range(items):
+        t.keys(RIGHT)
+        t.keys(ENTER)
+    t.keys(ENTER, settle="Save these answers")
+    t.keys("y", settle="")
+    t.pos = 0  # keys() starts each screen afresh
+
+
+def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    os.environ["SDL_VIDEODRIVER"] = "dummy"
+    os.environ["SDL_AUDIODRIVER"] = "dummy"
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
+    _answer_until(t, "attempt 2")  # the block of practice, the gain chosen, attempt 1 closed
+    for _ in range(2):  # the two conditions' TLX, then the survey
+        t.expect("NASA-TLX", timeout=60)
+        t.pump(0.3)
+        _form(t, 6)
+    t.expect("Survey", timeout=60)
+    t.pump(0.3)
+    _form(t, 4)
+    t.expect("session complete", timeout=60)
+    code, err = t.finish()
+    assert code == 0, err
+    sdir = data / "A"
+    plan = json.loads((sdir / "plan.json").read_text())
+    first = plan["order"][0].replace("/", "-")
+    closed = json.loads((sdir / first / "attempt-01.json").read_text())
+    assert (closed["outcome"], closed["reason"]) == ("aborted", "the participant closed the window")
+    again = json.loads((sdir / first / "attempt-02.json").read_text())
+    assert again["outcome"] == "timeout"
+    assert again["counts"] == "measured"
+    for cond in ("H-V", "NH-NV"):
+        practice = json.loads((sdir / cond / "practice.json").read_text())
+        assert practice["ended_by"] == "experimenter"
+        for rec in sdir.glob(f"{cond}/*-0*.json"):
+            r = json.loads(rec.read_text())
+            assert (r["synthetic"], r["operator"], r["input"]) == (False, "person", "mouse"), rec
+            assert r["haptic_display"] == "pull"
+        tlx = json.loads((sdir / f"tlx-{cond}.json").read_text())
+        assert tlx["synthetic"] is False
+        assert set(tlx["ratings"].values()) == {50}
+    assert json.loads((sdir / "H-V" / "haptic.json").read_text())["kh"] == 52.0
+    survey = json.loads((sdir / "survey.json").read_text())
+    assert survey["synthetic"] is False
+    assert {v for c in survey["answers"].values() for v in c.values()} == {50}
+    # the person's log replays to the bit: the simulated lab is deterministic given the inputs
+    log = sdir / first / "attempt-02.mcap"
+    check = verify(log)
+    assert check.ok, check
+    from study.logread import read_log
+
+    meta = read_log(log, ["/events"]).metadata["trial"]
+    assert (meta["operator"], meta["input"], meta["haptic_display"]) == ("person", "mouse", "pull")
+    cmd = read_log(log, ["/controller"]).signal("/controller")
+    # the scripted pointer, 40 px = 22 mm forward after 1 s (the pull substitute moves the
+    # command by tau_h / 300 N/m, under 1.5 mm here, in H/V)
+    assert abs(float(cmd["yh"][len(cmd) // 2]) - 40 / 1800) < 0.0015
