@@ -1,6 +1,7 @@
 """Real-time loop quality on this machine (prints figures; asserts nothing: it is a noisy VM).
 
-Run: ``.venv/bin/python benchmarks/realtime.py [seconds]`` (default 60 per case). Cases:
+Run: ``.venv/bin/python benchmarks/realtime.py [seconds] [person]`` (default 60 per case;
+``person`` runs case 5 alone). Cases:
 
 1. the scheduler on the wall clock with a 1 kHz task (the master device: a haptic-cue
    computation) and a 500 Hz task (a controller step), one process;
@@ -8,7 +9,12 @@ Run: ``.venv/bin/python benchmarks/realtime.py [seconds]`` (default 60 per case)
    messages a second in the same interpreter);
 3. as 2, with the 1 kHz loop in a process of its own, exchanging the handle position and the
    feasible direction with the 500 Hz process through shared memory;
-4. a naive loop that calls ``time.sleep(period)`` between 1 kHz iterations.
+4. a naive loop that calls ``time.sleep(period)`` between 1 kHz iterations;
+5. the real trial loop on the simulated lab with a person's seat, on the wall clock and logged,
+   once with the participant's window open (its own process, drawing at 30 Hz, a scripted mouse
+   path as input; SDL's dummy driver unless there is a display) and once with the window closed
+   (the same loop writing to the same shared memory, no window process), alternating; lateness
+   from the log's /timing channel (p99 of each second, and missed instants per second).
 
 For each it prints the deadline-miss rate and the 99th percentile of the lateness of the 1 kHz
 instants. "Late" means more than 0.5 ms after the deadline, "missed" means after the next
@@ -112,8 +118,62 @@ def _own_process(seconds: float, shared: Any, conn: Any) -> None:
     conn.send(stats)
 
 
+def _person_trial(seconds: float, window: bool, tmp: Path) -> tuple[float, float, float, int]:
+    """One wall-clock trial with a person's seat; (median p99 s, worst p99 s, missed per second,
+    frames drawn)."""
+    import os
+
+    from devices.screen.station import ParticipantScreen
+    from study.lab import person_seat, screen_scene, simulated_lab
+    from study.logread import read_log
+    from study.record import record_trial
+    from study.trial import TrialSetup
+
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    setup = TrialSetup(condition="H/V", seed=1, time_limit=seconds)
+    path = [{"t": 0.1, "type": "mousedown", "pos": [800, 200]}]
+    screen = ParticipantScreen(
+        screen_scene(setup.course), input="mouse", substitute="pull", script=[path]
+    )
+    if window:
+        screen.open()
+    else:  # the loop's side alone: the same memory writes and reads, nobody drawing
+        screen.gone = lambda: None  # type: ignore[method-assign]
+    lab = simulated_lab(setup, person_seat(screen, "pull"), wall_clock=True)
+    screen.begin()
+    f0 = screen.frames()
+    log = tmp / f"person-{window}-{time.monotonic_ns()}.mcap"
+    record_trial(setup, log, trial_options={"lab": lab})
+    frames = screen.frames() - f0
+    screen.close()
+    t = read_log(log, ["/timing"]).signal("/timing")
+    p99 = sorted(t["p99_lateness_s"].tolist())
+    return p99[len(p99) // 2], p99[-1], float(t["missed"].mean()), frames
+
+
+def person_case(seconds: float) -> None:
+    rows: dict[bool, list[tuple[float, float, float, int]]] = {True: [], False: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(4):
+            for window in (True, False) if k % 2 == 0 else (False, True):
+                rows[window].append(_person_trial(seconds, window, Path(tmp)))
+    for window, runs in rows.items():
+        med = sorted(r[0] for r in runs)[len(runs) // 2]
+        worst = max(r[1] for r in runs)
+        missed = sum(r[2] for r in runs) / len(runs)
+        fps = sum(r[3] for r in runs) / (len(runs) * seconds)
+        name = "5. trial loop, window open" if window else "5. trial loop, window closed"
+        print(
+            f"{name:<34} p99 per second: median {1e6 * med:7.0f} us  worst {1e6 * worst:7.0f} us  "
+            f"missed {missed:6.2f} /s  frames {fps:5.1f} /s"
+        )
+
+
 def main() -> None:
     seconds = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
+    if len(sys.argv) > 2 and sys.argv[2] == "person":
+        person_case(seconds)
+        return
     sched = Schedule([Rate("device", 1000, device), Rate("controller", 500, control)])
     report("1. one process, 1 kHz + 500 Hz", run_wall_clock(sched, seconds))
     with tempfile.TemporaryDirectory() as tmp:
@@ -144,6 +204,7 @@ def main() -> None:
         load.log.close()
         report("3. 1 kHz in its own process, logging", stats)
     report("4. naive time.sleep(1 ms) loop", naive(seconds))
+    person_case(min(seconds, 20.0))
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ from devices.sim.robots import SimRobots
 from study.scheduler import Rate, StopSchedule
 
 if TYPE_CHECKING:
+    from study.course import Course
     from study.log import TrialLog
     from study.trial import TrialSetup
 
@@ -249,13 +250,13 @@ def simulated_lab(
     )
 
 
-def screen_scene(setup: TrialSetup) -> Scene:
+def screen_scene(course: Course, profile_name: str = "lab", L: float = 0.575) -> Scene:
     """What the participant's screen films on the simulated lab: the course's walls, obstacles,
-    line 2 (red) and the finish line (green), and the robots and sponge of ``setup.profile``."""
+    line 2 (red) and the finish line (green), and the robots and sponge of the profile; the
+    robots ``L`` m apart (the squeezing distance)."""
     from devices.screen.scene import FINISH, LINE2
 
-    profile = _profile(setup.profile)
-    course = setup.course
+    profile = _profile(profile_name)
     left, right = course.walls(0.1)
 
     def pts(a: np.ndarray) -> tuple[tuple[float, float], ...]:
@@ -272,7 +273,7 @@ def screen_scene(setup: TrialSetup) -> Scene:
         robot_radius=profile.robot.footprint_radius,
         sponge_half_length=profile.object_half_length,
         sponge_half_width=profile.object_half_width,
-        L=setup.controller.L,
+        L=L,
     )
 
 

@@ -115,9 +115,11 @@ def run_session(
         raise RigError(
             "a person's session needs the experimenter's console: run 'study run' in a terminal"
         )
-    plan = make_plan(data, subject, protocol)  # written before anything else, or the existing one
-    seat = Seat(rig, protocol, plan, console, on_event or (lambda _msg: None))
+    seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
     try:
+        seat.open()  # a window that cannot open is refused before anything is written
+        plan = make_plan(data, subject, protocol)  # written first, or the existing one
+        seat.params = synthetic_params(plan)
         return _conditions(data, subject, protocol, plan, seat)
     finally:
         seat.close()
@@ -131,22 +133,20 @@ class Seat:
         self,
         rig: Rig,
         protocol: Protocol,
-        plan: Plan,
         console: Console | None,
         say: Callable[[str], None],
     ) -> None:
         self.rig, self.console, self.say = rig, console, say
         self.synthetic = not rig.person
-        self.params = synthetic_params(plan)
+        self.params: ParticipantParams | None = None  #: the synthetic participant, once planned
         self.screen: Any = None
         self.substitute = protocol.haptic_substitute if rig.person else None
         if rig.person:
             from devices.screen.station import ParticipantScreen
             from study.lab import screen_scene
 
-            sample = _setup(protocol, plan.order[0], 0, rig.profile, self.params, 0.0, False, 1.0)
             self.screen = ParticipantScreen(
-                screen_scene(sample),
+                screen_scene(protocol.course, rig.profile),
                 input=str(rig.input),
                 substitute=self.substitute,
                 script=[list(t) for t in rig.script] if rig.script else None,
@@ -173,6 +173,12 @@ class Seat:
         self.screen.open()
         self.screen.message([title, "", "Wait for the experimenter to start."])
         return simulated_lab(setup, person_seat(self.screen, self.substitute), wall_clock=True)
+
+    def open(self) -> None:
+        """Open the participant's window (a person's session)."""
+        if self.screen is not None:
+            self.screen.open()
+            self.screen.message(["Welcome. The experimenter will start the first run."])
 
     def close(self) -> None:
         if self.screen is not None:
@@ -348,7 +354,7 @@ def _setup(
     name: str,
     seed: int,
     profile: str,
-    params: ParticipantParams,
+    params: ParticipantParams | None,
     kh: float,
     degrade: bool,
     time_limit: float,

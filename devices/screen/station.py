@@ -68,6 +68,7 @@ class ParticipantScreen:
         self._proc: Any = None
         self._conn: Any = None
         self._trials = 0
+        self.driver = ""  #: SDL's video driver in the window (x11, wayland, dummy ...)
 
     # The window's life
     def open(self, timeout_s: float = 20.0) -> None:
@@ -86,16 +87,21 @@ class ParticipantScreen:
         proc.start()
         self._proc, self._conn = proc, ours
         deadline = time.monotonic() + timeout_s
-        while self.inp[sh.READY] != 1.0:
-            if not proc.is_alive():
+        while True:
+            msg = ours.recv() if ours.poll(0.01) else None
+            if msg is not None and msg[0] == "ready":
+                self.driver = str(msg[1])
+                return
+            if not proc.is_alive() or msg is not None:
+                why = str(msg[1]) if msg is not None else f"exit code {proc.exitcode}"
+                self.close()
                 raise ScreenError(
-                    f"the participant's window did not open (exit code {proc.exitcode}); "
-                    "is there a display (DISPLAY, or SDL_VIDEODRIVER=dummy)?"
+                    f"the participant's window did not open: {why}; is there a display "
+                    "(DISPLAY set, or SDL_VIDEODRIVER=dummy for a window nobody sees)?"
                 )
             if time.monotonic() > deadline:
                 self.close()
                 raise ScreenError(f"the participant's window did not open within {timeout_s} s")
-            time.sleep(0.01)
 
     def close(self) -> None:
         """Close the window (if open) and end its process."""

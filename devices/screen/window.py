@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 import time
 from typing import Any
 
@@ -128,6 +129,9 @@ def _post_script(pygame: Any, events: list[dict[str, Any]], since: float) -> lis
 def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any]) -> None:
     """The window process's main: until the window is closed, the parent dies or it is told
     to quit."""
+    # Ctrl-C on the terminal reaches the whole process group: the session handles it (and closes
+    # this window); the window must not die of it first.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     import pygame
@@ -135,14 +139,24 @@ def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any]) -> None:
     from devices.screen.draw import draw_cue, draw_message, draw_pad, draw_view, layout
 
     parent = os.getppid()
-    pygame.display.init()
-    pygame.font.init()
-    if config["input"] == "gamepad":
-        pygame.joystick.init()
     camera, scene, radius = config["camera"], config["scene"], config["workspace_radius"]
     lay = layout(camera, config["input"] == "mouse")
-    screen = pygame.display.set_mode(lay.size)
+    try:
+        pygame.display.init()
+        pygame.font.init()
+        if config["input"] == "gamepad":
+            pygame.joystick.init()
+        screen = pygame.display.set_mode(lay.size)
+        driver = pygame.display.get_driver()
+        if driver in ("offscreen", "dummy") and "SDL_VIDEODRIVER" not in os.environ:
+            # SDL fell back to drawing nowhere: nobody would see the window
+            raise pygame.error(f"no display to show the window on (SDL chose {driver!r})")
+    except pygame.error as exc:  # no display: say why, in one line, to the loop's side
+        conn.send(("error", f"{exc} (video driver {os.environ.get('SDL_VIDEODRIVER', 'default')})"))
+        pygame.quit()
+        return
     pygame.display.set_caption(config.get("caption", "participant"))
+    conn.send(("ready", pygame.display.get_driver()))
     source = _Input(config["input"], radius, lay.pad)
     script: list[list[dict[str, Any]]] = config.get("script") or []
     pending: list[dict[str, Any]] = []

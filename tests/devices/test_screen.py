@@ -36,7 +36,7 @@ from study.lab import person_seat, screen_scene, simulated_lab
 from study.trial import TrialResult, TrialSetup, run_trial
 
 SETUP = TrialSetup(condition="NH/V", seed=1, time_limit=6.0)
-SCENE = screen_scene(SETUP)
+SCENE = screen_scene(SETUP.course)
 CAMERA = Camera()
 L = ControllerConfig().L
 
@@ -165,7 +165,7 @@ def _scripted(
 ) -> tuple[TrialResult, int]:
     """A trial driven through the window by a scripted mouse path; (result, frames drawn)."""
     setup = TrialSetup(condition=condition, seed=1, time_limit=seconds)
-    screen = ParticipantScreen(screen_scene(setup), input="mouse", script=[events])
+    screen = ParticipantScreen(screen_scene(setup.course), input="mouse", script=[events])
     screen.open()
     try:
         lab = simulated_lab(setup, person_seat(screen), wall_clock=True)
@@ -210,7 +210,7 @@ def test_the_nv_screen_draws_no_cue_and_the_v_screen_does(tmp_path: Path) -> Non
     pictures = {}
     for condition in ("NH/NV", "NH/V"):
         setup = TrialSetup(condition=condition, seed=1, time_limit=3.0)
-        screen = ParticipantScreen(screen_scene(setup), input="mouse", script=[FORWARD])
+        screen = ParticipantScreen(screen_scene(setup.course), input="mouse", script=[FORWARD])
         screen.open()
         try:
             lab = simulated_lab(setup, person_seat(screen), wall_clock=True)

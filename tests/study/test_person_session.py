@@ -8,6 +8,8 @@ import json
 import os
 from pathlib import Path
 
+import pytest
+
 from study.record import verify
 from study.subjects import add_subject
 from tests.study.test_forms import ENTER, RIGHT, Pty, _answer_until
@@ -113,3 +115,31 @@ def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> No
     # the scripted pointer, 40 px = 22 mm forward after 1 s (the pull substitute moves the
     # command by tau_h / 300 N/m, under 1.5 mm here, in H/V)
     assert abs(float(cmd["yh"][len(cmd) // 2]) - 40 / 1800) < 0.0015
+
+
+def test_a_window_that_cannot_open_is_refused_before_anything_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    before = sorted(p.name for p in (data / "A").iterdir())
+    monkeypatch.setenv("SDL_VIDEODRIVER", "no-such-driver")
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
+    code, err = t.finish()
+    assert code == 1
+    assert err.count("\n") == 1
+    assert err.startswith("error: the participant's window did not open")
+    assert sorted(p.name for p in (data / "A").iterdir()) == before  # not even the plan
+
+
+def test_a_person_needs_the_experimenters_console(tmp_path: Path) -> None:
+    from tests.study.conftest import run_study
+
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    r = run_study("run", *args, "--rig", str(_rig(tmp_path)))  # no terminal
+    assert r.returncode == 1
+    assert "needs the experimenter's console" in r.stderr
+    assert not (data / "A" / "plan.json").exists()
