@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -226,3 +227,113 @@ def test_the_nv_screen_draws_no_cue_and_the_v_screen_does(tmp_path: Path) -> Non
     assert not _mask(pictures["NH/NV"], cue, CUE_POINT, tol=10).any()
     assert _mask(pictures["NH/V"], cue, CUE_LINE, tol=30).sum() > 50
     assert _mask(pictures["NH/V"], cue, CUE_POINT, tol=10).sum() > 20
+
+
+def _event(kind: int, **attrs: object) -> pygame.event.Event:
+    return pygame.event.Event(kind, **attrs)
+
+
+def test_the_keyboard_pushes_the_command_and_lets_it_return() -> None:
+    from devices.screen.window import KEY_LAG_S, _Input
+
+    keys = _Input("keyboard", 0.08, None)
+    keys.handle(_event(pygame.KEYDOWN, key=pygame.K_UP), pygame)
+    keys.handle(_event(pygame.KEYDOWN, key=pygame.K_LEFT), pygame)
+    for _ in range(250):  # 1 s at 250 Hz
+        xh, yh, engaged = keys.update(0.004)
+    # a first-order lag towards 3/4 of the radius, left and forward
+    target = 0.75 * 0.08 * (1 - math.exp(-1.0 / KEY_LAG_S))
+    assert engaged
+    assert math.isclose(xh, target, rel_tol=1e-9)
+    assert math.isclose(yh, target, rel_tol=1e-9)
+    keys.handle(_event(pygame.KEYUP, key=pygame.K_UP), pygame)
+    keys.handle(_event(pygame.KEYUP, key=pygame.K_LEFT), pygame)
+    for _ in range(1000):
+        xh, yh, engaged = keys.update(0.004)
+    assert not engaged
+    assert abs(xh) < 1e-8
+    assert abs(yh) < 1e-8
+    keys.handle(_event(pygame.KEYDOWN, key=pygame.K_RIGHT), pygame)
+    keys.update(0.1)
+    keys.handle(_event(pygame.KEYDOWN, key=pygame.K_SPACE), pygame)
+    assert (keys.xh, keys.yh) == (0.0, 0.0)  # space centres at once
+
+
+@given(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0))
+def test_the_gamepad_stick_spans_the_workspace(sx: float, sy: float) -> None:
+    from devices.screen.window import DEAD_ZONE, _Input
+
+    pad = _Input("gamepad", 0.08, None)
+    pad.handle(_event(pygame.JOYAXISMOTION, instance_id=0, axis=0, value=sx), pygame)
+    pad.handle(_event(pygame.JOYAXISMOTION, instance_id=0, axis=1, value=sy), pygame)
+    xh, yh, engaged = pad.update(0.004)
+    ex = 0.0 if abs(sx) < DEAD_ZONE else -sx * 0.08  # stick left (negative) is +xh (left)
+    ey = 0.0 if abs(sy) < DEAD_ZONE else -sy * 0.08  # stick up (negative) is +yh (forward)
+    n = math.hypot(ex, ey)
+    if n > 0.08:
+        ex, ey = ex * 0.08 / n, ey * 0.08 / n
+    assert math.isclose(xh, ex, abs_tol=1e-12)
+    assert math.isclose(yh, ey, abs_tol=1e-12)
+    assert math.hypot(xh, yh) <= 0.08 + 1e-12
+    assert engaged == (n > 0)
+
+
+def test_a_scripted_keyboard_drives_through_the_window() -> None:
+    setup = TrialSetup(condition="NH/NV", seed=1, time_limit=3.0)
+    screen = ParticipantScreen(
+        screen_scene(setup.course),
+        input="keyboard",
+        script=[[{"t": 0.1, "type": "keydown", "key": "up"}]],
+    )
+    screen.open()
+    try:
+        lab = simulated_lab(setup, person_seat(screen), wall_clock=True)
+        screen.begin()
+        r = run_trial(setup, lab=lab)
+    finally:
+        screen.close()
+    # after ~2.9 s of "up" the command is close to 3/4 of the radius forward, nothing sideways
+    assert 0.055 < r.signals["yh"][-1] <= 0.06
+    assert r.signals["xh"][-1] == 0.0
+
+
+class _Still:
+    """The screen's side of a ScreenMaster: the person holds the pointer at one place."""
+
+    input = "mouse"
+
+    def __init__(self, xh: float, yh: float) -> None:
+        self.at = (xh, yh)
+        self.shown: list[tuple[float, float]] = []
+
+    def command(self) -> tuple[float, float]:
+        return self.at
+
+    def show_force(self, fx: float, fy: float) -> None:
+        self.shown.append((fx, fy))
+
+
+@given(st.floats(-0.08, 0.08), st.floats(-0.08, 0.08), st.floats(-12, 12), st.floats(-12, 12))
+def test_the_pull_substitute_moves_the_command_as_a_relaxed_hand(
+    xh: float, yh: float, fx: float, fy: float
+) -> None:
+    from devices.screen.station import PULL_STIFFNESS, ScreenMaster
+
+    still = _Still(xh, yh)
+    screen: Any = still  # stands in for the ParticipantScreen
+    master = ScreenMaster(screen, 12.0, "pull")
+    assert master.read(0) == (xh, yh)  # no force yet
+    master.apply_force(0, fx, fy)
+    gx, gy = master.force()
+    assert math.hypot(gx, gy) <= 12.0 * (1 + 1e-12)  # the Omega 3's limit
+    x, y = master.read(1)
+    assert math.isclose(x, xh + gx / PULL_STIFFNESS, abs_tol=1e-15)
+    assert math.isclose(y, yh + gy / PULL_STIFFNESS, abs_tol=1e-15)
+    assert still.shown == []  # pull shows nothing on the gamepad
+    none = ScreenMaster(screen, 12.0, None)
+    none.apply_force(0, fx, fy)
+    assert none.read(0) == (xh, yh)  # without a substitute the force is only logged
+    rumble = ScreenMaster(screen, 12.0, "rumble")
+    rumble.apply_force(0, fx, fy)
+    assert rumble.read(0) == (xh, yh)
+    assert still.shown[-1] == rumble.force()  # the window shakes the gamepad with it
