@@ -229,7 +229,7 @@ def test_the_nv_screen_draws_no_cue_and_the_v_screen_does(tmp_path: Path) -> Non
     assert _mask(pictures["NH/V"], cue, CUE_POINT, tol=10).sum() > 20
 
 
-def _event(kind: int, **attrs: object) -> pygame.event.Event:
+def _event(kind: int, **attrs: Any) -> pygame.event.Event:
     return pygame.event.Event(kind, **attrs)
 
 
