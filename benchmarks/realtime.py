@@ -118,9 +118,10 @@ def _own_process(seconds: float, shared: Any, conn: Any) -> None:
     conn.send(stats)
 
 
-def _person_trial(seconds: float, window: bool, tmp: Path) -> tuple[float, float, float, int]:
-    """One wall-clock trial with a person's seat; (median p99 s, worst p99 s, missed per second,
-    frames drawn)."""
+def _person_trial(seconds: float, window: bool, tmp: Path) -> tuple[float, float, float, float]:
+    """One wall-clock trial with a person's seat (the scripted hand pushes straight on, so the
+    robots may hit the first bend before ``seconds``); (median p99 s, worst p99 s, missed per
+    second, frames drawn per second of the trial)."""
     import os
 
     from devices.screen.station import ParticipantScreen
@@ -143,16 +144,16 @@ def _person_trial(seconds: float, window: bool, tmp: Path) -> tuple[float, float
     screen.begin()
     f0 = screen.frames()
     log = tmp / f"person-{window}-{time.monotonic_ns()}.mcap"
-    record_trial(setup, log, trial_options={"lab": lab})
+    result = record_trial(setup, log, trial_options={"lab": lab})
     frames = screen.frames() - f0
     screen.close()
     t = read_log(log, ["/timing"]).signal("/timing")
     p99 = sorted(t["p99_lateness_s"].tolist())
-    return p99[len(p99) // 2], p99[-1], float(t["missed"].mean()), frames
+    return p99[len(p99) // 2], p99[-1], float(t["missed"].mean()), frames / result.time
 
 
 def person_case(seconds: float) -> None:
-    rows: dict[bool, list[tuple[float, float, float, int]]] = {True: [], False: []}
+    rows: dict[bool, list[tuple[float, float, float, float]]] = {True: [], False: []}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(4):
             for window in (True, False) if k % 2 == 0 else (False, True):
@@ -161,7 +162,7 @@ def person_case(seconds: float) -> None:
         med = sorted(r[0] for r in runs)[len(runs) // 2]
         worst = max(r[1] for r in runs)
         missed = sum(r[2] for r in runs) / len(runs)
-        fps = sum(r[3] for r in runs) / (len(runs) * seconds)
+        fps = sum(r[3] for r in runs) / len(runs)
         name = "5. trial loop, window open" if window else "5. trial loop, window closed"
         print(
             f"{name:<34} p99 per second: median {1e6 * med:7.0f} us  worst {1e6 * worst:7.0f} us  "
