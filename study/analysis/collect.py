@@ -313,6 +313,8 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         "segment",
         "kh",
         "synthetic",
+        "operator",
+        "haptic_display",
         "log",
         "sha256",
         "usable",

@@ -199,12 +199,63 @@ def test_a_mouse_path_drives_the_robots_and_the_view_holds_30_hz() -> None:
     assert 27 <= frames / result.time <= 31  # the window drew at 30 Hz while the loop ran
 
 
-def test_closing_the_window_aborts_the_attempt_and_stops_the_robots() -> None:
-    events = [*FORWARD, {"t": 2.0, "type": "quit"}]
-    result, _ = _scripted(events, "NH/NV", seconds=8.0)
+class _Drive:
+    """A robot drive that records what it is told, in front of the simulated one."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.calls: list[tuple[str, int, tuple[float, ...]]] = []
+
+    def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
+        self.calls.append(("send", now_ns, u))
+        self.inner.send(now_ns, u)
+
+    def stop(self, now_ns: int) -> None:
+        self.calls.append(("stop", now_ns, ()))
+        self.inner.stop(now_ns)
+
+
+def _until_gone(condition: str, end: str, seconds: float = 8.0) -> tuple[TrialResult, _Drive]:
+    """A trial whose window goes away after 2 s: ``end`` is "quit" (the participant closes it)
+    or "kill" (its process dies)."""
+    events = [*FORWARD, {"t": 2.0, "type": "quit"}] if end == "quit" else FORWARD
+    setup = TrialSetup(condition=condition, seed=1, time_limit=seconds)
+    screen = ParticipantScreen(screen_scene(setup.course), input="mouse", script=[events])
+    screen.open()
+    try:
+        lab = simulated_lab(setup, person_seat(screen), wall_clock=True)
+        drive = _Drive(lab.drive)
+        lab.drive = drive
+        screen.begin()
+        if end == "kill":
+            import threading
+
+            proc = screen._proc
+            threading.Timer(2.0, proc.kill).start()
+        result = run_trial(setup, lab=lab)
+        return result, drive
+    finally:
+        screen.close()
+
+
+@pytest.mark.parametrize(
+    ("end", "reason"),
+    [
+        ("quit", "the participant closed the window"),
+        ("kill", "the participant's window stopped (exit code -9)"),
+    ],
+)
+def test_the_window_going_away_aborts_the_attempt_and_stops_the_robots(
+    end: str, reason: str
+) -> None:
+    result, drive = _until_gone("NH/NV", end)
     assert result.outcome == "abort"
-    assert result.reason == "the participant closed the window"
-    assert 1.9 < result.time < 2.2
+    assert result.reason == reason
+    assert 1.9 < result.time < 2.3
+    moving = [u for what, _, u in drive.calls if what == "send" and any(u)]
+    assert moving  # the robots were driving
+    assert drive.calls[-1][0] == "stop"  # and the last command stops them
+    assert drive.calls[-1][1] == round(result.time * 1e9)
 
 
 def test_the_nv_screen_draws_no_cue_and_the_v_screen_does(tmp_path: Path) -> None:

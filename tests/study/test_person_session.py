@@ -34,6 +34,7 @@ def _protocol(tmp: Path) -> Path:
     text = text.replace('failure = ["collision", "timeout"]', 'failure = ["collision"]')
     text = text.replace("demographics = true", "demographics = false")
     text = text.replace("default_gain = 52.0", 'default_gain = 52.0\nsubstitute = "pull"')
+    text = text.replace('name = "paper"', 'name = "short"')
     head, _, _ = text.partition("[[conditions]]")
     head += '[[conditions]]\nname = "H/V"\nhaptic = true\nvisual = true\n\n'
     head += '[[conditions]]\nname = "NH/NV"\nhaptic = false\nvisual = false\n'
@@ -143,3 +144,54 @@ def test_a_person_needs_the_experimenters_console(tmp_path: Path) -> None:
     assert r.returncode == 1
     assert "needs the experimenter's console" in r.stderr
     assert not (data / "A" / "plan.json").exists()
+
+
+def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
+    tmp_path: Path,
+) -> None:
+    import time
+
+    from tests.study.conftest import run_study
+
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    os.environ["SDL_VIDEODRIVER"] = "dummy"
+    (tmp_path / "path.json").write_text(json.dumps({"trials": [DRIVE]}))
+    rig = tmp_path / "person.toml"
+    rig.write_text(
+        'kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n'
+        'script = "path.json"\n'
+    )
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    t = Pty("run", *args, "--rig", str(rig))
+    _answer_until(t, "attempt 1")
+    t.expect("progress")  # the attempt is live
+    time.sleep(0.5)
+    os.write(t.master, b"\x03")  # Ctrl-C on the terminal: the whole process group gets SIGINT
+    code, err = t.finish()
+    assert code == 130, err
+    assert err.count("\n") == 1  # one line: no traceback from the window's process either
+    assert "resumes" in err
+    plan = json.loads((data / "A" / "plan.json").read_text())
+    first = data / "A" / plan["order"][0].replace("/", "-")
+    rec = json.loads((first / "attempt-01.json").read_text())
+    assert rec["outcome"] == "aborted"
+    assert rec["reason"] == "interrupted"
+    t = Pty("run", *args, "--rig", str(rig))  # the same command resumes: attempt 2, the forms
+    for _ in range(2):
+        t.expect("NASA-TLX", timeout=60)
+        t.pump(0.3)
+        _form(t, 6)
+    t.expect("Survey", timeout=60)
+    t.pump(0.3)
+    _form(t, 4)
+    t.expect("session complete", timeout=60)
+    code, err = t.finish()
+    assert code == 0, err
+    assert json.loads((first / "attempt-02.json").read_text())["outcome"] == "timeout"
+    assert len(list((data / "A").glob("*/practice-01.json"))) == 2  # practice was not redone
+    report = run_study("report", "--data", str(data), "--reports", str(tmp_path / "reports"))
+    assert report.returncode == 0, report.stderr
+    md = (tmp_path / "reports" / "report.md").read_text()
+    assert "**Haptic substitute**" in md
+    assert "`pull`" in md
