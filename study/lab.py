@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -39,10 +39,6 @@ Pose6 = tuple[float, float, float, float, float, float]
 RigTasks = Callable[["TrialLog | None"], list[Rate]]
 
 
-class LabError(ValueError):
-    """A lab that cannot be built (unknown profile, missing device)."""
-
-
 @dataclass
 class Lab:
     """The devices of one trial, slot by slot.
@@ -65,13 +61,6 @@ class Lab:
     object_half_width: float  #: m
     wall_clock: bool = False  #: run against real time (a person, real devices)
     participant: ParticipantParams | None = None  #: the synthetic participant, if one drives
-    devices: dict[str, str] = field(default_factory=dict)  #: what fills each slot, for the log
-    closers: list[Callable[[], None]] = field(default_factory=list)
-
-    def close(self) -> None:
-        """Release what the slots hold for this trial (the robots are stopped by the loop)."""
-        for close in self.closers:
-            close()
 
 
 def _profile(name: str) -> LabProfile:
@@ -141,12 +130,11 @@ class ReplayOperator:
 
 
 class Seat(NamedTuple):
-    """Who sits at the master device: the operator, the device it drives, what they are (for the
-    log), and the synthetic participant's parameters when one drives."""
+    """Who sits at the master device: the operator, the device it drives, and the synthetic
+    participant's parameters when one drives."""
 
     operator: Operator
     master: MasterDevice
-    devices: dict[str, str]
     participant: ParticipantParams | None = None
 
 
@@ -166,7 +154,7 @@ def synthetic_operator(setup: TrialSetup, rng: np.random.Generator, profile: Lab
     person = SyntheticParticipant(
         params, setup.course.route(), cfg.eta1, cfg.eta2, cfg.L, haptic, visual, rng, master=master
     )
-    return Seat(person, master, {"operator": "synthetic participant"}, params)
+    return Seat(person, master, params)
 
 
 def replay_operator(
@@ -176,7 +164,7 @@ def replay_operator(
 
     def make(setup: TrialSetup, rng: np.random.Generator, profile: LabProfile) -> Seat:
         master = ReplayMaster(recorded)
-        return Seat(ReplayOperator(master), master, {"operator": "recorded master positions"})
+        return Seat(ReplayOperator(master), master)
 
     return make
 
@@ -238,15 +226,6 @@ def simulated_lab(
         object_half_width=profile.object_half_width,
         wall_clock=wall_clock,
         participant=seat.participant,
-        devices={
-            "rig": "simulated",
-            "profile": profile.name,
-            "mocap": "simulated",
-            "drive": "simulated",
-            "camera": "simulated",
-            "master": type(seat.master).__name__,
-            **seat.devices,
-        },
     )
 
 
@@ -283,10 +262,6 @@ def person_seat(screen: ParticipantScreen, substitute: str | None = None) -> Ope
 
     def make(setup: TrialSetup, rng: np.random.Generator, profile: LabProfile) -> Seat:
         master = ScreenMaster(screen, profile.master.force_limit, substitute)
-        return Seat(
-            PersonOperator(screen),
-            master,
-            {"operator": "person", "input": screen.input, "haptic_display": substitute or "none"},
-        )
+        return Seat(PersonOperator(screen), master)
 
     return make

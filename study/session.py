@@ -209,7 +209,7 @@ def _conditions(
         if not block:
             _practice(cdir, name, protocol, plan, ci, seat, identity)
         kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci, console)
-        records = _attempt_records(cdir)
+        records = _attempt_records(cdir, seat)
         while not _condition_done(records, protocol):
             n = len(records) + 1
             log = cdir / f"attempt-{n:02d}.mcap"
@@ -631,7 +631,7 @@ def _practice(
     say(f"{name}: practice over after {len(runs)} run(s), ended by the {ended_by.split(',')[0]}")
 
 
-def _attempt_records(cdir: Path) -> list[dict[str, Any]]:
+def _attempt_records(cdir: Path, seat: Seat) -> list[dict[str, Any]]:
     """The condition's attempts so far; an interrupted attempt (log without record) is recorded
     as aborted now, its log kept (and recovered if it was cut off)."""
     records = []
@@ -656,7 +656,7 @@ def _attempt_records(cdir: Path) -> list[dict[str, Any]]:
                 "reason": note,
                 "counts": "practice",
                 "log": log.name,
-                "synthetic": True,
+                **seat.describe(),
             }
             write_new(rec_path, rec)
             records.append(rec)
