@@ -195,3 +195,43 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     md = (tmp_path / "reports" / "report.md").read_text()
     assert "**Haptic substitute**" in md
     assert "`pull`" in md
+
+
+def _children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGKILL"])
+def test_the_window_never_outlives_its_session(tmp_path: Path, how: str) -> None:
+    import signal
+    import time
+
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    os.environ["SDL_VIDEODRIVER"] = "dummy"
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
+    t.expect("practice run 1", timeout=60)
+    t.expect("progress")  # a practice run is live, the window open
+    windows = [
+        p for p in _children(t.proc.pid) if "spawn" in Path(f"/proc/{p}/cmdline").read_text()
+    ]
+    assert windows, "no window process"
+    t.proc.send_signal(getattr(signal, how))
+    code, err = t.finish()
+    assert code == (130 if how == "SIGTERM" else -9), err
+    deadline = time.monotonic() + 5
+    while any(Path(f"/proc/{p}").exists() for p in windows):
+        assert time.monotonic() < deadline, "the window's process outlived its session"
+        time.sleep(0.05)
+    # what was recorded is kept: the practice run's log, complete or recoverable
+    assert list(data.glob("A/*/practice-01.mcap"))
