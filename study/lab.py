@@ -91,6 +91,7 @@ class ReplayMaster:
         self._rec = list(recorded)
         self._k = 0
         self.ended = False
+        self.served_last = False  #: the last recorded position has been read
 
     def read(self, now_ns: int) -> tuple[float, float]:
         rec = self._rec
@@ -101,6 +102,7 @@ class ReplayMaster:
         if not rec or now_ns > rec[-1][0]:
             self.ended = True
             raise StopSchedule
+        self.served_last = k == len(rec) - 1
         return rec[k][1], rec[k][2]
 
     def apply_force(self, now_ns: int, fx: float, fy: float) -> None:
@@ -126,7 +128,11 @@ class ReplayOperator:
         return math.nan, math.nan
 
     def absent(self) -> str | None:
-        return "replay: recorded inputs ended" if self.master.ended else None
+        # Every recorded trial ended at a monitor instant, right after its last controller step;
+        # a trial that did not end on the course (aborted: a key, a closed window) ends here at
+        # that same instant, once the last recorded position has been served.
+        m = self.master
+        return "replay: recorded inputs ended" if m.ended or m.served_last else None
 
 
 class Seat(NamedTuple):

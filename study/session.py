@@ -246,6 +246,7 @@ def _conditions(
                 "reason": result.reason,
                 "time_s": result.time,
                 "counts": "practice" if failed and protocol.redo_failures else "measured",
+                "failed": failed,
                 "log": log.name,
                 "log_sha256": sha256_file(log),
                 "metrics_degraded": (result.metrics_degraded or result.metrics)._asdict(),

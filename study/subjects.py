@@ -224,8 +224,17 @@ def status(data: Path, subject: str | None = None) -> list[str]:
                             f"({runs} practice runs)"
                         )
                     continue
-                ok = any(r["outcome"] == "success" for r in recs)
-                fails = sum(r["outcome"] in ("collision", "timeout", "failure") for r in recs)
+                # the record says whether it failed under its protocol (older records do not:
+                # the paper's failures then) and whether it was measured
+                failed = [
+                    r.get("failed", r["outcome"] in ("collision", "timeout", "failure"))
+                    for r in recs
+                ]
+                ok = any(
+                    r["outcome"] == "success" or (r.get("counts") == "measured" and not f)
+                    for r, f in zip(recs, failed, strict=True)
+                )
+                fails = sum(failed)
                 # a condition left without a success ended in the ultimate failure: its form
                 # was filled, or the session went on to the next condition
                 later = any((data / s / n.replace("/", "-")).is_dir() for n in plan.order[i + 1 :])

@@ -104,10 +104,12 @@ def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> No
     survey = json.loads((sdir / "survey.json").read_text())
     assert survey["synthetic"] is False
     assert {v for c in survey["answers"].values() for v in c.values()} == {50}
-    # the person's log replays to the bit: the simulated lab is deterministic given the inputs
+    # the person's logs replay to the bit: the simulated lab is deterministic given the inputs,
+    # the attempt aborted by the closed window as well
+    for n in (1, 2):
+        check = verify(sdir / first / f"attempt-0{n}.mcap")
+        assert check.ok, check
     log = sdir / first / "attempt-02.mcap"
-    check = verify(log)
-    assert check.ok, check
     from study.logread import read_log
 
     meta = read_log(log, ["/events"]).metadata["trial"]
@@ -220,8 +222,9 @@ def test_the_window_never_outlives_its_session(tmp_path: Path, how: str) -> None
     os.environ["SDL_VIDEODRIVER"] = "dummy"
     args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
-    t.expect("practice run 1", timeout=60)
-    t.expect("progress")  # a practice run is live, the window open
+    if t.expect("gain to try", "progress", timeout=60) == "gain to try":  # H/V came first
+        os.write(t.master, b"\r")
+        t.expect("progress")  # a practice run is live, the window open
     windows = [
         p for p in _children(t.proc.pid) if "spawn" in Path(f"/proc/{p}/cmdline").read_text()
     ]
