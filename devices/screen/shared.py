@@ -43,10 +43,18 @@ def write(arr: Any, values: dict[int, float]) -> None:
     arr[SEQ] += 1.0
 
 
+#: Retries of a read before it gives up waiting for a consistent snapshot: a writer that died
+#: in the middle of a write leaves the sequence number odd for ever, and the reader (the 1 kHz
+#: loop, or the window) must not hang on it.
+RETRIES = 1000
+
+
 def read(arr: Any, slots: tuple[int, ...]) -> tuple[float, ...]:
-    """A consistent snapshot of ``slots`` (retried while a write is under way)."""
-    while True:
+    """A consistent snapshot of ``slots`` (retried while a write is under way; after
+    :data:`RETRIES` the values as they are, whose writer is gone)."""
+    for _ in range(RETRIES):
         s0 = arr[SEQ]
         out = tuple(arr[k] for k in slots)
         if s0 == arr[SEQ] and int(s0) % 2 == 0:
             return out
+    return tuple(arr[k] for k in slots)

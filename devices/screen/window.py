@@ -186,15 +186,18 @@ def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any]) -> None:
             xh, yh, engaged = source.update(now - last)
             last = now
             sh.write(inp, {sh.XH: xh, sh.YH: yh, sh.ENGAGED: float(engaged)})
-            while conn.poll():
-                msg = conn.recv()
-                if msg[0] == "quit":
-                    return
-                if msg[0] == "message":
-                    message = list(msg[1])
-                elif msg[0] == "screenshot":  # the picture last drawn, as a PNG
-                    pygame.image.save(screen, msg[1])
-                    conn.send(("screenshot", msg[1]))
+            try:
+                while conn.poll():
+                    msg = conn.recv()
+                    if msg[0] == "quit":
+                        return
+                    if msg[0] == "message":
+                        message = list(msg[1])
+                    elif msg[0] == "screenshot":  # the picture last drawn, as a PNG
+                        pygame.image.save(screen, msg[1])
+                        conn.send(("screenshot", msg[1]))
+            except (EOFError, OSError):  # the session's end of the pipe is gone: so is it
+                return
             if os.getppid() != parent:
                 return
             if now >= next_draw:

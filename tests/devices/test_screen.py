@@ -388,3 +388,17 @@ def test_the_pull_substitute_moves_the_command_as_a_relaxed_hand(
     rumble.apply_force(0, fx, fy)
     assert rumble.read(0) == (xh, yh)
     assert still.shown[-1] == rumble.force()  # the window shakes the gamepad with it
+
+
+def test_shared_memory_reads_are_consistent_and_never_hang() -> None:
+    import multiprocessing as mp
+
+    from devices.screen import shared as sh
+
+    arr = mp.get_context("spawn").Array("d", sh.INPUT_SIZE, lock=False)
+    sh.write(arr, {sh.XH: 0.01, sh.YH: 0.02})
+    assert sh.read(arr, (sh.XH, sh.YH)) == (0.01, 0.02)
+    assert int(arr[sh.SEQ]) % 2 == 0
+    arr[sh.SEQ] += 1.0  # a writer that died in the middle of a write
+    arr[sh.XH] = 0.03
+    assert sh.read(arr, (sh.XH, sh.YH)) == (0.03, 0.02)  # returns, with what is there
