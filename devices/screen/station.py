@@ -143,8 +143,10 @@ class ParticipantScreen:
         )
 
     def end(self) -> None:
-        """The trial is over: the window shows its message again."""
+        """The trial is over: the window says to wait for the experimenter."""
         sh.write(self.view, {sh.PHASE: 0.0, sh.CUE_SHOWN: 0.0, sh.FORCE_X: 0.0, sh.FORCE_Y: 0.0})
+        with contextlib.suppress(OSError, ValueError):  # a window already gone needs no message
+            self.message(["This run is over.", "", "Please wait for the experimenter."])
 
     def screenshot(self, path: str, timeout_s: float = 5.0) -> None:
         """Save the picture the window last drew as a PNG."""
