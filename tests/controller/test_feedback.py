@@ -91,7 +91,9 @@ def test_haptic_cue_pushes_towards_the_line_within_the_force_limit(
     assert norm <= limit * (1 + 1e-12)
     assert math.isclose(norm, min(kh * math.hypot(d1, d2), limit), rel_tol=1e-9, abs_tol=1e-12)
     if norm > 0:
-        cos = float(f @ np.array([d1, d2])) / (norm * math.hypot(d1, d2))
+        # normalise each vector before the dot product: the product of two tiny norms would
+        # underflow (hypothesis found d ~ 1e-161)
+        cos = float((f / norm) @ (np.array([d1, d2]) / math.hypot(d1, d2)))
         assert math.isclose(cos, -1.0, abs_tol=1e-9)  # exactly opposite d
 
 
