@@ -87,12 +87,12 @@ def test_haptic_cue_pushes_towards_the_line_within_the_force_limit(
     d1: float, d2: float, kh: float, limit: float
 ) -> None:
     f = np.array(haptic_cue(d1, d2, kh, limit))
-    norm = float(np.linalg.norm(f))
+    norm = math.hypot(*f)  # np.linalg.norm squares without scaling: underflows near 1e-160
     assert norm <= limit * (1 + 1e-12)
     assert math.isclose(norm, min(kh * math.hypot(d1, d2), limit), rel_tol=1e-9, abs_tol=1e-12)
     if norm > 0:
-        # normalise each vector before the dot product: the product of two tiny norms would
-        # underflow (hypothesis found d ~ 1e-161)
+        # normalise each vector before the dot product: products of tiny numbers underflow
+        # (hypothesis found d ~ 1e-161)
         cos = float((f / norm) @ (np.array([d1, d2]) / math.hypot(d1, d2)))
         assert math.isclose(cos, -1.0, abs_tol=1e-9)  # exactly opposite d
 
