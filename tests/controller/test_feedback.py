@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from controller.feedback import (
@@ -83,6 +83,7 @@ def test_seed_printed_normalisation_is_not_unit() -> None:
 
 
 @given(master, master, st.floats(0.0, 200.0), st.floats(0.1, 20.0))
+@example(3.454369376199341e-161, 3.454369376199341e-161, 3.0, 1.0)  # found by CI: underflow
 def test_haptic_cue_pushes_towards_the_line_within_the_force_limit(
     d1: float, d2: float, kh: float, limit: float
 ) -> None:
