@@ -50,6 +50,10 @@ class RobotDrive(Protocol):
         """Command both robots to stand still."""
         ...
 
+    def fault(self) -> str | None:
+        """Why the robots can no longer be commanded (a dead radio link), else None."""
+        ...
+
 
 @runtime_checkable
 class MasterDevice(Protocol):

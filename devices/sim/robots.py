@@ -76,6 +76,10 @@ class SimRobots:
         else:
             self._target = target
 
+    def fault(self) -> str | None:
+        """A simulated link never fails."""
+        return None
+
     def stop(self, now_ns: int) -> None:
         """Both robots to standstill (after the radio latency, like any command)."""
         self.send(now_ns, (0.0, 0.0, 0.0, 0.0))

@@ -214,6 +214,9 @@ class _Drive:
         self.calls.append(("stop", now_ns, ()))
         self.inner.stop(now_ns)
 
+    def fault(self) -> str | None:
+        return None
+
 
 def _until_gone(condition: str, end: str, seconds: float = 8.0) -> tuple[TrialResult, _Drive]:
     """A trial whose window goes away after 2 s: ``end`` is "quit" (the participant closes it)

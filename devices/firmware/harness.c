@@ -1,0 +1,59 @@
+/* The robot firmware under simavr, its UART bridged to a pseudo-terminal (tests only).
+ *
+ * Usage: harness robot.elf
+ * Prints "pty <path>" once the UART is on a pseudo-terminal, then "pwm <OCR0A> <OCR0B> <cycle>"
+ * every time either PWM compare register changes, with the simulated cycle count (16 MHz).
+ * Build: gcc -O2 -o harness harness.c -lsimavr -lsimavrparts -lelf -lpthread -lutil
+ */
+#include <stdio.h>
+#include <stdlib.h>
+
+#include <simavr/parts/uart_pty.h>
+#include <simavr/sim_avr.h>
+#include <simavr/sim_elf.h>
+
+#define OCR0A_ADDR 0x47 /* data-space addresses of the ATmega328P's OCR0A and OCR0B */
+#define OCR0B_ADDR 0x48
+
+static uart_pty_t uart;
+
+int main(int argc, char **argv) {
+    if (argc != 2) {
+        fprintf(stderr, "usage: %s robot.elf\n", argv[0]);
+        return 2;
+    }
+    elf_firmware_t fw = {0};
+    if (elf_read_firmware(argv[1], &fw) != 0) {
+        fprintf(stderr, "cannot read %s\n", argv[1]);
+        return 1;
+    }
+    avr_t *avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) {
+        fprintf(stderr, "no atmega328p in this simavr\n");
+        return 1;
+    }
+    avr_init(avr);
+    avr->frequency = 16000000;
+    avr_load_firmware(avr, &fw);
+    uart_pty_init(avr, &uart);
+    uart_pty_connect(&uart, '0');
+    printf("pty %s\n", uart.pty.slavename);
+    fflush(stdout);
+    /* SIGTERM ends the process at once (the default): the UART's thread is not joined */
+    uint8_t a = avr->data[OCR0A_ADDR], b = avr->data[OCR0B_ADDR];
+    for (;;) {
+        int state = avr_run(avr);
+        if (state == cpu_Done || state == cpu_Crashed) {
+            fprintf(stderr, "firmware stopped (state %d)\n", state);
+            break;
+        }
+        uint8_t na = avr->data[OCR0A_ADDR], nb = avr->data[OCR0B_ADDR];
+        if (na != a || nb != b) {
+            a = na;
+            b = nb;
+            printf("pwm %u %u %llu\n", a, b, (unsigned long long)avr->cycle);
+            fflush(stdout);
+        }
+    }
+    return 1;
+}

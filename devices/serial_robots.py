@@ -1,0 +1,157 @@
+"""The real robots' drive: two Arduino Uno robots, one serial port (XBee radio) each.
+
+:class:`RobotLink` speaks the frame of :mod:`devices.robot_link` to one robot over pyserial: a
+command becomes two wheel levels, is sent with the next sequence number, and the robot's
+acknowledgements are read back without blocking. The link is dead when a write blocks (the
+port's write timeout) or when no acknowledgement has come for ``ack_timeout_s``; the driver then
+says so in :meth:`RobotLink.fault`, which the trial loop polls, and the attempt ends aborted with
+that reason. :class:`SerialRobots` is the loop's RobotDrive over two links; it commands both
+robots to stop on every way out (the loop's end, :meth:`close`, and the firmware's own 100 ms
+watchdog when the host is gone).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Callable
+from typing import Any
+
+from devices.robot_link import AckReader, encode, level
+from devices.robot_model import DriveGeometry
+
+
+class LinkError(RuntimeError):
+    """A robot's serial port cannot be used (missing, busy, not a serial device)."""
+
+
+class RobotLink:
+    """The radio link to one robot."""
+
+    def __init__(
+        self,
+        port: str,
+        geometry: DriveGeometry,
+        *,
+        baud: int = 57600,
+        ack_timeout_s: float = 0.1,
+        write_timeout_s: float = 0.02,
+        clock: Callable[[], float] = time.monotonic,
+        opener: Callable[..., Any] | None = None,
+    ) -> None:
+        import serial  # pyserial
+
+        self.port_name = port
+        self.geometry = geometry
+        self.ack_timeout_s = ack_timeout_s
+        self._clock = clock
+        try:
+            self.port = (opener or serial.Serial)(
+                port, baud, timeout=0, write_timeout=write_timeout_s, exclusive=True
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise LinkError(f"robot port {port}: cannot open ({exc})") from None
+        self._serial = serial
+        self._acks = AckReader()
+        self.seq = 0
+        self.sent = 0
+        self.acked = 0
+        self.last_ack_seq: int | None = None
+        self._last_ack_t = clock()
+        self._fault: str | None = None
+
+    def send_levels(self, left: int, right: int) -> None:
+        """Send one command frame (levels, per mille of full wheel speed)."""
+        if self._fault is not None:
+            return
+        frame = encode(self.seq, left, right)
+        try:
+            self.port.write(frame)
+        except self._serial.SerialTimeoutException:
+            self._fault = (
+                f"robot link {self.port_name}: a write blocked (the radio is not taking data)"
+            )
+            return
+        except (self._serial.SerialException, OSError) as exc:
+            self._fault = f"robot link {self.port_name}: lost ({exc})"
+            return
+        self.seq = (self.seq + 1) & 0xFF
+        self.sent += 1
+        self.poll()
+
+    def send(self, v: float, w: float) -> None:
+        """Command forward speed v (m/s) and turn rate w (rad/s)."""
+        g = self.geometry
+        left, right = g.wheel_speeds(v, w)
+        lim = g.wheel_speed_limit
+        self.send_levels(level(left, lim), level(right, lim))
+
+    def poll(self) -> None:
+        """Read the acknowledgements that have come back."""
+        if self._fault is not None:
+            return
+        try:
+            waiting = self.port.in_waiting
+            data = self.port.read(waiting) if waiting else b""
+        except (self._serial.SerialException, OSError) as exc:
+            self._fault = f"robot link {self.port_name}: lost ({exc})"
+            return
+        seen = self._acks.feed(data)
+        if seen:
+            self.acked += len(seen)
+            self.last_ack_seq = seen[-1]
+            self._last_ack_t = self._clock()
+
+    def fault(self) -> str | None:
+        """Why the link is dead, else None."""
+        if self._fault is None and self.sent:
+            quiet = self._clock() - self._last_ack_t
+            if quiet > self.ack_timeout_s:
+                self._fault = (
+                    f"robot link {self.port_name}: no acknowledgement for {1000 * quiet:.0f} ms"
+                )
+        return self._fault
+
+    def stop(self) -> None:
+        """Command the robot to stand still (sent even on a faulty link: it may get through)."""
+        fault, self._fault = self._fault, None
+        for _ in range(3):
+            try:
+                self.port.write(encode(self.seq, 0, 0))
+            except (self._serial.SerialException, OSError):
+                break
+            self.seq = (self.seq + 1) & 0xFF
+        self._fault = fault
+
+    def close(self) -> None:
+        """Stop the robot and release the port."""
+        self.stop()
+        with contextlib.suppress(self._serial.SerialException, OSError):
+            self.port.close()
+
+
+class SerialRobots:
+    """RobotDrive over the two robots' links (robot 1 the fore-running, robot 2 the camera)."""
+
+    def __init__(self, robot1: RobotLink, robot2: RobotLink) -> None:
+        self.links = (robot1, robot2)
+
+    def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
+        v1, w1, v2, w2 = u
+        self.links[0].send(v1, w1)
+        self.links[1].send(v2, w2)
+
+    def stop(self, now_ns: int) -> None:
+        for link in self.links:
+            link.stop()
+
+    def fault(self) -> str | None:
+        for link in self.links:
+            why = link.fault()
+            if why is not None:
+                return why
+        return None
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()

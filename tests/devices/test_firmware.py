@@ -1,0 +1,281 @@
+"""The robots' firmware under simavr, its UART on a pseudo-terminal, driven by the host driver
+through pyserial (Debian's simavr, libsimavr-dev, libsimavrparts1, gcc-avr and avr-libc, which the
+test command installs). simavr's time is not wall time: the tests assert order, counts and
+simulated cycles (16 MHz), never wall-clock timing."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from devices.robot_link import (
+    FRAME_SIZE,
+    LEVEL_MAX,
+    NEUTRAL,
+    AckReader,
+    ack,
+    crc8,
+    decode,
+    duty,
+    encode,
+    level,
+    link_share,
+)
+from devices.robot_model import DriveGeometry
+from devices.serial_robots import LinkError, RobotLink, SerialRobots
+
+FIRMWARE = Path(__file__).resolve().parents[2] / "devices" / "firmware"
+GEOMETRY = DriveGeometry(0.035, 0.22, 14.0)
+CYCLES_PER_MS = 16_000
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The firmware (avr-gcc) and the simavr harness (gcc), built from the sources."""
+    for tool in ("avr-gcc", "gcc"):
+        assert shutil.which(tool), f"{tool} is missing: the test command installs it"
+    assert Path("/usr/include/simavr/sim_avr.h").exists(), "libsimavr-dev is missing"
+    out = tmp_path_factory.mktemp("firmware")
+    elf, harness = out / "robot.elf", out / "harness"
+    cc = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000UL", "-Os", "-Wall", "-Werror"]
+    subprocess.run([*cc, "-o", str(elf), str(FIRMWARE / "robot.c")], check=True)
+    subprocess.run(
+        ["gcc", "-O2", "-Wall", "-Werror", "-I/usr/include/simavr", "-o", str(harness),
+         str(FIRMWARE / "harness.c"), "-lsimavr", "-lsimavrparts", "-lpthread", "-lutil"],
+        check=True,
+    )  # fmt: skip
+    return elf, harness
+
+
+class Robot:
+    """One simulated Uno: the harness's process, its pseudo-terminal and its PWM record."""
+
+    def __init__(self, built: tuple[Path, Path]) -> None:
+        self.built = built
+        elf, harness = built
+        self.proc = subprocess.Popen(
+            [str(harness), str(elf)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        self.pty = ""
+        for line in self.proc.stdout:
+            if line.startswith("pty "):
+                self.pty = line.split()[1]
+                break
+        assert self.pty, "the harness gave no pseudo-terminal"
+        self.pwm: list[tuple[int, int, int]] = []  # (OCR0A, OCR0B, cycle)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.startswith("pwm "):
+                a, b, c = line.split()[1:]
+                self.pwm.append((int(a), int(b), int(c)))
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.wait(5)
+
+
+@pytest.fixture
+def robot(built: tuple[Path, Path]) -> Iterator[Robot]:
+    r = Robot(built)
+    yield r
+    r.kill()
+
+
+def _wait(cond: Callable[[], bool], timeout: float = 5.0) -> None:
+    end = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.002)
+
+
+def _states(robot: Robot) -> list[tuple[int, int]]:
+    return [(a, b) for a, b, _ in robot.pwm]
+
+
+def test_every_frames_commands_reach_the_pwm_registers(robot: Robot) -> None:
+    link = RobotLink(robot.pty, GEOMETRY, ack_timeout_s=10.0)
+    rng = np.random.default_rng(3)
+    sent = []
+    for _ in range(40):
+        left, right = (int(v) for v in rng.integers(-LEVEL_MAX, LEVEL_MAX + 1, size=2))
+        if abs(left) < 10 or abs(right) < 10:
+            continue  # a level within 10 of 0 sets the neutral duty: no change to see
+        before = link.acked
+        link.send_levels(left, right)
+
+        def took(b: int = before) -> bool:
+            link.poll()
+            return link.acked > b
+
+        _wait(took)  # the robot acknowledged it
+        sent.append((duty(left), duty(right)))
+    _wait(lambda: _states(robot)[-1] == (NEUTRAL, NEUTRAL))  # the watchdog, at the end
+    states = _states(robot)
+    # each frame's pair appears, in the order sent (the watchdog may return to neutral between)
+    k = 0
+    for pair in sent:
+        while states[k] != pair:
+            k += 1
+        k += 1
+    assert link.acked == len(sent)
+    assert link.fault() is None
+    link.close()
+
+
+def test_bad_crcs_and_garbage_are_skipped_and_the_parser_resynchronises(robot: Robot) -> None:
+    link = RobotLink(robot.pty, GEOMETRY, ack_timeout_s=10.0)
+    acks = AckReader()
+    port = link.port
+    good = encode(7, 400, -300)
+    bad = bytearray(encode(8, -900, 900))
+    bad[6] ^= 0x5A  # a corrupted CRC
+    garbage = bytes([0x00, 0xA5, 0x13, 0xA5, 0xFF, 0x42, 0xA5])  # start bytes in the noise
+    port.write(garbage + bytes(bad) + garbage + good)
+    seen: list[int] = []
+
+    def acked(seq: int) -> bool:
+        seen.extend(acks.feed(port.read(64)))
+        return seq in seen
+
+    _wait(lambda: acked(7))
+    assert seen == [7]  # only the good frame was taken
+    _wait(lambda: (duty(400), duty(-300)) in _states(robot))
+    assert (duty(-900), duty(900)) not in _states(robot)
+    # and a frame whose start byte follows a failed one is found
+    port.write(bytes(bad)[:3] + encode(9, -500, 500))
+    _wait(lambda: acked(9))
+    assert seen == [7, 9]
+    _wait(lambda: (duty(-500), duty(500)) in _states(robot))
+    link.close()
+
+
+def test_the_watchdog_stops_the_motors_100_ms_after_the_last_frame(robot: Robot) -> None:
+    link = RobotLink(robot.pty, GEOMETRY, ack_timeout_s=10.0)
+    link.send_levels(800, 600)
+    _wait(lambda: (duty(800), duty(600)) in _states(robot))
+    _wait(lambda: _states(robot)[-1] == (NEUTRAL, NEUTRAL))
+    set_at = next(c for a, b, c in robot.pwm if (a, b) == (duty(800), duty(600)))
+    stop_at = robot.pwm[-1][2]
+    quiet_ms = (stop_at - set_at) / CYCLES_PER_MS
+    assert 99.0 <= quiet_ms <= 101.5  # simulated time: the 1 kHz tick's phase is in the margin
+    link.close()
+
+
+def test_a_link_cut_mid_trial_ends_the_attempt_as_aborted(robot: Robot) -> None:
+    """The real trial loop on the simulated lab, its wheel commands also sent to the firmware;
+    the harness killed mid-trial (the radio gone): the attempt ends aborted with the reason."""
+    from study.lab import simulated_lab
+    from study.trial import TrialSetup, run_trial
+
+    setup = TrialSetup(condition="NH/NV", seed=1, time_limit=20.0)
+    lab = simulated_lab(setup, wall_clock=True)
+    links = SerialRobots(
+        RobotLink(robot.pty, GEOMETRY, ack_timeout_s=0.1),
+        RobotLink(_second_pty(robot), GEOMETRY, ack_timeout_s=0.1),
+    )
+    lab.drive = _Tee(lab.drive, links)
+    threading.Timer(1.5, robot.kill).start()
+    result = run_trial(setup, lab=lab)
+    assert result.outcome == "abort"
+    assert result.reason.startswith("robot link ")
+    assert 1.0 < result.time < 2.5  # the cut at 1.5 s of wall time, the trial's clock near it
+    assert links.links[0].acked > 100  # it was acknowledging before the cut
+    links.close()
+
+
+_others: list[Robot] = []
+
+
+def _second_pty(robot: Robot) -> str:
+    """A second robot (its own harness), kept alive for the test's duration."""
+    other = Robot(robot.built)
+    _others.append(other)
+    return other.pty
+
+
+@pytest.fixture(autouse=True)
+def _cleanup() -> Iterator[None]:
+    yield
+    while _others:
+        _others.pop().kill()
+
+
+@dataclasses.dataclass
+class _Tee:
+    """The simulated robots (the world's physics) and the serial robots, told the same."""
+
+    sim: object
+    real: SerialRobots
+
+    def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
+        self.sim.send(now_ns, u)  # type: ignore[attr-defined]
+        self.real.send(now_ns, u)
+
+    def stop(self, now_ns: int) -> None:
+        self.sim.stop(now_ns)  # type: ignore[attr-defined]
+        self.real.stop(now_ns)
+
+    def fault(self) -> str | None:
+        return self.real.fault()
+
+
+def test_a_missing_port_is_one_clear_error() -> None:
+    with pytest.raises(LinkError, match="robot port /dev/no-such-port: cannot open"):
+        RobotLink("/dev/no-such-port", GEOMETRY)
+
+
+@given(st.integers(0, 255), st.integers(-32768, 32767), st.integers(-32768, 32767))
+def test_a_frame_decodes_to_what_was_encoded_and_any_flipped_bit_is_caught(
+    seq: int, left: int, right: int
+) -> None:
+    frame = encode(seq, left, right)
+    assert len(frame) == FRAME_SIZE
+    assert decode(frame) == (seq, left, right)
+    for i in range(1, FRAME_SIZE):  # every single-bit error in the body or the CRC
+        for bit in range(8):
+            bad = bytearray(frame)
+            bad[i] ^= 1 << bit
+            assert decode(bytes(bad)) is None
+
+
+def test_crc8_check_value_and_acks() -> None:
+    # CRC-8 (poly 0x07, init 0, no reflection, no xor-out): the standard check value of
+    # "123456789" is 0xF4 (the CRC catalogue's CRC-8/SMBUS)
+    assert crc8(b"123456789") == 0xF4
+    reader = AckReader()
+    assert reader.feed(b"\x00\x5a" + ack(3)[1:] + b"\xff" + ack(4) + ack(5)[:2]) == [3, 4]
+    assert reader.feed(ack(5)[2:]) == [5]
+
+
+@given(st.floats(-50.0, 50.0))
+def test_levels_and_duty_span_the_amplifiers_range(w: float) -> None:
+    k = level(w, 14.0)
+    assert -LEVEL_MAX <= k <= LEVEL_MAX
+    if abs(w) <= 14.0:
+        assert abs(k - 1000 * w / 14.0) <= 0.5
+    d = duty(k)
+    assert 26 <= d <= 230
+    assert (d > NEUTRAL) == (k >= 10) or k < 10
+    assert duty(0) == NEUTRAL
+
+
+def test_the_frame_fits_the_radio_at_500_hz() -> None:
+    assert link_share(500) <= 0.70  # 7 bytes x 10 bits x 500 / 57600 = 0.61
