@@ -1,0 +1,142 @@
+"""VICON motion capture through the Vicon Tracker UDP object stream (no SDK: standard sockets).
+
+Tracker sends one UDP datagram per frame (240 Hz in the seed), little-endian:
+
+    FrameNumber   uint32
+    ItemsInBlock  uint8
+    then per item:
+      ItemID        uint8    (0: an object)
+      ItemDataSize  uint16   (72 for an object: the fields below)
+      ItemName      char[24] (NUL-padded)
+      TransX/Y/Z    float64  mm, in the Tracker's world frame
+      RotX/Y/Z      float64  rad, the object's rotation as Euler angles (X, then Y, then Z)
+
+For robots on the floor RotX and RotY are near zero and RotZ is the yaw. The driver converts mm to
+m, takes the yaw, and reports an object that is missing from a frame, or reported at exactly
+zero (what Tracker sends for an occluded object), as a dropout (``valid = False``), never as a
+pose at the origin. Duplicated and late datagrams (a frame number not newer than the last) are
+dropped; the time of a frame comes from its frame number (the first frame's arrival plus
+n / rate), so reordering and network jitter do not move it.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import struct
+from collections.abc import Callable
+
+from devices.interfaces import PoseFrame
+
+HEADER = struct.Struct("<IB")
+ITEM_HEADER = struct.Struct("<BH")
+OBJECT = struct.Struct("<24s6d")
+OBJECT_ID = 0
+
+
+class ViconError(RuntimeError):
+    """The stream cannot be received (port in use, bad address)."""
+
+
+def parse(data: bytes) -> tuple[int, dict[str, tuple[float, float, float] | None]] | None:
+    """(frame number, {object name: (x m, y m, yaw rad) or None if occluded}) of a datagram,
+    or None when it is not a Tracker object datagram."""
+    if len(data) < HEADER.size:
+        return None
+    frame, count = HEADER.unpack_from(data, 0)
+    objects: dict[str, tuple[float, float, float] | None] = {}
+    at = HEADER.size
+    for _ in range(count):
+        if at + ITEM_HEADER.size > len(data):
+            return None
+        item, size = ITEM_HEADER.unpack_from(data, at)
+        at += ITEM_HEADER.size
+        if at + size > len(data):
+            return None
+        if item == OBJECT_ID and size >= OBJECT.size:
+            raw, tx, ty, tz, rx, ry, rz = OBJECT.unpack_from(data, at)
+            name = raw.split(b"\0", 1)[0].decode("utf-8", "replace")
+            values = (tx, ty, tz, rx, ry, rz)
+            if all(v == 0.0 for v in values) or not all(math.isfinite(v) for v in values):
+                objects[name] = None  # occluded
+            else:
+                objects[name] = (tx / 1000.0, ty / 1000.0, rz)
+        at += size
+    return frame, objects
+
+
+def pack(frame: int, objects: dict[str, tuple[float, float, float] | None]) -> bytes:
+    """A datagram as Tracker sends it (for tests and replays): poses in m and rad, None for an
+    occluded object (sent as zeros)."""
+    out = [HEADER.pack(frame & 0xFFFFFFFF, len(objects))]
+    for name, pose in objects.items():
+        x, y, yaw = pose if pose is not None else (0.0, 0.0, 0.0)
+        scale = 1000.0 if pose is not None else 0.0
+        body = OBJECT.pack(name.encode()[:24], x * scale, y * scale, 0.0, 0.0, 0.0, yaw)
+        out.append(ITEM_HEADER.pack(OBJECT_ID, len(body)) + body)
+    return b"".join(out)
+
+
+class ViconTracker:
+    """MotionCapture from a Vicon Tracker UDP stream: ``names`` are the Tracker's object names
+    of robot 1 and robot 2."""
+
+    def __init__(
+        self,
+        names: tuple[str, str],
+        *,
+        host: str = "0.0.0.0",
+        port: int = 51001,
+        rate_hz: int = 240,
+        sock: socket.socket | None = None,
+    ) -> None:
+        self.names = names
+        self.rate_hz = rate_hz
+        if sock is None:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind((host, port))
+            except OSError as exc:
+                sock.close()
+                raise ViconError(
+                    f"vicon: cannot receive on {host}:{port} ({exc.strerror})"
+                ) from None
+        sock.setblocking(False)
+        self.sock = sock
+        self._last: int | None = None
+        self._first: tuple[int, int] | None = None  # (frame number, arrival ns)
+        self.received = 0
+        self.dropped_late = 0
+
+    def drain_into(self, now_ns: int, sink: Callable[[PoseFrame], None]) -> None:
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            parsed = parse(data)
+            if parsed is None:
+                continue
+            frame, objects = parsed
+            if self._last is not None and frame <= self._last:
+                self.dropped_late += 1  # a duplicate, or later than a newer frame
+                continue
+            self._last = frame
+            self.received += 1
+            if self._first is None:
+                self._first = (frame, now_ns)
+            t_ns = self._first[1] + round((frame - self._first[0]) * 1e9 / self.rate_hz)
+            for robot, name in ((1, self.names[0]), (2, self.names[1])):
+                pose = objects.get(name)
+                if pose is None:
+                    sink(PoseFrame(robot, t_ns, math.nan, math.nan, math.nan, False))
+                else:
+                    sink(PoseFrame(robot, t_ns, pose[0], pose[1], pose[2], True))
+
+    def poll(self, now_ns: int) -> list[PoseFrame]:
+        out: list[PoseFrame] = []
+        self.drain_into(now_ns, out.append)
+        return out
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,138 @@
+"""VICON through the Tracker UDP object stream: a sender on loopback replays a recorded trial's
+poses in the stream's byte format, with dropped, reordered and duplicated datagrams, into the
+driver and the same pose estimator the simulated lab uses."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from devices.interfaces import MotionCapture, PoseFrame
+from devices.pose import PoseEstimator
+from devices.vicon import OBJECT, ViconError, ViconTracker, pack, parse
+from study.logread import read_log
+from study.record import record_trial
+from study.trial import TrialSetup
+
+NAMES = ("robot1", "robot2")
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(-20.0, 20.0),
+    st.floats(-20.0, 20.0),
+    st.floats(-math.pi, math.pi),
+)
+def test_a_datagram_reads_back_in_metres_and_radians(
+    frame: int, x: float, y: float, yaw: float
+) -> None:
+    got = parse(pack(frame, {"robot1": (x, y, yaw), "robot2": None}))
+    assert got is not None
+    number, objects = got
+    assert number == frame
+    pose = objects["robot1"]
+    if (x, y, yaw) == (0.0, 0.0, 0.0):
+        assert pose is None  # exactly zero is how Tracker marks an occluded object
+    else:
+        assert pose is not None
+        assert math.isclose(pose[0], x, rel_tol=1e-12, abs_tol=1e-15)
+        assert math.isclose(pose[1], y, rel_tol=1e-12, abs_tol=1e-15)
+        assert pose[2] == yaw
+    assert objects["robot2"] is None  # occluded: a dropout, never the origin
+
+
+def test_the_byte_layout_is_trackers() -> None:
+    data = pack(7, {"a": (0.001, 0.002, 0.5)})
+    assert len(data) == 4 + 1 + 1 + 2 + 24 + 6 * 8
+    assert data[:5] == (7).to_bytes(4, "little") + bytes([1])
+    assert data[5] == 0  # ItemID: object
+    assert int.from_bytes(data[6:8], "little") == OBJECT.size == 72
+    assert data[8:9] == b"a"
+    assert np.frombuffer(data[32:80], "<f8").tolist() == [1.0, 2.0, 0.0, 0.0, 0.0, 0.5]
+    assert parse(data[:20]) is None  # cut short
+
+
+def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
+    # the poses of a recorded trial: /sim/truth, 1 kHz, sampled at Tracker's 240 Hz
+    log = tmp_path / "trial.mcap"
+    record_trial(TrialSetup(condition="H/V", seed=2, time_limit=4.0), log)
+    truth = read_log(log, ["/sim/truth"]).signal("/sim/truth")
+    t = truth.t_ns.astype(float) * 1e-9
+    frames = np.arange(0, int(t[-1] * 240))
+    idx = np.searchsorted(t, frames / 240.0)
+    q = np.column_stack([truth[f] for f in ("x1", "y1", "phi1", "x2", "y2", "phi2")])[idx]
+    rng = np.random.default_rng(4)
+    datagrams = []
+    for k, row in zip(frames.tolist(), q.tolist(), strict=True):
+        r2 = None if 300 <= k < 312 else (row[3], row[4], row[5])  # robot 2 occluded 50 ms
+        datagrams.append((k, pack(1000 + k, {"robot1": (row[0], row[1], row[2]), "robot2": r2})))
+    sent: list[bytes] = []
+    for _, d in datagrams:
+        u = rng.random()
+        if u < 0.03:
+            continue  # dropped
+        sent.append(d)
+        if u > 0.97:
+            sent.append(d)  # duplicated
+    for i in range(0, len(sent) - 1, 37):  # some pairs swapped: reordered
+        sent[i], sent[i + 1] = sent[i + 1], sent[i]
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    vicon = ViconTracker(NAMES, sock=rx)
+    assert isinstance(vicon, MotionCapture)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    est = PoseEstimator()
+    seen: list[PoseFrame] = []
+
+    def sink(f: PoseFrame) -> None:
+        seen.append(f)
+        est.update(f)
+
+    worst = 0.0
+    for i, d in enumerate(sent):
+        tx.sendto(d, rx.getsockname())
+        if i % 4 == 3:  # the loop drains at its own pace
+            time.sleep(0.0002)
+            vicon.drain_into(0, sink)
+            if est.ready() and seen and vicon._first is not None:
+                last = seen[-1]
+                k = vicon._first[0] - 1000 + round(last.t_ns * 240 / 1e9)
+                if 0 <= k < len(q) and last.robot == 2 and not 300 <= k < 330:
+                    e = est.configuration(last.t_ns)
+                    worst = max(worst, math.hypot(e[3] - q[k][3], e[4] - q[k][4]))
+    time.sleep(0.01)
+    vicon.drain_into(0, sink)
+    tx.close()
+    vicon.close()
+    # every frame number at most once, oldest first, at exact 240 Hz spacing from its number
+    times = [f.t_ns for f in seen if f.robot == 1]
+    assert times == sorted(times)
+    assert len(set(times)) == len(times)
+    assert all(tn == round(round(tn * 240 / 1e9) * 1e9 / 240) for tn in times)  # n / 240 s
+    assert vicon.dropped_late > 0  # the duplicates and the late halves of swapped pairs
+    # the occlusion came through as dropouts, never as a pose at the origin
+    camera_robot = [f for f in seen if f.robot == 2]
+    assert any(not f.valid for f in camera_robot)
+    assert all(f.valid == math.isfinite(f.x) for f in camera_robot)
+    assert not any(f.valid and f.x == 0.0 and f.y == 0.0 for f in camera_robot)
+    assert worst < 0.003  # the estimator follows the replayed truth within 3 mm
+
+
+def test_a_port_in_use_is_one_clear_error() -> None:
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    port = busy.getsockname()[1]
+    try:
+        with pytest.raises(ViconError, match=f"cannot receive on 127.0.0.1:{port}"):
+            ViconTracker(NAMES, host="127.0.0.1", port=port)
+    finally:
+        busy.close()
