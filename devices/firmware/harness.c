@@ -2,7 +2,8 @@
  *
  * Usage: harness robot.elf
  * Prints "pty <path>" once the UART is on a pseudo-terminal, then "pwm <OCR0A> <OCR0B> <cycle>"
- * every time either PWM compare register changes, with the simulated cycle count (16 MHz).
+ * every time either PWM compare register changes, and "pin <0|1> <cycle>" when PB0 changes (high
+ * while the firmware checks and applies a frame), with the simulated cycle count (16 MHz).
  * Build: gcc -O2 -o harness harness.c -lsimavr -lsimavrparts -lelf -lpthread -lutil
  */
 #include <stdio.h>
@@ -14,6 +15,7 @@
 
 #define OCR0A_ADDR 0x47 /* data-space addresses of the ATmega328P's OCR0A and OCR0B */
 #define OCR0B_ADDR 0x48
+#define PORTB_ADDR 0x25 /* PB0 is high while the firmware handles a frame */
 
 static uart_pty_t uart;
 
@@ -41,11 +43,18 @@ int main(int argc, char **argv) {
     fflush(stdout);
     /* SIGTERM ends the process at once (the default): the UART's thread is not joined */
     uint8_t a = avr->data[OCR0A_ADDR], b = avr->data[OCR0B_ADDR];
+    uint8_t pin = avr->data[PORTB_ADDR] & 1;
     for (;;) {
         int state = avr_run(avr);
         if (state == cpu_Done || state == cpu_Crashed) {
             fprintf(stderr, "firmware stopped (state %d)\n", state);
             break;
+        }
+        uint8_t np = avr->data[PORTB_ADDR] & 1;
+        if (np != pin) {
+            pin = np;
+            printf("pin %u %llu\n", pin, (unsigned long long)avr->cycle);
+            fflush(stdout);
         }
         uint8_t na = avr->data[OCR0A_ADDR], nb = avr->data[OCR0B_ADDR];
         if (na != a || nb != b) {

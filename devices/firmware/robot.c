@@ -73,6 +73,9 @@ int main(void) {
     UBRR0 = (uint16_t)(F_CPU / (8UL * BAUD) - 1);
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
+    /* PB0 (pin 8) is high while a complete frame is checked and applied: a scope (or simavr)
+     * sees how long the firmware takes per frame */
+    DDRB |= _BV(PB0);
     /* Timer0: fast PWM on OC0A (PD6) and OC0B (PD5), 976 Hz; motors standing */
     DDRD |= _BV(PD6) | _BV(PD5);
     OCR0A = NEUTRAL;
@@ -97,6 +100,7 @@ int main(void) {
             if (have == 0 && b != START) continue; /* garbage between frames */
             frame[have++] = b;
             if (have < FRAME) continue;
+            PORTB |= _BV(PB0);
             if (crc8(frame + 1, 5) == frame[6]) {
                 int16_t left = (int16_t)(frame[2] | (frame[3] << 8));
                 int16_t right = (int16_t)(frame[4] | (frame[5] << 8));
@@ -104,6 +108,7 @@ int main(void) {
                 OCR0B = duty(right);
                 last_valid = now_ms();
                 stopped = 0;
+                PORTB &= (uint8_t)~_BV(PB0);
                 put(ACK);
                 put(frame[1]);
                 put(crc8(frame + 1, 1));
@@ -114,6 +119,7 @@ int main(void) {
                 while (k < FRAME && frame[k] != START) k++;
                 have = 0;
                 while (k < FRAME) frame[have++] = frame[k++];
+                PORTB &= (uint8_t)~_BV(PB0);
             }
         }
         if (!stopped && now_ms() - last_valid >= WATCHDOG_MS) {
