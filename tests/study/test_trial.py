@@ -97,7 +97,9 @@ SEEDS = range(1, 21)
 @pytest.fixture(scope="module")
 def study() -> list[tuple[str, int, str, float, float, float]]:
     jobs = [(s, c) for s in SEEDS for c in CONDITIONS]
-    with get_context("fork").Pool(2) as pool:
+    # spawn, not fork: the test process has threads (log writers, device readers) by now, and a
+    # forked worker can die of a lock held at the fork (seen once: the pool then waits for ever)
+    with get_context("spawn").Pool(2) as pool:
         return pool.map(_one, jobs)
 
 
