@@ -421,6 +421,25 @@ def run(
 
 
 @app.command()
+def check(*, rig: RigOption = "sim-lab") -> None:
+    """Open every device of the rig, see it work, stop the robots; exit 1 if anything fails."""
+    from study.check import check_rig
+    from study.rig import RigError, load_rig
+
+    try:
+        the_rig = load_rig(rig)
+        findings = check_rig(the_rig)
+    except RigError as exc:
+        raise _fail(str(exc)) from None
+    for f in findings:
+        typer.echo(f"{'ok  ' if f.ok else 'FAIL'} {f.device:<7} {f.detail}")
+    bad = [f for f in findings if not f.ok]
+    if bad:
+        raise _fail(f"rig {the_rig.name}: {bad[0].device}: {bad[0].detail}")
+    typer.echo(f"rig {the_rig.name}: every device works")
+
+
+@app.command()
 def tlx(
     subject: Annotated[str, typer.Argument(help="A registered subject.")],
     *,

@@ -138,3 +138,33 @@ def test_sim_bad_options(args: tuple[str, ...], message: str) -> None:
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert message in lines[0]
+
+
+def test_study_check_opens_the_simulated_devices_and_says_what_it_found() -> None:
+    r = study("check")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert [ln.split()[:2] for ln in lines[:4]] == [
+        ["ok", "mocap"],
+        ["ok", "robots"],
+        ["ok", "master"],
+        ["ok", "camera"],
+    ]
+    assert "driven then stopped: standing" in r.stdout
+    assert lines[-1] == "rig sim-lab: every device works"
+
+
+def test_study_check_on_a_persons_rig_opens_the_window_or_fails_in_one_line(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    r = study("check", "--rig", "sim-person")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("ok   screen  participant's window up")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "no-such-driver")
+    r = study("check", "--rig", "sim-person")
+    assert r.returncode == 1
+    assert r.stderr.count("\n") == 1
+    assert r.stderr.startswith(
+        "error: rig sim-person: screen: the participant's window did not open"
+    )
