@@ -235,10 +235,9 @@ def simulated_lab(
     )
 
 
-def screen_scene(course: Course, profile_name: str = "lab", L: float = 0.575) -> Scene:
+def screen_scene(course: Course, profile_name: str = "lab") -> Scene:
     """What the participant's screen films on the simulated lab: the course's walls, obstacles,
-    line 2 (red) and the finish line (green), and the robots and sponge of the profile; the
-    robots ``L`` m apart (the squeezing distance)."""
+    line 2 (red) and the finish line (green), and the robots and sponge of the profile."""
     from devices.screen.scene import FINISH, LINE2
 
     profile = _profile(profile_name)
@@ -258,7 +257,6 @@ def screen_scene(course: Course, profile_name: str = "lab", L: float = 0.575) ->
         robot_radius=profile.robot.footprint_radius,
         sponge_half_length=profile.object_half_length,
         sponge_half_width=profile.object_half_width,
-        L=L,
     )
 
 

@@ -16,13 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from devices.screen.station import INPUTS, SUBSTITUTES
 from study.protocol import PROTOCOLS, Protocol
 
 RIGS = PROTOCOLS / "rigs"
 DEFAULT_RIG = "sim-lab"
-INPUTS = ("mouse", "gamepad", "keyboard")
-#: Substitutes a protocol may name for the haptic force, and the inputs each works with.
-SUBSTITUTES = {"rumble": ("gamepad",), "pull": INPUTS}
 
 
 class RigError(ValueError):

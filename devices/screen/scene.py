@@ -48,8 +48,7 @@ class Scene:
     robot_height: float = 0.12  #: m (chosen)
     sponge_half_length: float = 0.15  #: m, along the robots' axis
     sponge_half_width: float = 0.10  #: m
-    sponge_height: float = 0.08  #: m (chosen)
-    L: float = 0.575  #: m, the squeezing distance (the sponge sits midway)
+    sponge_height: float = 0.08  #: m (chosen); the sponge sits midway between the robots
 
 
 @dataclass(frozen=True)

@@ -20,12 +20,12 @@ from devices.interfaces import CueState
 from devices.screen import shared as sh
 from devices.screen.scene import Camera, Scene
 
-#: Inputs a person can drive with on the simulated lab, and whether each can display a force.
-INPUTS = {"mouse": False, "gamepad": False, "keyboard": False}
+#: Inputs a person can drive with on the simulated lab (none of them displays a force).
+INPUTS = ("mouse", "gamepad", "keyboard")
 #: Substitutes for the haptic force on inputs that cannot display one (named by the protocol):
 #: ``rumble`` shakes a gamepad in proportion to |tau_h| (gamepad only); ``pull`` moves the command
 #: as the force would move a hand of :data:`PULL_STIFFNESS` holding the handle (any input).
-SUBSTITUTES = {"rumble": ("gamepad",), "pull": ("mouse", "gamepad", "keyboard")}
+SUBSTITUTES = {"rumble": ("gamepad",), "pull": INPUTS}
 PULL_STIFFNESS = 300.0  #: N/m, a relaxed grip (the synthetic hands' range is 150-400 N/m)
 
 
@@ -161,25 +161,21 @@ class ParticipantScreen:
     def show_view(
         self, t_ns: int, cam: tuple[float, float, float], r1: tuple[float, float, float]
     ) -> None:
-        v = self.view
-        v[sh.SEQ] += 1.0
-        v[sh.VIEW_T] = t_ns * 1e-9
-        v[sh.CAM_X], v[sh.CAM_Y], v[sh.CAM_H] = cam
-        v[sh.R1_X], v[sh.R1_Y], v[sh.R1_H] = r1
-        v[sh.SEQ] += 1.0
+        sh.write(
+            self.view,
+            {sh.VIEW_T: t_ns * 1e-9, sh.CAM_X: cam[0], sh.CAM_Y: cam[1], sh.CAM_H: cam[2],
+             sh.R1_X: r1[0], sh.R1_Y: r1[1], sh.R1_H: r1[2]},
+        )  # fmt: skip
 
     def show_cue(self, cue: CueState) -> None:
-        v = self.view
-        v[sh.SEQ] += 1.0
-        v[sh.CUE_T] = cue.t_ns * 1e-9
-        v[sh.CUE_EFX], v[sh.CUE_EFY] = cue.efx, cue.efy
-        v[sh.CUE_XH], v[sh.CUE_YH] = cue.xh, cue.yh
-        v[sh.CUE_SHOWN] = 1.0 if cue.shown else 0.0
-        v[sh.SEQ] += 1.0
+        sh.write(
+            self.view,
+            {sh.CUE_T: cue.t_ns * 1e-9, sh.CUE_EFX: cue.efx, sh.CUE_EFY: cue.efy,
+             sh.CUE_XH: cue.xh, sh.CUE_YH: cue.yh, sh.CUE_SHOWN: 1.0 if cue.shown else 0.0},
+        )  # fmt: skip
 
     def show_force(self, fx: float, fy: float) -> None:
-        v = self.view
-        v[sh.FORCE_X], v[sh.FORCE_Y] = fx, fy
+        sh.write(self.view, {sh.FORCE_X: fx, sh.FORCE_Y: fy})
 
     def command(self) -> tuple[float, float]:
         """The participant's command (xh, yh), m."""

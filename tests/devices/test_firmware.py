@@ -18,6 +18,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from devices.interfaces import RobotDrive
 from devices.robot_link import (
     FRAME_SIZE,
     LEVEL_MAX,
@@ -222,15 +223,15 @@ def _cleanup() -> Iterator[None]:
 class _Tee:
     """The simulated robots (the world's physics) and the serial robots, told the same."""
 
-    sim: object
+    sim: RobotDrive
     real: SerialRobots
 
     def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
-        self.sim.send(now_ns, u)  # type: ignore[attr-defined]
+        self.sim.send(now_ns, u)
         self.real.send(now_ns, u)
 
     def stop(self, now_ns: int) -> None:
-        self.sim.stop(now_ns)  # type: ignore[attr-defined]
+        self.sim.stop(now_ns)
         self.real.stop(now_ns)
 
     def fault(self) -> str | None:
@@ -273,8 +274,13 @@ def test_levels_and_duty_span_the_amplifiers_range(w: float) -> None:
         assert abs(k - 1000 * w / 14.0) <= 0.5
     d = duty(k)
     assert 26 <= d <= 230
-    assert (d > NEUTRAL) == (k >= 10) or k < 10
-    assert duty(0) == NEUTRAL
+    # 102 steps each way: a level moves the duty once it is worth a whole step (1000/102 = 9.8)
+    if k >= 10:
+        assert d > NEUTRAL
+    elif k <= -10:
+        assert d < NEUTRAL
+    else:
+        assert d == NEUTRAL
 
 
 def test_the_frame_fits_the_radio_at_500_hz() -> None:

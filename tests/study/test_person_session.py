@@ -43,9 +43,11 @@ def _protocol(tmp: Path) -> Path:
     return path
 
 
-def _rig(tmp: Path) -> Path:
-    # trials 1-2 are the practice runs, 3 the first attempt (closed after 1.2 s), then driving
-    (tmp / "path.json").write_text(json.dumps({"trials": [DRIVE, DRIVE, CLOSE, DRIVE]}))
+def _rig(tmp: Path, trials: list[list[dict[str, object]]] | None = None) -> Path:
+    """A person's rig with a scripted mouse; by default trials 1-2 are the practice runs, 3 the
+    first attempt (closed after 1.2 s), then driving."""
+    trials = [DRIVE, DRIVE, CLOSE, DRIVE] if trials is None else trials
+    (tmp / "path.json").write_text(json.dumps({"trials": trials}))
     rig = tmp / "person.toml"
     rig.write_text(
         'kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n'
@@ -64,6 +66,18 @@ def _form(t: Pty, items: int) -> None:
     t.pos = 0  # keys() starts each screen afresh
 
 
+def _forms_to_the_end(t: Pty) -> None:
+    """The two conditions' TLX and the survey answered, to the end of the session."""
+    for _ in range(2):
+        t.expect("NASA-TLX", timeout=60)
+        t.pump(0.3)
+        _form(t, 6)
+    t.expect("Survey", timeout=60)
+    t.pump(0.3)
+    _form(t, 4)
+    t.expect("session complete", timeout=60)
+
+
 def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> None:
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
@@ -72,14 +86,7 @@ def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> No
     args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
     _answer_until(t, "attempt 2")  # the block of practice, the gain chosen, attempt 1 closed
-    for _ in range(2):  # the two conditions' TLX, then the survey
-        t.expect("NASA-TLX", timeout=60)
-        t.pump(0.3)
-        _form(t, 6)
-    t.expect("Survey", timeout=60)
-    t.pump(0.3)
-    _form(t, 4)
-    t.expect("session complete", timeout=60)
+    _forms_to_the_end(t)
     code, err = t.finish()
     assert code == 0, err
     sdir = data / "A"
@@ -158,12 +165,7 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
     os.environ["SDL_VIDEODRIVER"] = "dummy"
-    (tmp_path / "path.json").write_text(json.dumps({"trials": [DRIVE]}))
-    rig = tmp_path / "person.toml"
-    rig.write_text(
-        'kind = "simulated"\nprofile = "lab"\nparticipant = "person"\ninput = "mouse"\n'
-        'script = "path.json"\n'
-    )
+    rig = _rig(tmp_path, [DRIVE])
     args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(rig))
     _answer_until(t, "attempt 1")
@@ -180,14 +182,7 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     assert rec["outcome"] == "aborted"
     assert rec["reason"] == "interrupted"
     t = Pty("run", *args, "--rig", str(rig))  # the same command resumes: attempt 2, the forms
-    for _ in range(2):
-        t.expect("NASA-TLX", timeout=60)
-        t.pump(0.3)
-        _form(t, 6)
-    t.expect("Survey", timeout=60)
-    t.pump(0.3)
-    _form(t, 4)
-    t.expect("session complete", timeout=60)
+    _forms_to_the_end(t)
     code, err = t.finish()
     assert code == 0, err
     assert json.loads((first / "attempt-02.json").read_text())["outcome"] == "timeout"
