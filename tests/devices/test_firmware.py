@@ -188,9 +188,12 @@ def test_a_link_cut_mid_trial_ends_the_attempt_as_aborted(robot: Robot) -> None:
 
     setup = TrialSetup(condition="NH/NV", seed=1, time_limit=20.0)
     lab = simulated_lab(setup, wall_clock=True)
+    # Two simavr processes share two cores with the test: a starved emulator can go 100 ms
+    # without answering (seen once in CI), which the driver rightly calls a dead link. The test
+    # is about the cut, so the acknowledgements get 0.5 s; the cut shows as a failed write.
     links = SerialRobots(
-        RobotLink(robot.pty, GEOMETRY, ack_timeout_s=0.1),
-        RobotLink(_second_pty(robot), GEOMETRY, ack_timeout_s=0.1),
+        RobotLink(robot.pty, GEOMETRY, ack_timeout_s=0.5),
+        RobotLink(_second_pty(robot), GEOMETRY, ack_timeout_s=0.5),
     )
     lab.drive = _Tee(lab.drive, links)
     threading.Timer(1.5, robot.kill).start()
