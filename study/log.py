@@ -24,12 +24,16 @@ from study.logformat import (
     CDR_LE,
     EVENT_SCHEMA,
     EVENTS_TOPIC,
+    IMAGE_SCHEMA,
+    IMAGE_SCHEMA_NAME,
+    IMAGE_TOPIC,
     PROFILE,
     SCENE_SCHEMA,
     SCENE_TOPIC,
     SIGNALS,
     TF_SCHEMA,
     TF_TOPIC,
+    encode_image,
 )
 
 _BATCH = 512  # messages per hand-over to the writer thread
@@ -50,11 +54,13 @@ class TrialLog:
         *,
         flush_s: float = _FLUSH_S,
         on_flush: Callable[[int], None] | None = None,
+        images: bool = False,
     ) -> None:
         """Create ``path`` (never overwriting) and start the writer thread.
 
         ``flush_s``: longest wall time between flushes to disk; ``on_flush`` is called from the
-        writer thread with the number of messages on disk after each flush.
+        writer thread with the number of messages on disk after each flush. ``images``: the
+        log has the camera's channel (:data:`study.logformat.IMAGE_TOPIC`; the real rig's).
         """
         self.path = Path(path)
         if self.path.exists():
@@ -78,6 +84,9 @@ class TrialLog:
         ):
             sid = w.register_schema(name, "jsonschema", schema)
             self._ids[topic] = w.register_channel(topic, "json", sid)
+        if images:
+            sid = w.register_schema(IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_SCHEMA)
+            self._ids[IMAGE_TOPIC] = w.register_channel(IMAGE_TOPIC, "cdr", sid)
         w.add_metadata("trial", metadata)
         w.flush()
         self._writer = w
@@ -106,6 +115,12 @@ class TrialLog:
         )
         if len(self._pending) >= _BATCH:
             self._hand_over()
+
+    def image(self, t_ns: int, jpeg: bytes) -> None:
+        """One camera picture (JPEG), stamped with its capture time; handed over at once (a
+        picture is large: the writer compresses and writes it off the loop's thread)."""
+        self._pending.append((self._ids[IMAGE_TOPIC], t_ns, encode_image(t_ns, jpeg)))
+        self._hand_over()
 
     def event(self, t_ns: int, event: str, detail: str = "") -> None:
         """A task event (start, line2, success, collision, ...); handed over at once."""

@@ -162,6 +162,66 @@ SCENE_SCHEMA = json.dumps({"title": "foxglove.SceneUpdate", **_OBJECT}).encode()
 TF_SCHEMA = json.dumps({"title": "foxglove.FrameTransforms", **_OBJECT}).encode()
 
 
+#: The first-person-view camera's pictures (the real rig), JPEG in a CompressedImage, CDR-encoded.
+IMAGE_TOPIC = "/camera/image"
+IMAGE_SCHEMA_NAME = "foxglove_msgs/msg/CompressedImage"
+IMAGE_SCHEMA = (
+    b"builtin_interfaces/Time timestamp\n"
+    b"string frame_id\n"
+    b"uint8[] data\n"
+    b"string format\n"
+    b"================================================================================\n"
+    b"MSG: builtin_interfaces/Time\n"
+    b"int32 sec\n"
+    b"uint32 nanosec\n"
+)
+_U32 = struct.Struct("<I")
+
+
+def _cdr_string(out: bytearray, text: str) -> None:
+    """A CDR string (uint32 length counting the NUL, the bytes, the NUL), 4-aligned first."""
+    out.extend(b"\0" * (-len(out) % 4))
+    raw = text.encode()
+    out.extend(_U32.pack(len(raw) + 1))
+    out.extend(raw)
+    out.append(0)
+
+
+def encode_image(t_ns: int, data: bytes, fmt: str = "jpeg", frame_id: str = "camera") -> bytes:
+    """A CompressedImage message (with the CDR header). Alignment counts from the end of the
+    4-byte header, as CDR does."""
+    body = bytearray(struct.pack("<iI", t_ns // 1_000_000_000, t_ns % 1_000_000_000))
+    _cdr_string(body, frame_id)
+    body.extend(b"\0" * (-len(body) % 4))
+    body.extend(_U32.pack(len(data)))
+    body.extend(data)
+    _cdr_string(body, fmt)
+    return CDR_LE + bytes(body)
+
+
+def decode_image(msg: bytes) -> tuple[int, str, bytes, str]:
+    """(stamp ns, frame_id, data, format) of a CompressedImage message."""
+    if msg[:4] != CDR_LE or len(msg) < 16:
+        raise ValueError("not a little-endian CDR message")
+    b = memoryview(msg)[4:]
+    sec, nsec = struct.unpack_from("<iI", b, 0)
+    pos = 8
+
+    def string(pos: int) -> tuple[str, int]:
+        pos += -pos % 4
+        n = _U32.unpack_from(b, pos)[0]
+        return bytes(b[pos + 4 : pos + 3 + n]).decode(), pos + 4 + n
+
+    frame_id, pos = string(pos)
+    pos += -pos % 4
+    n = _U32.unpack_from(b, pos)[0]
+    if pos + 4 + n > len(b):
+        raise ValueError("image data runs past the message")
+    data = bytes(b[pos + 4 : pos + 4 + n])
+    fmt, _ = string(pos + 4 + n)
+    return sec * 1_000_000_000 + nsec, frame_id, data, fmt
+
+
 def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, Any]:
     """A foxglove.SceneUpdate with the corridor walls, the boxes, line 2 and the finish line in
     the ``world`` frame, and a cylinder for each robot in its own frame (``robot1``, ``robot2``)."""

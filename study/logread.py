@@ -21,7 +21,7 @@ import zstandard
 from numpy.typing import NDArray
 
 from study.log import LogError
-from study.logformat import SIGNALS
+from study.logformat import IMAGE_TOPIC, SIGNALS, decode_image
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
@@ -58,6 +58,7 @@ class LogData:
     topics: dict[str, str] = field(default_factory=dict)  #: topic -> schema name
     signals: dict[str, SignalData] = field(default_factory=dict)
     messages: dict[str, list[tuple[int, Any]]] = field(default_factory=dict)  #: JSON channels
+    images: list[tuple[int, bytes]] = field(default_factory=list)  #: camera: (capture ns, JPEG)
     complete: bool = False  #: the data section ended properly (the file was finished)
     message_count: int = 0  #: messages decoded (of the chosen channels)
 
@@ -174,6 +175,14 @@ def read_log(path: str | Path, channels: Iterable[str] | None = None) -> LogData
                 k = len(spec.fields)
                 vals = u8[o + np.arange(26, 26 + 8 * k)].copy().view("<f8").reshape(-1, k)
                 parts.setdefault(topic, []).append((t, vals))
+            elif topic == IMAGE_TOPIC:
+                for b in offsets:
+                    length = _U64.unpack_from(buf, b - 8)[0]
+                    try:
+                        stamp, _, jpeg, _ = decode_image(bytes(buf[b + 22 : b + length]))
+                    except (ValueError, struct.error):
+                        raise LogError(f"{p}: a damaged camera picture") from None
+                    out.images.append((stamp, jpeg))
             else:
                 lst = out.messages.setdefault(topic, [])
                 for b in offsets:
