@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -59,6 +60,8 @@ class RobotLink:
         self.last_ack_seq: int | None = None
         self._last_ack_t = clock()
         self._fault: str | None = None
+        self._sent_t = [0.0] * 256  # when each sequence number last went out
+        self.round_trips: deque[float] = deque(maxlen=2000)  #: s, frame out to its ack back
 
     def send_levels(self, left: int, right: int) -> None:
         """Send one command frame (levels, per mille of full wheel speed)."""
@@ -75,6 +78,7 @@ class RobotLink:
         except (self._serial.SerialException, OSError) as exc:
             self._fault = f"robot link {self.port_name}: lost ({exc})"
             return
+        self._sent_t[self.seq] = self._clock()
         self.seq = (self.seq + 1) & 0xFF
         self.sent += 1
         self.poll()
@@ -98,9 +102,12 @@ class RobotLink:
             return
         seen = self._acks.feed(data)
         if seen:
+            now = self._clock()
             self.acked += len(seen)
             self.last_ack_seq = seen[-1]
-            self._last_ack_t = self._clock()
+            self._last_ack_t = now
+            sent_t = self._sent_t
+            self.round_trips.extend(now - sent_t[s] for s in seen)
 
     def fault(self) -> str | None:
         """Why the link is dead, else None."""
@@ -120,6 +127,7 @@ class RobotLink:
                 self.port.write(encode(self.seq, 0, 0))
             except (self._serial.SerialException, OSError):
                 break
+            self._sent_t[self.seq] = self._clock()
             self.seq = (self.seq + 1) & 0xFF
         self._fault = fault
 

@@ -16,7 +16,9 @@ m, takes the yaw, and reports an object that is missing from a frame, or reporte
 zero (what Tracker sends for an occluded object), as a dropout (``valid = False``), never as a
 pose at the origin. Duplicated and late datagrams (a frame number not newer than the last) are
 dropped; the time of a frame comes from its frame number (the first frame's arrival plus
-n / rate), so reordering and network jitter do not move it.
+n / rate), so reordering and network jitter do not move it. A frame can arrive no earlier than it
+was taken: one that comes before its predicted time (Tracker's clock running a little fast) moves
+the anchor to its arrival. :meth:`ViconTracker.restart` starts a new trial's clock.
 """
 
 from __future__ import annotations
@@ -109,29 +111,51 @@ class ViconTracker:
         self.dropped_late = 0
 
     def drain_into(self, now_ns: int, sink: Callable[[PoseFrame], None]) -> None:
+        batch: list[tuple[int, dict[str, tuple[float, float, float] | None]]] = []
         while True:
             try:
                 data = self.sock.recv(65536)
             except (BlockingIOError, InterruptedError):
-                return
+                break
             parsed = parse(data)
             if parsed is None:
                 continue
-            frame, objects = parsed
+            frame = parsed[0]
             if self._last is not None and frame <= self._last:
                 self.dropped_late += 1  # a duplicate, or later than a newer frame
                 continue
             self._last = frame
-            self.received += 1
-            if self._first is None:
-                self._first = (frame, now_ns)
-            t_ns = self._first[1] + round((frame - self._first[0]) * 1e9 / self.rate_hz)
-            for robot, name in ((1, self.names[0]), (2, self.names[1])):
+            batch.append(parsed)
+        if not batch:
+            return
+        self.received += len(batch)
+        newest = batch[-1][0]  # frame numbers rise through a batch (older ones were dropped)
+        per_frame = 1e9 / self.rate_hz
+        first = self._first
+        if first is None or first[1] + round((newest - first[0]) * per_frame) > now_ns:
+            first = self._first = (newest, now_ns)  # the newest arrived now, at the latest
+        f0, t0 = first
+        n1, n2 = self.names
+        for frame, objects in batch:
+            t_ns = t0 + round((frame - f0) * per_frame)
+            for robot, name in ((1, n1), (2, n2)):
                 pose = objects.get(name)
                 if pose is None:
                     sink(PoseFrame(robot, t_ns, math.nan, math.nan, math.nan, False))
                 else:
                     sink(PoseFrame(robot, t_ns, pose[0], pose[1], pose[2], True))
+
+    def restart(self) -> int:
+        """A new trial (its clock starts again at 0): drop the datagrams waiting since the last
+        one and time the next frame from its arrival. Returns how many were dropped."""
+        self._first = None
+        n = 0
+        while True:
+            try:
+                self.sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return n
+            n += 1
 
     def poll(self, now_ns: int) -> list[PoseFrame]:
         out: list[PoseFrame] = []

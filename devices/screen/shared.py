@@ -5,6 +5,8 @@ while a write is under way: a seqlock), so neither side ever waits for the other
 
 - ``VIEW`` (loop -> window): the camera frame at 30 Hz, the visual cue at 10 Hz, the haptic force
   (for a substitute display), the phase of the session;
+- ``PICTURE`` (loop -> window, the real rig): the webcam's latest picture, BGR bytes at the
+  view's size, guarded by its own sequence number in ``VIEW`` (:func:`write_picture`);
 - ``INPUT`` (window -> loop): the participant's command (xh, yh) at the window's input rate, the
   frames drawn, and whether the window was closed.
 """
@@ -24,7 +26,9 @@ CUE_EFX, CUE_EFY, CUE_XH, CUE_YH = 10, 11, 12, 13
 CUE_SHOWN = 14  #: 1 in V conditions
 FORCE_X, FORCE_Y = 15, 16  #: N, the haptic force (for a substitute display)
 TRIAL = 17  #: counts the trials begun (the window restarts its input script on a new one)
-VIEW_SIZE = 18
+PICTURE_SEQ = 18  #: the camera picture's own sequence number (odd while it is being copied)
+PICTURES = 19  #: camera pictures written so far (0: none yet; the real rig's camera)
+VIEW_SIZE = 20
 
 # INPUT slots (SEQ = 0 as well)
 XH, YH = 1, 2  #: m, the command in the master device's plane
@@ -58,3 +62,21 @@ def read(arr: Any, slots: tuple[int, ...]) -> tuple[float, ...]:
         if s0 == arr[SEQ] and int(s0) % 2 == 0:
             return out
     return tuple(arr[k] for k in slots)
+
+
+def write_picture(view: Any, buf: Any, image: Any) -> None:
+    """Copy a BGR picture (bytes of the view's size) into ``buf`` under ``PICTURE_SEQ``."""
+    view[PICTURE_SEQ] += 1.0
+    memoryview(buf).cast("B")[:] = memoryview(image).cast("B")
+    view[PICTURE_SEQ] += 1.0
+    view[PICTURES] += 1.0
+
+
+def read_picture(view: Any, buf: Any) -> bytes | None:
+    """A consistent copy of the picture, or None (none yet, or it was being written: the window
+    then keeps the last one it drew)."""
+    s0 = view[PICTURE_SEQ]
+    if view[PICTURES] == 0.0 or int(s0) % 2:
+        return None
+    data = bytes(buf)
+    return data if view[PICTURE_SEQ] == s0 else None

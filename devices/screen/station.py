@@ -48,7 +48,10 @@ class ParticipantScreen:
         force_limit: float = 12.0,
         script: list[list[dict[str, Any]]] | None = None,
         caption: str = "teleop-study: participant",
+        pictures: bool = False,
     ) -> None:
+        """``scene``: what the view renders from the simulated camera's pose; ``pictures``: the
+        view shows the real camera's pictures instead (the real rig)."""
         if input not in INPUTS:
             raise ScreenError(f"input: must be one of {', '.join(INPUTS)}, got {input!r}")
         self.input = input
@@ -61,10 +64,16 @@ class ParticipantScreen:
             "force_limit": force_limit,
             "script": script,
             "caption": caption,
+            "pictures": pictures,
         }
         self._ctx = mp.get_context("spawn")  # a clean process for SDL, whatever the loop holds
         self.view: Any = self._ctx.Array("d", sh.VIEW_SIZE, lock=False)
         self.inp: Any = self._ctx.Array("d", sh.INPUT_SIZE, lock=False)
+        cam = self.config["camera"]
+        self.picture_size = (cam.width, cam.height)
+        self.picture: Any = (
+            self._ctx.RawArray("B", cam.width * cam.height * 3) if pictures else None
+        )
         self._proc: Any = None
         self._conn: Any = None
         self._trials = 0
@@ -82,7 +91,9 @@ class ParticipantScreen:
 
         ours, theirs = self._ctx.Pipe()
         proc = self._ctx.Process(
-            target=run_window, args=(self.view, self.inp, theirs, self.config), daemon=True
+            target=run_window,
+            args=(self.view, self.inp, theirs, self.config, self.picture),
+            daemon=True,
         )
         proc.start()
         self._proc, self._conn = proc, ours
@@ -167,6 +178,12 @@ class ParticipantScreen:
              sh.R1_X: r1[0], sh.R1_Y: r1[1], sh.R1_H: r1[2]},
         )  # fmt: skip
 
+    def show_picture(self, image: Any) -> None:
+        """The camera's latest picture (BGR, HxWx3 uint8 at the view's size)."""
+        if self.picture is None:
+            raise ScreenError("this window shows the simulated view, not camera pictures")
+        sh.write_picture(self.view, self.picture, image)
+
     def show_cue(self, cue: CueState) -> None:
         sh.write(
             self.view,
@@ -193,10 +210,19 @@ class PersonOperator:
 
     def __init__(self, screen: ParticipantScreen) -> None:
         self.screen = screen
+        self._shown: object = None
 
     def see(self, now_ns: int, view: object) -> None:
+        """A simulated camera's view (rendered by the window) or a real camera's picture
+        (copied to it once: the same picture is not sent twice)."""
+        if view is None or view is self._shown:
+            return
         v: Any = view
-        self.screen.show_view(now_ns, (v.x, v.y, v.heading), (v.x1, v.y1, v.phi1))
+        if hasattr(v, "heading"):
+            self.screen.show_view(now_ns, (v.x, v.y, v.heading), (v.x1, v.y1, v.phi1))
+        else:
+            self._shown = view
+            self.screen.show_picture(v)
 
     def cue(self, now_ns: int, cue: CueState) -> None:
         self.screen.show_cue(cue)

@@ -126,9 +126,9 @@ def _post_script(pygame: Any, events: list[dict[str, Any]], since: float) -> lis
     return events
 
 
-def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any]) -> None:
+def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any], picture: Any = None) -> None:
     """The window process's main: until the window is closed, the parent dies or it is told
-    to quit."""
+    to quit. ``picture``: the real camera's picture buffer (shown instead of the scene)."""
     # Ctrl-C on the terminal reaches the whole process group: the session handles it (and closes
     # this window); the window must not die of it first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -168,6 +168,8 @@ def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any]) -> None:
     sh.write(inp, {sh.READY: 1.0})
     rumble = config.get("substitute") == "rumble"
     force_limit = float(config.get("force_limit", 12.0))
+    size = (camera.width, camera.height)
+    shown: Any = None  # the camera picture last drawn (kept while a new one is being copied)
     try:
         while True:
             now = time.perf_counter()
@@ -203,9 +205,19 @@ def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any]) -> None:
             if now >= next_draw:
                 vals = sh.read(view, tuple(range(sh.VIEW_SIZE)))
                 if vals[sh.PHASE] == 1.0:
-                    cam_pose = (vals[sh.CAM_X], vals[sh.CAM_Y], vals[sh.CAM_H])
-                    r1_pose = (vals[sh.R1_X], vals[sh.R1_Y], vals[sh.R1_H])
-                    draw_view(screen, lay.view, scene, camera, cam_pose, r1_pose)
+                    if picture is None:
+                        cam_pose = (vals[sh.CAM_X], vals[sh.CAM_Y], vals[sh.CAM_H])
+                        r1_pose = (vals[sh.R1_X], vals[sh.R1_Y], vals[sh.R1_H])
+                        draw_view(screen, lay.view, scene, camera, cam_pose, r1_pose)
+                    else:
+                        data = sh.read_picture(view, picture)
+                        if data is not None:
+                            shown = pygame.image.frombuffer(data, size, "BGR")  # keeps data
+                        if shown is not None:
+                            screen.blit(shown, lay.view)
+                        else:
+                            screen.fill((0, 0, 0), lay.view)
+                            draw_message(screen, lay.view, ["Waiting for the camera ..."])
                     if vals[sh.CUE_SHOWN] == 1.0:
                         draw_cue(
                             screen,

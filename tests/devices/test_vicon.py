@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from devices.interfaces import MotionCapture, PoseFrame
 from devices.pose import PoseEstimator
-from devices.vicon import OBJECT, ViconError, ViconTracker, pack, parse
+from devices.vicon import HEADER, OBJECT, ViconError, ViconTracker, pack, parse
 from study.logread import read_log
 from study.record import record_trial
 from study.trial import TrialSetup
@@ -98,26 +98,30 @@ def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
         est.update(f)
 
     worst = 0.0
+    newest = 0  # the newest frame sent: the loop's clock is 2 ms past its capture (in time)
     for i, d in enumerate(sent):
         tx.sendto(d, rx.getsockname())
+        newest = max(newest, HEADER.unpack_from(d)[0] - 1000)
         if i % 4 == 3:  # the loop drains at its own pace
             time.sleep(0.0002)
-            vicon.drain_into(0, sink)
+            vicon.drain_into(round(newest * 1e9 / 240) + 2_000_000, sink)
             if est.ready() and seen and vicon._first is not None:
                 last = seen[-1]
-                k = vicon._first[0] - 1000 + round(last.t_ns * 240 / 1e9)
+                f0, t0 = vicon._first
+                k = f0 - 1000 + round((last.t_ns - t0) * 240 / 1e9)
                 if 0 <= k < len(q) and last.robot == 2 and not 300 <= k < 330:
                     e = est.configuration(last.t_ns)
                     worst = max(worst, math.hypot(e[3] - q[k][3], e[4] - q[k][4]))
     time.sleep(0.01)
-    vicon.drain_into(0, sink)
+    vicon.drain_into(round(newest * 1e9 / 240) + 2_000_000, sink)
     tx.close()
     vicon.close()
     # every frame number at most once, oldest first, at exact 240 Hz spacing from its number
     times = [f.t_ns for f in seen if f.robot == 1]
     assert times == sorted(times)
     assert len(set(times)) == len(times)
-    assert all(tn == round(round(tn * 240 / 1e9) * 1e9 / 240) for tn in times)  # n / 240 s
+    t0 = times[0]  # (each time is rounded to the ns on its own: 1 ns apart at most)
+    assert all(abs(tn - t0 - round((tn - t0) * 240 / 1e9) * 1e9 / 240) <= 1 for tn in times)
     assert vicon.dropped_late > 0  # the duplicates and the late halves of swapped pairs
     # the occlusion came through as dropouts, never as a pose at the origin
     camera_robot = [f for f in seen if f.robot == 2]
@@ -125,6 +129,37 @@ def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
     assert all(f.valid == math.isfinite(f.x) for f in camera_robot)
     assert not any(f.valid and f.x == 0.0 and f.y == 0.0 for f in camera_robot)
     assert worst < 0.003  # the estimator follows the replayed truth within 3 mm
+
+
+def test_no_frame_is_timed_after_it_arrived_and_a_restart_starts_afresh() -> None:
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    vicon = ViconTracker(NAMES, sock=rx)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    seen: list[tuple[int, int]] = []  # (frame time, arrival time)
+    pose = (0.5, 0.25, 0.1)
+    try:
+        # Tracker's clock 1 % fast: frame n arrives at n / 242.4 s, earlier than n / 240
+        for n in range(500):
+            tx.sendto(pack(n, {"robot1": pose, "robot2": pose}), rx.getsockname())
+            now = round(n * 1e9 / 242.4)
+            time.sleep(0.0001)
+            vicon.drain_into(now, lambda f, now=now: seen.append((f.t_ns, now)))
+        assert len(seen) == 1000
+        assert all(t <= arrived for t, arrived in seen)
+        assert max(arrived - t for t, arrived in seen) < 1e9 / 240  # re-anchored, no drift
+        # frames sent between trials are dropped; the next trial's clock starts at its arrival
+        for n in range(500, 510):
+            tx.sendto(pack(n, {"robot1": pose, "robot2": pose}), rx.getsockname())
+        time.sleep(0.01)
+        assert vicon.restart() == 10
+        tx.sendto(pack(600, {"robot1": pose, "robot2": pose}), rx.getsockname())
+        time.sleep(0.01)
+        fresh = vicon.poll(5_000_000)
+        assert [f.t_ns for f in fresh] == [5_000_000, 5_000_000]
+    finally:
+        tx.close()
+        vicon.close()
 
 
 def test_a_port_in_use_is_one_clear_error() -> None:
