@@ -144,7 +144,8 @@ def test_no_frame_is_timed_after_it_arrived_and_a_restart_starts_afresh() -> Non
             tx.sendto(pack(n, {"robot1": pose, "robot2": pose}), rx.getsockname())
             now = round(n * 1e9 / 242.4)
             time.sleep(0.0001)
-            vicon.drain_into(now, lambda f, now=now: seen.append((f.t_ns, now)))
+            for f in vicon.poll(now):
+                seen.append((f.t_ns, now))
         assert len(seen) == 1000
         assert all(t <= arrived for t, arrived in seen)
         assert max(arrived - t for t, arrived in seen) < 1e9 / 240  # re-anchored, no drift
