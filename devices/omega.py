@@ -5,8 +5,10 @@ The seed uses the Omega 3's horizontal plane: the handle's position commands the
 the ``forcedimension-core`` bindings (``pip install 'teleop-study[omega]'``; they need Force
 Dimension's SDK at run time) by a 1 kHz loop in a child process, so nothing in the trial loop's
 process (the log's compression, the garbage collector, the GIL) can stall it. The two sides share
-a small seqlocked array (as the participant's screen does): the child writes the handle's
-position, the loop writes the force it wants. While no trial runs the child holds the handle
+two small seqlocked arrays, each with one writer (as the participant's screen does): the child
+writes the handle's position into one, the loop the force it wants into the other. (A seqlock
+with two writers loses increments of its sequence number and can be left odd for ever: every
+read then spins through all its retries.) While no trial runs the child holds the handle
 with a gentle spring towards the centre.
 
 Axes: the SDK's base frame has x towards the operator, y to the operator's right and z up; the
@@ -26,12 +28,14 @@ from typing import Any
 
 from devices.screen import shared as sh
 
-# shared slots (SEQ = 0)
-XH, YH = 1, 2  #: m, the handle (child writes)
-FX, FY = 3, 4  #: N, the force wanted in master space (loop writes)
-HOLD = 5  #: 1: no trial runs, the child holds the handle with the centring spring
-STEPS = 6  #: 1 kHz steps done (child)
-SIZE = 7
+# the device's array (the child writes; SEQ = 0)
+XH, YH = 1, 2  #: m, the handle
+STEPS = 3  #: 1 kHz steps done
+DEVICE_SIZE = 4
+# the command array (the loop writes; SEQ = 0)
+FX, FY = 1, 2  #: N, the force wanted in master space
+HOLD = 3  #: 1: no trial runs, the child holds the handle with the centring spring
+COMMAND_SIZE = 4
 
 RATE_HZ = 1000
 HOLD_STIFFNESS = 20.0  #: N/m, the gentle spring between trials (chosen)
@@ -42,7 +46,7 @@ class MasterError(RuntimeError):
     """The master device cannot be used (SDK or device missing)."""
 
 
-def _device_loop(arr: Any, conn: Any, sdk_name: str) -> None:
+def _device_loop(dev: Any, cmd: Any, conn: Any, sdk_name: str) -> None:
     """The child: open the device, then at 1 kHz read the handle and apply the force."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the session handles Ctrl-C and stops us
     try:
@@ -66,7 +70,7 @@ def _device_loop(arr: Any, conn: Any, sdk_name: str) -> None:
                 conn.send(("error", f"the Omega 3 stopped answering ({dhd.errorGetLastStr()})"))
                 return
             xh, yh = -pos[1], -pos[0]
-            fx, fy, hold = sh.read(arr, (FX, FY, HOLD))
+            fx, fy, hold = sh.read(cmd, (FX, FY, HOLD))
             if hold == 1.0:
                 fx, fy = -HOLD_STIFFNESS * xh, -HOLD_STIFFNESS * yh
             n = math.hypot(fx, fy)
@@ -74,7 +78,7 @@ def _device_loop(arr: Any, conn: Any, sdk_name: str) -> None:
                 fx, fy = fx * FORCE_LIMIT / n, fy * FORCE_LIMIT / n
             dhd.setForce([-fy, -fx, 0.0])  # back to the SDK's frame
             steps += 1
-            sh.write(arr, {XH: xh, YH: yh, STEPS: float(steps)})
+            sh.write(dev, {XH: xh, YH: yh, STEPS: float(steps)})
             if steps % 500 == 0 and (os.getppid() != parent or conn.poll()):
                 return  # the session is gone, or told us to stop
             next_t += period
@@ -97,12 +101,13 @@ class OmegaMaster:
 
     def __init__(self, sdk: str = "forcedimension_core.dhd", timeout_s: float = 10.0) -> None:
         ctx = mp.get_context("spawn")
-        self._arr: Any = ctx.Array("d", SIZE, lock=False)
-        self._arr[HOLD] = 1.0
+        self._dev: Any = ctx.Array("d", DEVICE_SIZE, lock=False)
+        self._cmd: Any = ctx.Array("d", COMMAND_SIZE, lock=False)
+        self._cmd[HOLD] = 1.0
         ours, theirs = ctx.Pipe()
         self._conn = ours
         self._proc: Any = ctx.Process(
-            target=_device_loop, args=(self._arr, theirs, sdk), daemon=True
+            target=_device_loop, args=(self._dev, self._cmd, theirs, sdk), daemon=True
         )
         self._proc.start()
         self._f = (0.0, 0.0)
@@ -116,7 +121,7 @@ class OmegaMaster:
         self.name = str(msg[1])
 
     def read(self, now_ns: int) -> tuple[float, float]:
-        xh, yh = sh.read(self._arr, (XH, YH))
+        xh, yh = sh.read(self._dev, (XH, YH))
         return xh, yh
 
     def apply_force(self, now_ns: int, fx: float, fy: float) -> None:
@@ -124,7 +129,7 @@ class OmegaMaster:
         if n > FORCE_LIMIT:
             fx, fy = fx * FORCE_LIMIT / n, fy * FORCE_LIMIT / n
         self._f = (fx, fy)
-        sh.write(self._arr, {FX: fx, FY: fy})
+        sh.write(self._cmd, {FX: fx, FY: fy})
 
     def force(self) -> tuple[float, float]:
         return self._f
@@ -132,11 +137,11 @@ class OmegaMaster:
     def hold(self, on: bool) -> None:
         """Between trials (True) the handle is held by the centring spring; during one, the
         loop's force alone."""
-        sh.write(self._arr, {HOLD: 1.0 if on else 0.0, FX: 0.0, FY: 0.0})
+        sh.write(self._cmd, {HOLD: 1.0 if on else 0.0, FX: 0.0, FY: 0.0})
 
     def steps(self) -> int:
         """1 kHz steps the device's process has done."""
-        return int(self._arr[STEPS])
+        return int(self._dev[STEPS])
 
     def fault(self) -> str | None:
         """Why the device is gone, else None."""

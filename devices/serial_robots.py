@@ -2,8 +2,9 @@
 
 :class:`RobotLink` speaks the frame of :mod:`devices.robot_link` to one robot over pyserial: a
 command becomes two wheel levels, is sent with the next sequence number, and the robot's
-acknowledgements are read back without blocking. The link is dead when a write blocks (the
-port's write timeout) or when no acknowledgement has come for ``ack_timeout_s``; the driver then
+acknowledgements are read back without blocking. The link is dead when the port takes no data
+for ``write_timeout_s`` (the radio's buffer full) or when no acknowledgement has come for
+``ack_timeout_s``; the driver then
 says so in :meth:`RobotLink.fault`, which the trial loop polls, and the attempt ends aborted with
 that reason. :class:`SerialRobots` is the loop's RobotDrive over two links; it commands both
 robots to stop on every way out (the loop's end, :meth:`close`, and the firmware's own 100 ms
@@ -13,6 +14,7 @@ watchdog when the host is gone).
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 from collections import deque
 from collections.abc import Callable
@@ -47,11 +49,19 @@ class RobotLink:
         self.ack_timeout_s = ack_timeout_s
         self._clock = clock
         try:
-            self.port = (opener or serial.Serial)(
-                port, baud, timeout=0, write_timeout=write_timeout_s, exclusive=True
-            )
+            self.port = (opener or serial.Serial)(port, baud, timeout=0, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"robot port {port}: cannot open ({exc})") from None
+        # Frames are written to the (non-blocking) descriptor directly: pyserial's own write
+        # timeout also fires when the process was merely descheduled during a write that went
+        # through, and its non-blocking write spins while the port is full.
+        fileno = getattr(self.port, "fileno", None)
+        fd = fileno() if fileno is not None else None
+        self._write: Callable[[bytes], int | None] = (
+            self.port.write if fd is None else lambda data: os.write(fd, data)
+        )
+        self.write_timeout_s = write_timeout_s
+        self._full_since: float | None = None  # when the port last started refusing data
         self._serial = serial
         self._acks = AckReader()
         self.seq = 0
@@ -61,6 +71,7 @@ class RobotLink:
         self._last_ack_t = clock()
         self._fault: str | None = None
         self._sent_t = [0.0] * 256  # when each sequence number last went out
+        self._last_send_t = -float("inf")
         self.round_trips: deque[float] = deque(maxlen=2000)  #: s, frame out to its ack back
 
     def send_levels(self, left: int, right: int) -> None:
@@ -69,16 +80,29 @@ class RobotLink:
             return
         frame = encode(self.seq, left, right)
         try:
-            self.port.write(frame)
-        except self._serial.SerialTimeoutException:
-            self._fault = (
-                f"robot link {self.port_name}: a write blocked (the radio is not taking data)"
-            )
-            return
+            n = self._write(frame)
+        except BlockingIOError:
+            n = 0
         except (self._serial.SerialException, OSError) as exc:
             self._fault = f"robot link {self.port_name}: lost ({exc})"
             return
-        self._sent_t[self.seq] = self._clock()
+        now = self._clock()
+        if n is not None and n < len(frame):  # the port is full (a partial frame is resynced)
+            if self._full_since is None:
+                self._full_since = now
+            elif now - self._full_since > self.write_timeout_s:
+                self._fault = (
+                    f"robot link {self.port_name}: the port took no data for "
+                    f"{1000 * (now - self._full_since):.0f} ms (the radio is not taking data)"
+                )
+            return
+        self._full_since = None
+        if now - self._last_send_t > self.ack_timeout_s:
+            # the first frame after a pause (between trials): its acknowledgement is awaited from
+            # now, not from the last one before the pause
+            self._last_ack_t = max(self._last_ack_t, now)
+        self._last_send_t = now
+        self._sent_t[self.seq] = now
         self.seq = (self.seq + 1) & 0xFF
         self.sent += 1
         self.poll()
@@ -124,7 +148,7 @@ class RobotLink:
         fault, self._fault = self._fault, None
         for _ in range(3):
             try:
-                self.port.write(encode(self.seq, 0, 0))
+                self._write(encode(self.seq, 0, 0))
             except (self._serial.SerialException, OSError):
                 break
             self._sent_t[self.seq] = self._clock()

@@ -15,10 +15,13 @@ For robots on the floor RotX and RotY are near zero and RotZ is the yaw. The dri
 m, takes the yaw, and reports an object that is missing from a frame, or reported at exactly
 zero (what Tracker sends for an occluded object), as a dropout (``valid = False``), never as a
 pose at the origin. Duplicated and late datagrams (a frame number not newer than the last) are
-dropped; the time of a frame comes from its frame number (the first frame's arrival plus
-n / rate), so reordering and network jitter do not move it. A frame can arrive no earlier than it
-was taken: one that comes before its predicted time (Tracker's clock running a little fast) moves
-the anchor to its arrival. :meth:`ViconTracker.restart` starts a new trial's clock.
+dropped. The time of a frame comes from its frame number, n / rate, plus the clock offset: the
+smallest (arrival - n / rate) seen over the last second (a frame arrives no earlier than it was
+taken, and the least delayed one says best when that was), so network jitter and reordering do not
+move a frame's time, no frame is timed after its arrival, and a Tracker clock a little fast or
+slow is followed within a second. Arrivals are read on the host's clock (the loop's ``now`` is
+its schedule's time, which runs behind the clock while the loop is late): the trial's time 0 on
+that clock is set at the first drain after :meth:`ViconTracker.restart`.
 """
 
 from __future__ import annotations
@@ -26,6 +29,8 @@ from __future__ import annotations
 import math
 import socket
 import struct
+import time
+from collections import deque
 from collections.abc import Callable
 
 from devices.interfaces import PoseFrame
@@ -67,14 +72,16 @@ def parse(data: bytes) -> tuple[int, dict[str, tuple[float, float, float] | None
     return frame, objects
 
 
-def pack(frame: int, objects: dict[str, tuple[float, float, float] | None]) -> bytes:
-    """A datagram as Tracker sends it (for tests and replays): poses in m and rad, None for an
-    occluded object (sent as zeros)."""
+def pack(
+    frame: int, objects: dict[str, tuple[float, float, float] | None], height: float = 0.0
+) -> bytes:
+    """A datagram as Tracker sends it (for tests and replays): poses in m and rad at ``height``
+    m above the floor (the markers'), None for an occluded object (sent as zeros)."""
     out = [HEADER.pack(frame & 0xFFFFFFFF, len(objects))]
     for name, pose in objects.items():
         x, y, yaw = pose if pose is not None else (0.0, 0.0, 0.0)
         scale = 1000.0 if pose is not None else 0.0
-        body = OBJECT.pack(name.encode()[:24], x * scale, y * scale, 0.0, 0.0, 0.0, yaw)
+        body = OBJECT.pack(name.encode()[:24], x * scale, y * scale, height * scale, 0.0, 0.0, yaw)
         out.append(ITEM_HEADER.pack(OBJECT_ID, len(body)) + body)
     return b"".join(out)
 
@@ -91,9 +98,12 @@ class ViconTracker:
         port: int = 51001,
         rate_hz: int = 240,
         sock: socket.socket | None = None,
+        clock: Callable[[], int] = time.monotonic_ns,
     ) -> None:
         self.names = names
         self.rate_hz = rate_hz
+        self._clock = clock
+        self._epoch: int | None = None  # the trial's time 0 on the clock
         if sock is None:
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
@@ -106,7 +116,8 @@ class ViconTracker:
         sock.setblocking(False)
         self.sock = sock
         self._last: int | None = None
-        self._first: tuple[int, int] | None = None  # (frame number, arrival ns)
+        # (frame number, arrival ns - its n / rate) of the newest frame of each recent batch
+        self._offsets: deque[tuple[int, int]] = deque()
         self.received = 0
         self.dropped_late = 0
 
@@ -126,18 +137,28 @@ class ViconTracker:
                 continue
             self._last = frame
             batch.append(parsed)
+        clock_now = self._clock()
+        if self._epoch is None:
+            self._epoch = clock_now - now_ns
         if not batch:
             return
+        arrived = clock_now - self._epoch  # in trial time; later than now_ns while the loop lags
         self.received += len(batch)
         newest = batch[-1][0]  # frame numbers rise through a batch (older ones were dropped)
-        per_frame = 1e9 / self.rate_hz
-        first = self._first
-        if first is None or first[1] + round((newest - first[0]) * per_frame) > now_ns:
-            first = self._first = (newest, now_ns)  # the newest arrived now, at the latest
-        f0, t0 = first
+        rate = self.rate_hz
+        offsets = self._offsets
+        candidate = (
+            arrived - newest * 1_000_000_000 // rate
+        )  # the newest came by now, at the latest
+        while offsets and offsets[-1][1] >= candidate:
+            offsets.pop()  # a smaller offset makes the larger, older ones irrelevant
+        offsets.append((newest, candidate))
+        while newest - offsets[0][0] > rate:
+            offsets.popleft()  # older than a second
+        offset = offsets[0][1]  # the smallest of the last second
         n1, n2 = self.names
         for frame, objects in batch:
-            t_ns = t0 + round((frame - f0) * per_frame)
+            t_ns = offset + frame * 1_000_000_000 // rate
             for robot, name in ((1, n1), (2, n2)):
                 pose = objects.get(name)
                 if pose is None:
@@ -148,7 +169,8 @@ class ViconTracker:
     def restart(self) -> int:
         """A new trial (its clock starts again at 0): drop the datagrams waiting since the last
         one and time the next frame from its arrival. Returns how many were dropped."""
-        self._first = None
+        self._offsets.clear()
+        self._epoch = None
         n = 0
         while True:
             try:

@@ -61,6 +61,11 @@ class Lab:
     object_half_width: float  #: m
     wall_clock: bool = False  #: run against real time (a person, real devices)
     participant: ParticipantParams | None = None  #: the synthetic participant, if one drives
+    #: Why the rig's other devices (beyond the drive, whose fault the loop polls too) can no
+    #: longer run the trial at ``now`` (motion capture lost, no camera pictures, the Omega 3
+    #: gone), else None; polled at the monitor rate.
+    fault: Callable[[int], str | None] | None = None
+    pictures: bool = False  #: the camera gives pictures, logged on /camera/image (the real rig)
 
 
 def _profile(name: str) -> LabProfile:
@@ -232,7 +237,16 @@ def simulated_lab(
         object_half_width=profile.object_half_width,
         wall_clock=wall_clock,
         participant=seat.participant,
+        fault=_master_fault(seat.master),
     )
+
+
+def _master_fault(master: MasterDevice) -> Callable[[int], str | None] | None:
+    """A real master device's fault on the simulated lab (the Omega 3 gone), if it says."""
+    fault = getattr(master, "fault", None)
+    if fault is None:
+        return None
+    return lambda now: fault()
 
 
 def screen_scene(course: Course, profile_name: str = "lab") -> Scene:
@@ -260,12 +274,18 @@ def screen_scene(course: Course, profile_name: str = "lab") -> Scene:
     )
 
 
-def person_seat(screen: ParticipantScreen, substitute: str | None = None) -> OperatorFactory:
+def person_seat(
+    screen: ParticipantScreen,
+    substitute: str | None = None,
+    *,
+    master: MasterDevice | None = None,
+) -> OperatorFactory:
     """A person at the participant's screen, driving with the screen's input (mouse, gamepad
-    or keyboard); the haptic force goes to ``substitute`` (None: it is not displayed)."""
+    or keyboard; the haptic force goes to ``substitute``, None: it is not displayed) or with a
+    real master device (``master``, the Omega 3, which displays the force itself)."""
 
     def make(setup: TrialSetup, rng: np.random.Generator, profile: LabProfile) -> Seat:
-        master = ScreenMaster(screen, profile.master.force_limit, substitute)
-        return Seat(PersonOperator(screen), master)
+        device = master or ScreenMaster(screen, profile.master.force_limit, substitute)
+        return Seat(PersonOperator(screen), device)
 
     return make

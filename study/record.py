@@ -119,6 +119,9 @@ def record_trial(
     ``trial_options`` go to :func:`run_trial` (``abort``, ``on_status``, ...); ``identity``
     (subject, attempt, protocol, protocol_sha256) to :func:`trial_metadata`."""
     meta = trial_metadata(setup, **(identity or {}), devices=devices)
+    lab = (trial_options or {}).get("lab")
+    if lab is not None and lab.pictures:
+        log_options.setdefault("images", True)  # the real camera's pictures go in the log
     with TrialLog(path, meta, **log_options) as log:
         try:
             return run_trial(setup, log=log, **(trial_options or {}))

@@ -127,7 +127,9 @@ def run_session(
 
 class Seat:
     """Who takes part in a session and how: a synthetic participant, or a person at the
-    participant's screen (opened for the session, re-opened if they close it)."""
+    participant's screen (opened for the session, re-opened if they close it) driving with an
+    input at the screen or the Omega 3, on the simulated lab or the real rig (whose devices are
+    opened and checked before the first trial, and kept for the session)."""
 
     def __init__(
         self,
@@ -140,47 +142,119 @@ class Seat:
         self.synthetic = not rig.person
         self.params: ParticipantParams | None = None  #: the synthetic participant, once planned
         self.screen: Any = None
-        self.substitute = protocol.haptic_substitute if rig.person else None
+        self.devices: Any = None  #: the real rig's devices, once open
+        self.omega: Any = None  #: the Omega 3, when the person drives with it
+        self.substitute = protocol.haptic_substitute if rig.person and not rig.omega else None
         if rig.person:
             from devices.screen.station import ParticipantScreen
             from study.lab import screen_scene
 
+            hardware = rig.hardware is not None
             self.screen = ParticipantScreen(
-                screen_scene(protocol.course, rig.profile),
+                screen_scene(protocol.course, "lab" if hardware else rig.profile),
                 input=str(rig.input),
                 substitute=self.substitute,
                 script=[list(t) for t in rig.script] if rig.script else None,
+                pictures=hardware,
             )
 
     def describe(self) -> dict[str, Any]:
-        """What the records say of the participant and the force display."""
+        """What the records say of the participant, the rig and the force display."""
         if self.synthetic:
             return {"synthetic": True}
+        display = "omega" if self.rig.omega else self.substitute or "none"
         return {
             "synthetic": False,
             "operator": "person",
             "input": self.rig.input,
-            "haptic_display": self.substitute or "none",
+            "haptic_display": display,
+            "rig": self.rig.kind,
         }
 
     def lab(self, setup: TrialSetup, title: str) -> Any:
-        """The lab of one trial: None (the default simulated lab with the synthetic participant)
-        or the simulated lab with the person at the screen, whose window shows ``title``."""
+        """The lab of one trial: None (the default simulated lab with the synthetic participant),
+        the simulated lab with the person at the screen (whose window shows ``title``), or the
+        real rig."""
         if self.screen is None:
             return None
+        from devices.omega import FORCE_LIMIT
+        from devices.screen.station import PersonOperator, ScreenMaster
         from study.lab import person_seat, simulated_lab
 
         self.screen.open()
         self.screen.message([title, "", "Wait for the experimenter to start."])
-        return simulated_lab(setup, person_seat(self.screen, self.substitute), wall_clock=True)
+        if self.devices is not None:
+            master = self.omega or ScreenMaster(self.screen, FORCE_LIMIT, self.substitute)
+            return self.devices.lab(PersonOperator(self.screen), master)
+        seat = person_seat(self.screen, self.substitute, master=self.omega)
+        return simulated_lab(setup, seat, wall_clock=True)
 
     def open(self) -> None:
-        """Open the participant's window (a person's session)."""
+        """Open the participant's window (a person's session) and the real rig's devices, and
+        check them; a device that fails is refused in one line before anything is written."""
+        if self.screen is None:
+            return
+        self.screen.open()
+        self.screen.message(["Welcome. The experimenter will start the first run."])
+        rig = self.rig
+        if rig.hardware is not None:
+            from study.check import check_devices
+            from study.hardware import Devices, HardwareError
+
+            try:
+                self.devices = Devices(
+                    rig.hardware,
+                    picture_size=self.screen.picture_size,
+                    omega_sdk=rig.omega_sdk if rig.omega else None,
+                )
+            except HardwareError as exc:
+                raise RigError(f"rig {rig.name}: {exc}") from None
+            self.omega = self.devices.omega
+            self.say(f"rig {rig.name}: checking every device")
+            findings = check_devices(self.devices)
+            for f in findings:
+                self.say(f"{'ok  ' if f.ok else 'FAIL'} {f.device:<7} {f.detail}")
+            bad = [f for f in findings if not f.ok]
+            if bad:
+                raise RigError(f"rig {rig.name}: {bad[0].device}: {bad[0].detail}")
+        elif rig.omega:
+            from devices.omega import MasterError, OmegaMaster
+
+            try:
+                self.omega = OmegaMaster(rig.omega_sdk)
+            except MasterError as exc:
+                raise RigError(f"rig {rig.name}: {exc}") from None
+
+    def begin(self) -> None:
+        """A trial starts (the window shows the view; the real rig's clock starts, the Omega 3
+        leaves its holding spring)."""
+        if self.devices is not None:
+            from study.hardware import HardwareError
+
+            try:
+                self.devices.begin()
+            except HardwareError as exc:
+                raise RigError(f"rig {self.rig.name}: {exc}") from None
+        elif self.omega is not None:
+            self.omega.hold(False)
         if self.screen is not None:
-            self.screen.open()
-            self.screen.message(["Welcome. The experimenter will start the first run."])
+            self.screen.begin()
+
+    def end(self) -> None:
+        """The trial is over: robots stopped, the Omega 3 held, the window says to wait."""
+        if self.devices is not None:
+            self.devices.end()
+        elif self.omega is not None:
+            self.omega.hold(True)
+        if self.screen is not None:
+            self.screen.end()
 
     def close(self) -> None:
+        if self.devices is not None:
+            self.devices.close()
+        elif self.omega is not None:
+            self.omega.close()
+        self.devices = self.omega = None
         if self.screen is not None:
             self.screen.close()
 
@@ -395,15 +469,13 @@ def _run(
     if console is not None:
         options |= {"abort": console.poll, "on_status": console.status}
         console.start(title, practice)
-    if seat.screen is not None:
-        seat.screen.begin()
     try:
+        seat.begin()
         return record_trial(
             setup, log, trial_options=options, identity=identity, devices=seat.describe()
         )
     finally:
-        if seat.screen is not None:
-            seat.screen.end()
+        seat.end()
         if console is not None:
             console.stop()
 

@@ -147,7 +147,9 @@ def run_trial(
     given ``setup``. ``abort`` is polled at the monitor rate: a true value ends the trial as
     aborted (a string is the reason), ``("failure", reason)`` ends it as a failure marked by
     hand; an operator who becomes absent (the participant's window closed) aborts it too.
-    A robot drive that reports a fault (a dead radio link) aborts it with the fault as the reason.
+    A robot drive that reports a fault (a dead radio link), or a rig that reports one of its other
+    devices (``lab.fault``: motion capture lost, no camera pictures, the Omega 3 gone), aborts it
+    with the fault as the reason.
     ``on_status`` gets the elapsed time, progress, eL and ||d|| twice a second of trial time
     (the console). ``timings``, if given, receives the wall time spent in each task (s), for the
     benchmark. ``log`` records every signal at its own rate. ``replay_master`` (time in ns, xh,
@@ -251,6 +253,7 @@ def run_trial(
         operator.cue(now, CueState(now, a_est, ef[0], ef[1], x, y, visual))
 
     hint = [course.piece_index(course.start_station)] * 2  # pieces of robots 1 and 2
+    rig_fault = lab.fault or (lambda now: None)
     status_k = [0]
 
     def monitor(now: int) -> None:
@@ -275,7 +278,7 @@ def run_trial(
         else:
             verdict = abort() if abort is not None else None
             if not verdict:
-                verdict = operator.absent() or drive.fault()
+                verdict = operator.absent() or drive.fault() or rig_fault(now)
             if verdict:  # True, a reason, or ("failure", reason) for a failure marked by hand
                 kind, why = verdict if isinstance(verdict, tuple) else ("abort", verdict)
                 end.append((kind, why if isinstance(why, str) else "aborted", now))

@@ -1,6 +1,9 @@
 /* The robot firmware under simavr, its UART bridged to a pseudo-terminal (tests only).
  *
- * Usage: harness robot.elf
+ * Usage: harness [-r] robot.elf
+ * -r: real time (simulated time kept at or behind the wall clock, sleeping when ahead), so the
+ * firmware's 100 ms watchdog is wall-clock time and the process takes only the CPU it needs;
+ * without it simavr runs as fast as it can.
  * Prints "pty <path>" once the UART is on a pseudo-terminal, then "pwm <OCR0A> <OCR0B> <cycle>"
  * every time either PWM compare register changes, and "pin <0|1> <cycle>" when PB0 changes (high
  * while the firmware checks and applies a frame), with the simulated cycle count (16 MHz).
@@ -8,6 +11,8 @@
  */
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
+#include <time.h>
 
 #include <simavr/parts/uart_pty.h>
 #include <simavr/sim_avr.h>
@@ -19,14 +24,22 @@
 
 static uart_pty_t uart;
 
+static double wall_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
 int main(int argc, char **argv) {
-    if (argc != 2) {
-        fprintf(stderr, "usage: %s robot.elf\n", argv[0]);
+    int realtime = argc == 3 && strcmp(argv[1], "-r") == 0;
+    if (argc != 2 && !realtime) {
+        fprintf(stderr, "usage: %s [-r] robot.elf\n", argv[0]);
         return 2;
     }
+    const char *elf = argv[argc - 1];
     elf_firmware_t fw = {0};
-    if (elf_read_firmware(argv[1], &fw) != 0) {
-        fprintf(stderr, "cannot read %s\n", argv[1]);
+    if (elf_read_firmware(elf, &fw) != 0) {
+        fprintf(stderr, "cannot read %s\n", elf);
         return 1;
     }
     avr_t *avr = avr_make_mcu_by_name("atmega328p");
@@ -44,7 +57,17 @@ int main(int argc, char **argv) {
     /* SIGTERM ends the process at once (the default): the UART's thread is not joined */
     uint8_t a = avr->data[OCR0A_ADDR], b = avr->data[OCR0B_ADDR];
     uint8_t pin = avr->data[PORTB_ADDR] & 1;
+    double start = wall_s();
+    avr_cycle_count_t next_check = 16000; /* 1 ms of simulated time */
     for (;;) {
+        if (realtime && avr->cycle >= next_check) {
+            next_check = avr->cycle + 16000;
+            double ahead = (double)avr->cycle / avr->frequency - (wall_s() - start);
+            if (ahead > 0.0005) {
+                struct timespec ts = {0, (long)(ahead * 1e9)};
+                nanosleep(&ts, NULL);
+            }
+        }
         int state = avr_run(avr);
         if (state == cpu_Done || state == cpu_Crashed) {
             fprintf(stderr, "firmware stopped (state %d)\n", state);

@@ -20,8 +20,10 @@ from devices.interfaces import CueState
 from devices.screen import shared as sh
 from devices.screen.scene import Camera, Scene
 
-#: Inputs a person can drive with on the simulated lab (none of them displays a force).
+#: Inputs at the participant's screen a person can drive with (none of them displays a force).
 INPUTS = ("mouse", "gamepad", "keyboard")
+#: The window's input when the person drives with the master device (the Omega 3): none.
+NO_INPUT = "omega"
 #: Substitutes for the haptic force on inputs that cannot display one (named by the protocol):
 #: ``rumble`` shakes a gamepad in proportion to |tau_h| (gamepad only); ``pull`` moves the command
 #: as the force would move a hand of :data:`PULL_STIFFNESS` holding the handle (any input).
@@ -52,7 +54,7 @@ class ParticipantScreen:
     ) -> None:
         """``scene``: what the view renders from the simulated camera's pose; ``pictures``: the
         view shows the real camera's pictures instead (the real rig)."""
-        if input not in INPUTS:
+        if input not in (*INPUTS, NO_INPUT):
             raise ScreenError(f"input: must be one of {', '.join(INPUTS)}, got {input!r}")
         self.input = input
         self.config: dict[str, Any] = {

@@ -9,7 +9,8 @@ Inputs: ``mouse`` (the pad beside the view: the pointer's position while the lef
 is (xh, yh); releasing it returns the command to the centre, which stops the robots), ``gamepad``
 (the left stick, its full throw the workspace's radius, with a small dead zone), ``keyboard``
 (the arrow keys push the command towards three quarters of the workspace in their direction
-with a 0.25 s lag; releasing them lets it return; space centres it at once).
+with a 0.25 s lag; releasing them lets it return; space centres it at once), or ``omega``: the
+window reads no input (the person drives with the Omega 3).
 
 A scripted input (``script``: SDL events with times relative to each trial's start) is posted
 into the window's own event queue, so a recorded mouse path goes through the same handling as a
@@ -75,8 +76,10 @@ class _Input:
                 self.stick[event.axis] = 0.0 if abs(v) < DEAD_ZONE else v
 
     def update(self, dt: float) -> tuple[float, float, bool]:
-        """(xh, yh, engaged) now."""
+        """(xh, yh, engaged) now (nothing: the person drives with the master device)."""
         r = self.radius
+        if self.kind == "omega":
+            return 0.0, 0.0, False
         if self.kind == "mouse":
             self.xh, self.yh = self.pointer if self.button else (0.0, 0.0)
             return self.xh, self.yh, self.button

@@ -6,8 +6,6 @@ simulated cycles (16 MHz), never wall-clock timing."""
 from __future__ import annotations
 
 import dataclasses
-import shutil
-import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -34,8 +32,8 @@ from devices.robot_link import (
 )
 from devices.robot_model import DriveGeometry
 from devices.serial_robots import LinkError, RobotLink, SerialRobots
+from tests.devices.avr import Robot, build
 
-FIRMWARE = Path(__file__).resolve().parents[2] / "devices" / "firmware"
 GEOMETRY = DriveGeometry(0.035, 0.22, 14.0)
 CYCLES_PER_MS = 16_000
 
@@ -43,54 +41,7 @@ CYCLES_PER_MS = 16_000
 @pytest.fixture(scope="module")
 def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """The firmware (avr-gcc) and the simavr harness (gcc), built from the sources."""
-    for tool in ("avr-gcc", "gcc"):
-        assert shutil.which(tool), f"{tool} is missing: the test command installs it"
-    assert Path("/usr/include/simavr/sim_avr.h").exists(), "libsimavr-dev is missing"
-    out = tmp_path_factory.mktemp("firmware")
-    elf, harness = out / "robot.elf", out / "harness"
-    cc = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000UL", "-Os", "-Wall", "-Werror"]
-    subprocess.run([*cc, "-o", str(elf), str(FIRMWARE / "robot.c")], check=True)
-    subprocess.run(
-        ["gcc", "-O2", "-Wall", "-Werror", "-I/usr/include/simavr", "-o", str(harness),
-         str(FIRMWARE / "harness.c"), "-lsimavr", "-lsimavrparts", "-lpthread", "-lutil"],
-        check=True,
-    )  # fmt: skip
-    return elf, harness
-
-
-class Robot:
-    """One simulated Uno: the harness's process, its pseudo-terminal and its PWM record."""
-
-    def __init__(self, built: tuple[Path, Path]) -> None:
-        self.built = built
-        elf, harness = built
-        self.proc = subprocess.Popen(
-            [str(harness), str(elf)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-        )
-        assert self.proc.stdout is not None
-        self.pty = ""
-        for line in self.proc.stdout:
-            if line.startswith("pty "):
-                self.pty = line.split()[1]
-                break
-        assert self.pty, "the harness gave no pseudo-terminal"
-        self.pwm: list[tuple[int, int, int]] = []  # (OCR0A, OCR0B, cycle)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            if line.startswith("pwm "):
-                a, b, c = line.split()[1:]
-                self.pwm.append((int(a), int(b), int(c)))
-
-    def kill(self) -> None:
-        self.proc.kill()
-        self.proc.wait(5)
+    return build(tmp_path_factory.mktemp("firmware"))
 
 
 @pytest.fixture
@@ -288,3 +239,51 @@ def test_levels_and_duty_span_the_amplifiers_range(w: float) -> None:
 
 def test_the_frame_fits_the_radio_at_500_hz() -> None:
     assert link_share(500) <= 0.70  # 7 bytes x 10 bits x 500 / 57600 = 0.61
+
+
+class _EchoPort:
+    """A serial port whose robot acknowledges every frame at once (or, ``answer = False``, not)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        self.answer = True
+        self._back = b""
+
+    def write(self, frame: bytes) -> int:
+        got = decode(frame)
+        if got is not None and self.answer:
+            self._back += ack(got[0])
+        return len(frame)
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._back)
+
+    def read(self, n: int) -> bytes:
+        out, self._back = self._back[:n], self._back[n:]
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_pause_between_trials_is_not_a_dead_link() -> None:
+    now = [0.0]
+    port = _EchoPort()
+    link = RobotLink(
+        "echo", GEOMETRY, ack_timeout_s=0.1, clock=lambda: now[0], opener=lambda *a, **k: port
+    )
+    for _ in range(10):
+        link.send(0.1, 0.0)
+        now[0] += 0.002
+    assert link.fault() is None
+    now[0] += 120.0  # the forms between two trials
+    port.answer = False  # the robot's first acknowledgement is still on its way
+    link.send(0.1, 0.0)
+    assert link.fault() is None  # awaited from this frame, not from two minutes ago
+    now[0] += 0.05
+    link.send(0.1, 0.0)
+    assert link.fault() is None
+    now[0] += 0.06  # 110 ms since the first frame after the pause, none acknowledged
+    assert link.fault() == "robot link echo: no acknowledgement for 110 ms"
+    assert link.round_trips
+    assert max(link.round_trips) == 0.0  # the echo answered at once

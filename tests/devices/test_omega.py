@@ -66,3 +66,29 @@ def test_the_device_process_hands_over_position_and_force(
         assert (
             abs(fy_sdk - HOLD_STIFFNESS * xh) < HOLD_STIFFNESS * 0.01 * 2 * math.pi * 0.02
         )  # 20 ms of sway
+
+
+def test_each_shared_array_has_one_writer_so_reads_never_spin() -> None:
+    """The loop writes forces at 1 kHz while the device's process writes the handle at 1 kHz:
+    with one seqlock for both, increments of its sequence number were lost, it was left odd and
+    every read spun through all its retries (0.7 ms per read in a trial)."""
+    from devices.screen import shared as sh
+
+    omega = OmegaMaster(sdk=FAKE)
+    try:
+        omega.hold(False)
+        writes = 0
+        t0 = time.perf_counter()
+        while time.perf_counter() - t0 < 0.5:
+            omega.apply_force(0, 0.5, -0.5)
+            writes += 1
+        assert omega._cmd[sh.SEQ] == 2 * (writes + 1)  # every write counted (and the hold)
+        reads = []
+        for _ in range(2000):
+            r0 = time.perf_counter()
+            omega.read(0)
+            reads.append(time.perf_counter() - r0)
+        reads.sort()
+        assert reads[len(reads) // 2] < 50e-6  # a read is a few memory accesses, not 1000 retries
+    finally:
+        omega.close()

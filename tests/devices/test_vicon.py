@@ -87,7 +87,8 @@ def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    vicon = ViconTracker(NAMES, sock=rx)
+    clock = [0]  # the host's clock, ns: here the loop is never late, so it is the loop's now
+    vicon = ViconTracker(NAMES, sock=rx, clock=lambda: clock[0])
     assert isinstance(vicon, MotionCapture)
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     est = PoseEstimator()
@@ -104,16 +105,18 @@ def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
         newest = max(newest, HEADER.unpack_from(d)[0] - 1000)
         if i % 4 == 3:  # the loop drains at its own pace
             time.sleep(0.0002)
-            vicon.drain_into(round(newest * 1e9 / 240) + 2_000_000, sink)
-            if est.ready() and seen and vicon._first is not None:
+            clock[0] = round(newest * 1e9 / 240) + 2_000_000
+            vicon.drain_into(clock[0], sink)
+            if est.ready() and seen:
                 last = seen[-1]
-                f0, t0 = vicon._first
-                k = f0 - 1000 + round((last.t_ns - t0) * 240 / 1e9)
+                offset = vicon._offsets[0][1]
+                k = round((last.t_ns - offset) * 240 / 1e9) - 1000
                 if 0 <= k < len(q) and last.robot == 2 and not 300 <= k < 330:
                     e = est.configuration(last.t_ns)
                     worst = max(worst, math.hypot(e[3] - q[k][3], e[4] - q[k][4]))
     time.sleep(0.01)
-    vicon.drain_into(round(newest * 1e9 / 240) + 2_000_000, sink)
+    clock[0] = round(newest * 1e9 / 240) + 2_000_000
+    vicon.drain_into(clock[0], sink)
     tx.close()
     vicon.close()
     # every frame number at most once, oldest first, at exact 240 Hz spacing from its number
@@ -131,24 +134,29 @@ def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
     assert worst < 0.003  # the estimator follows the replayed truth within 3 mm
 
 
-def test_no_frame_is_timed_after_it_arrived_and_a_restart_starts_afresh() -> None:
+@pytest.mark.parametrize(("true_rate", "lag_ms"), [(242.4, 1000 / 240), (237.6, 15.0)])
+def test_no_frame_is_timed_after_it_arrived_and_a_restart_starts_afresh(
+    true_rate: float, lag_ms: float
+) -> None:
+    """Tracker's clock 1 % fast or slow: frame n arrives at n / true_rate s, not n / 240; the
+    times follow it (within one frame, or the 1 % drift of the one-second window)."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
-    vicon = ViconTracker(NAMES, sock=rx)
+    clock = [0]
+    vicon = ViconTracker(NAMES, sock=rx, clock=lambda: clock[0])
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     seen: list[tuple[int, int]] = []  # (frame time, arrival time)
     pose = (0.5, 0.25, 0.1)
     try:
-        # Tracker's clock 1 % fast: frame n arrives at n / 242.4 s, earlier than n / 240
         for n in range(500):
             tx.sendto(pack(n, {"robot1": pose, "robot2": pose}), rx.getsockname())
-            now = round(n * 1e9 / 242.4)
+            now = clock[0] = round(n * 1e9 / true_rate)
             time.sleep(0.0001)
             for f in vicon.poll(now):
                 seen.append((f.t_ns, now))
         assert len(seen) == 1000
         assert all(t <= arrived for t, arrived in seen)
-        assert max(arrived - t for t, arrived in seen) < 1e9 / 240  # re-anchored, no drift
+        assert max(arrived - t for t, arrived in seen) < lag_ms * 1e6  # followed, no drift
         # frames sent between trials are dropped; the next trial's clock starts at its arrival
         for n in range(500, 510):
             tx.sendto(pack(n, {"robot1": pose, "robot2": pose}), rx.getsockname())
@@ -156,8 +164,35 @@ def test_no_frame_is_timed_after_it_arrived_and_a_restart_starts_afresh() -> Non
         assert vicon.restart() == 10
         tx.sendto(pack(600, {"robot1": pose, "robot2": pose}), rx.getsockname())
         time.sleep(0.01)
+        clock[0] = 10**10 + 5_000_000  # the next trial starts 10 s later on the host's clock
         fresh = vicon.poll(5_000_000)
         assert [f.t_ns for f in fresh] == [5_000_000, 5_000_000]
+    finally:
+        tx.close()
+        vicon.close()
+
+
+def test_a_late_loop_does_not_make_the_frames_late() -> None:
+    """The loop's now is its schedule's time; while it lags the clock (a stall), frames are
+    still timed by when they came, so after the stall they are not a stall's length old."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    clock = [0]
+    vicon = ViconTracker(NAMES, sock=rx, clock=lambda: clock[0])
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    pose = (0.5, 0.25, 0.1)
+    last: list[int] = []
+    try:
+        for n in range(480):  # 2 s of frames, drained each 2 ms of the loop's schedule
+            tx.sendto(pack(n, {"robot1": pose, "robot2": pose}), rx.getsockname())
+            t = round(n * 1e9 / 240)
+            clock[0] = t
+            lag = 250_000_000 if 300 <= n < 420 else 0  # the loop 250 ms behind, 0.25 s ago
+            time.sleep(0.0001)
+            for f in vicon.poll(t - lag):
+                last.append(f.t_ns)
+        # at the end the loop has caught up: the newest frame is this instant's
+        assert clock[0] - last[-1] < 1e9 / 240
     finally:
         tx.close()
         vicon.close()

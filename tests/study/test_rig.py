@@ -1,4 +1,5 @@
-"""Rig files: the simulated lab by default, clear errors for what is not built yet."""
+"""Rig files: the simulated lab by default, the real rig's devices, a clear error naming the key
+for every mistake."""
 
 from __future__ import annotations
 
@@ -26,10 +27,88 @@ def test_the_named_rigs_load() -> None:
     assert load_rig("sim-ideal").profile == "ideal"
 
 
+HARDWARE = """kind = "hardware"
+participant = "person"
+input = "omega"
+[robots]
+ports = ["/dev/ttyUSB0", "/dev/ttyUSB1"]
+wheel_radius = 0.035
+track = 0.22
+wheel_speed_limit = 14
+footprint_radius = 0.13
+[mocap]
+objects = ["robot1", "robot2"]
+[camera]
+source = "fpv.avi"
+[object]
+half_length = 0.15
+half_width = 0.1
+"""
+
+
+def test_the_hardware_rig_loads_with_its_defaults(tmp_path: Path) -> None:
+    path = tmp_path / "rig.toml"
+    path.write_text(HARDWARE)
+    rig = load_rig(path)
+    assert (rig.kind, rig.participant, rig.input, rig.omega) == (
+        "hardware",
+        "person",
+        "omega",
+        True,
+    )
+    hw = rig.hardware
+    assert hw is not None
+    assert hw.robots.ports == ("/dev/ttyUSB0", "/dev/ttyUSB1")
+    assert (hw.robots.baud, hw.robots.ack_timeout_s) == (57600, 0.1)
+    assert hw.robots.geometry.wheel_speed_limit == 14.0
+    assert (hw.mocap.port, hw.mocap.rate_hz, hw.mocap.lost_after_s) == (51001, 240, 0.25)
+    assert hw.camera.source == str(tmp_path / "fpv.avi")  # a file, relative to the rig file
+    assert (hw.camera.rate_hz, hw.camera.jpeg_quality, hw.camera.loop) == (30, 80, False)
+    assert rig.omega_sdk == "forcedimension_core.dhd"
+    shipped = load_rig("lab-hardware")
+    assert shipped.hardware is not None
+    assert shipped.hardware.camera.source == 0  # the first webcam
+    assert shipped.hardware.mocap.objects == ("robot1", "robot2")
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (('participant = "person"', 'participant = "synthetic"'), "the real rig needs a person"),
+        (('input = "omega"', 'input = "pen"'), "input: must be one of omega, mouse"),
+        (("[robots]", "[robot]"), "unknown key 'robot'"),
+        (("[mocap]\nobjects", "[mocap]\nobject"), "mocap.object: unknown key"),
+        (('objects = ["robot1", "robot2"]', 'objects = ["robot1"]'), "mocap.objects: must be two"),
+        (('objects = ["robot1", "robot2"]', 'objects = ["r", "r"]'), "need different ones"),
+        (("wheel_radius = 0.035", "wheel_radius = -1"), "robots.wheel_radius: must be positive"),
+        (("wheel_radius = 0.035", 'wheel_radius = "big"'), "robots.wheel_radius: must be float"),
+        (("track = 0.22\n", ""), "robots.track: missing"),
+        (("[object]\nhalf_length = 0.15\nhalf_width = 0.1\n", ""), r"\[object\]: the section"),
+        (("[camera]\n", "[camera]\njpeg_quality = 101\n"), "camera.jpeg_quality: must be 1-100"),
+        (("[camera]\n", "[camera]\nloop = 1\n"), "camera.loop: must be bool"),
+        (("[mocap]\n", "[mocap]\nport = 70000\n"), "mocap.port: must be a UDP port"),
+        (("[mocap]\n", "[mocap]\nrate_hz = true\n"), "mocap.rate_hz: must be int"),
+        (('input = "omega"', 'input = "mouse"\n[master]\nsdk = "x"'), "master: only"),
+    ],
+)
+def test_a_bad_hardware_rig_names_its_key(
+    tmp_path: Path, change: tuple[str, str], message: str
+) -> None:
+    assert change[0] in HARDWARE
+    path = tmp_path / "rig.toml"
+    path.write_text(HARDWARE.replace(*change))
+    with pytest.raises(RigError, match=message):
+        load_rig(path)
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ('kind = "hardware"\nprofile = "lab"\nparticipant = "synthetic"\n', "hardware drivers"),
+        ('kind = "hardware"\nprofile = "lab"\nparticipant = "person"\n', "unknown key 'profile'"),
+        (
+            'kind = "simulated"\nprofile = "lab"\nparticipant = "synthetic"\n[master]\nsdk = "x"\n',
+            "master: only for the Omega 3",
+        ),
         ('kind = "robot"\nprofile = "lab"\nparticipant = "synthetic"\n', "kind: must be"),
         ('kind = "simulated"\nprofile = "moon"\nparticipant = "synthetic"\n', "profile: must be"),
         ('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\n', "input: must be one of"),

@@ -1,0 +1,281 @@
+"""The real rig's lab on its most real stand-ins: the robots' firmware under simavr (real time)
+behind pseudo-terminals, their PWM moving them on a floor that Vicon Tracker's UDP stream films
+(tests/devices/floor.py), OpenCV reading a video file as the webcam, the Omega 3 driver's
+process on a stand-in SDK, and the participant's window under Xvfb showing the camera's pictures.
+The trial loop closes through all of them."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pygame
+import pytest
+
+from devices.robot_model import DriveGeometry
+from devices.screen.draw import CUE_LINE, layout
+from devices.screen.scene import Camera
+from devices.screen.station import ParticipantScreen, PersonOperator
+from study.hardware import Devices, HardwareError
+from study.lab import screen_scene, start_pose
+from study.logread import read_log
+from study.record import record_trial
+from study.rig import Rig, load_rig
+from study.trial import TrialSetup
+from tests.devices.avr import NEUTRAL, build
+from tests.devices.floor import Floor
+from tests.devices.test_screen import _mask
+from tests.devices.test_screen_xvfb import display  # noqa: F401 (a fixture, used by name)
+
+ROOT = Path(__file__).resolve().parents[2]
+GEOMETRY = DriveGeometry(0.035, 0.22, 14.0)
+GREY = 90  #: the test video's grey level
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    return build(tmp_path_factory.mktemp("firmware"))
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 640x480 MJPG video at 30 frames/s: grey with a white square at the centre."""
+    path = tmp_path_factory.mktemp("video") / "fpv.avi"
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 30.0, (640, 480))
+    for _ in range(30):
+        img = np.full((480, 640, 3), GREY, np.uint8)
+        img[200:280, 280:360] = 255
+        out.write(img)
+    out.release()
+    return path
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = int(s.getsockname()[1])
+    s.close()
+    return port
+
+
+class StandIns:
+    """Both emulated robots, the floor and Tracker, and the rig file that names them."""
+
+    def __init__(self, built: tuple[Path, Path], video: Path, tmp: Path, setup: TrialSetup):
+        self.port = free_udp_port()
+        self.floor = Floor(built, GEOMETRY, start_pose(setup), self.port)
+        self.rig_path = tmp / "bench.toml"
+        self.rig_path.write_text(
+            'kind = "hardware"\nparticipant = "person"\ninput = "omega"\n'
+            '[master]\nsdk = "tests.devices.fake_dhd"\n'
+            f"[robots]\nports = {json.dumps(self.floor.ptys)}\n"
+            "wheel_radius = 0.035\ntrack = 0.22\nwheel_speed_limit = 14.0\n"
+            "footprint_radius = 0.13\nack_timeout_ms = 300\n"
+            f'[mocap]\nhost = "127.0.0.1"\nport = {self.port}\nobjects = ["robot1", "robot2"]\n'
+            f'[camera]\nsource = "{video}"\nloop = true\n'
+            "[object]\nhalf_length = 0.15\nhalf_width = 0.1\n"
+        )
+        self.rig: Rig = load_rig(self.rig_path)
+
+    def standing(self) -> bool:
+        """Both firmwares' PWM at neutral."""
+        return all(self.floor.duty(k) == (NEUTRAL, NEUTRAL) for k in (1, 2))
+
+    def close(self) -> None:
+        self.floor.close()
+
+
+@pytest.fixture
+def bench(built: tuple[Path, Path], video: Path, tmp_path: Path) -> Iterator[StandIns]:
+    s = StandIns(built, video, tmp_path, TrialSetup(condition="H/V"))
+    yield s
+    s.close()
+
+
+def _screen(x_display: str, monkeypatch: pytest.MonkeyPatch) -> ParticipantScreen:
+    monkeypatch.setenv("DISPLAY", x_display)
+    monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    return ParticipantScreen(screen_scene(TrialSetup().course), input="omega", pictures=True)
+
+
+def test_a_trial_closes_the_loop_through_every_stand_in(
+    bench: StandIns,
+    display: str,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+) -> None:
+    setup = TrialSetup(condition="H/V", profile="hardware", time_limit=4.0)
+    screen = _screen(display, monkeypatch)
+    screen.open()
+    assert bench.rig.hardware is not None
+    devices = Devices(
+        bench.rig.hardware, picture_size=screen.picture_size, omega_sdk=bench.rig.omega_sdk
+    )
+    log = tmp_path / "trial.mcap"
+    try:
+        assert devices.omega is not None
+        lab = devices.lab(PersonOperator(screen), devices.omega)
+        start = bench.floor.pose()
+        devices.begin()
+        screen.begin()
+        result = record_trial(setup, log, trial_options={"lab": lab})
+        shot = tmp_path / "screen.png"
+        screen.screenshot(str(shot))
+        devices.end()
+        time.sleep(0.3)
+        after_stop = bench.floor.pose()
+        time.sleep(0.3)
+        still = bench.floor.pose()
+    finally:
+        devices.close()
+        screen.close()
+    assert (result.outcome, result.reason) == ("timeout", "over the 4 s limit")
+    # the person pushed the handle 20 mm forward: the camera robot drove along the corridor
+    course = setup.course
+    s0, _ = course.locate(start[3], start[4])
+    s1, _ = course.locate(after_stop[3], after_stop[4])
+    assert s1 - s0 > 0.1, (start, after_stop)
+    # ... and the controller kept robot 1 at L ahead of it (the grasp held)
+    eL = math.hypot(after_stop[0] - after_stop[3], after_stop[1] - after_stop[4]) - 0.575
+    assert abs(eL) < 0.02, eL
+    assert result.metrics.eL_rms < 0.01
+    late = read_log(log).signal("/timing")["max_lateness_s"]
+    assert late.max() < 0.1  # the loop kept its deadlines throughout
+    # the stop reached both firmwares: PWM neutral, the robots stand
+    assert bench.standing()
+    assert math.dist(after_stop[:2], still[:2]) < 1e-9
+    assert math.dist(after_stop[3:5], still[3:5]) < 1e-9
+
+    data = read_log(log)
+    frames = data.signal("/mocap/frame")
+    per_robot = [int((frames["robot"] == k).sum()) for k in (1, 2)]
+    assert per_robot[0] == per_robot[1] > 0.8 * 240 * 4  # every frame logged as it arrived
+    assert np.all(frames["valid"] == 1.0)
+    assert len(data.signal("/sim/truth")) == 0  # the world's poses are VICON's on the real rig
+    stamps = [t for t, _ in data.images]
+    assert 0.8 * 30 * 4 < len(stamps) <= 30 * 4 + 5
+    assert stamps == sorted(stamps)
+    assert stamps[0] >= 0
+    assert stamps[-1] <= 4.2e9
+    picture = cv2.imdecode(np.frombuffer(data.images[-1][1], np.uint8), cv2.IMREAD_COLOR)
+    assert picture is not None
+    assert abs(float(picture[:100].mean()) - GREY) < 3
+    master = data.signal("/master")
+    assert np.median(master["yh"]) == pytest.approx(0.02, abs=1e-4)  # the stand-in's handle
+    assert np.abs(master["fx"]).max() > 0.0  # the haptic cue went to the device
+    # the window showed the camera's picture with the visual cue over it
+    img = pygame.image.load(str(shot))
+    lay = layout(Camera(), False)
+    assert img.get_size() == lay.size
+    px = pygame.surfarray.array3d(img)
+    assert px[100, 50].tolist() == pytest.approx([GREY] * 3, abs=4)  # the video's grey
+    assert px[320, 240].min() > 240  # its white square
+    assert _mask(img, lay.cue, CUE_LINE, tol=30).sum() > 50
+
+
+def test_vicon_lost_mid_trial_ends_the_attempt_with_the_reason(
+    bench: StandIns,
+    display: str,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+) -> None:
+    setup = TrialSetup(condition="NH/NV", profile="hardware", time_limit=6.0)
+    screen = _screen(display, monkeypatch)
+    screen.open()
+    assert bench.rig.hardware is not None
+    devices = Devices(bench.rig.hardware, omega_sdk=bench.rig.omega_sdk)
+    try:
+        assert devices.omega is not None
+        lab = devices.lab(PersonOperator(screen), devices.omega)
+        devices.begin()
+        screen.begin()
+        import threading
+
+        threading.Timer(1.0, bench.floor.film, (False,)).start()
+        result = record_trial(setup, tmp_path / "t.mcap", trial_options={"lab": lab})
+        devices.end()
+    finally:
+        devices.close()
+        screen.close()
+    assert result.outcome == "abort"
+    assert result.reason.startswith("vicon: no frame for")
+    assert 1.2 <= result.time <= 1.6  # 250 ms after the last frame (and a monitor step)
+    assert bench.standing()
+
+
+def test_a_robot_vicon_cannot_see_is_refused_before_the_trial(bench: StandIns) -> None:
+    bench.floor.occlude(2)
+    assert bench.rig.hardware is not None
+    devices = Devices(bench.rig.hardware)
+    try:
+        with pytest.raises(HardwareError, match=r"vicon: robot2 not seen within 0.5 s"):
+            devices.begin(timeout_s=0.5)
+    finally:
+        devices.close()
+
+
+def test_a_missing_device_is_one_line_and_nothing_stays_open(
+    bench: StandIns, tmp_path: Path
+) -> None:
+    assert bench.rig.hardware is not None
+    spec = bench.rig.hardware
+    import dataclasses
+
+    bad_camera = dataclasses.replace(
+        spec, camera=dataclasses.replace(spec.camera, source=str(tmp_path / "none.avi"))
+    )
+    with pytest.raises(HardwareError, match=r"^camera .*none.avi: no such device or video file$"):
+        Devices(bad_camera)
+    # the robots' ports were opened before the camera failed, and released again
+    devices = Devices(spec)
+    devices.close()
+    bad_port = dataclasses.replace(
+        spec, robots=dataclasses.replace(spec.robots, ports=(bench.floor.ptys[0], "/dev/nope"))
+    )
+    with pytest.raises(HardwareError, match=r"^robot port /dev/nope: cannot open"):
+        Devices(bad_port)
+
+
+def test_study_check_on_the_stand_ins(
+    bench: StandIns,
+    display: str,  # noqa: F811
+) -> None:
+    env = {**os.environ, "DISPLAY": display, "PYTHONPATH": str(ROOT)}
+    env.pop("SDL_VIDEODRIVER", None)
+    r = subprocess.run(
+        [sys.executable, "-m", "study", "check", "--rig", str(bench.rig_path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = r.stdout.splitlines()
+    for device in ("screen", "mocap", "robot 1", "robot 2", "camera", "master"):
+        assert any(line.startswith(f"ok   {device}") for line in lines), r.stdout
+    assert "round trip median" in r.stdout
+    assert f"rig {bench.rig_path.stem}: every device works" in r.stdout
+    assert bench.standing()
+    # VICON gone: the check fails, naming it
+    bench.floor.film(False)
+    r = subprocess.run(
+        [sys.executable, "-m", "study", "check", "--rig", str(bench.rig_path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert r.returncode == 1
+    assert "FAIL mocap" in r.stdout
+    assert r.stderr.strip().startswith(
+        f"error: rig {bench.rig_path.stem}: mocap: vicon, 0 frames/s"
+    )
