@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from devices.interfaces import MasterDevice, Operator, PoseFrame
@@ -34,6 +34,26 @@ if TYPE_CHECKING:
 
 class HardwareError(RuntimeError):
     """A device of the real rig cannot be used; the message names it."""
+
+
+#: How far (m, rad) a robot may stand from its start pose when a trial starts.
+PLACE_TOLERANCE = (0.05, 0.15)
+
+
+def _off_start(q: Sequence[float], start: Sequence[float]) -> str | None:
+    """What is off between the robots' poses ``q`` and the trial's ``start`` (None: nothing)."""
+    dist, turn = PLACE_TOLERANCE
+    for k in (0, 1):
+        x, y, h = q[3 * k : 3 * k + 3]
+        sx, sy, sh = start[3 * k : 3 * k + 3]
+        d = math.hypot(x - sx, y - sy)
+        a = abs(math.remainder(h - sh, 2 * math.pi))
+        if d > dist or a > turn:
+            return (
+                f"robot {k + 1} is {100 * d:.0f} cm and {math.degrees(a):.0f} degrees from its "
+                f"place ({sx:.2f}, {sy:.2f}) m facing {math.degrees(sh):.0f} degrees"
+            )
+    return None
 
 
 class TrackedMocap:
@@ -151,24 +171,43 @@ class Devices:
             or (self.omega.fault() if self.omega is not None else None)
         )
 
-    def begin(self, timeout_s: float = 2.0) -> None:
-        """A trial starts: its clock at 0 for VICON, both robots seen, the Omega 3 released to the
-        loop's force. Raises :class:`HardwareError` when VICON does not see both robots."""
+    def begin(
+        self,
+        start: Sequence[float] | None = None,
+        *,
+        timeout_s: float = 2.0,
+        place_s: float = 60.0,
+        say: Callable[[str], None] | None = None,
+    ) -> None:
+        """A trial starts: both robots seen by VICON and, given the trial's ``start`` pose
+        (x1 y1 phi1 x2 y2 phi2), standing on it (within :data:`PLACE_TOLERANCE`; ``say`` is told
+        once what is off, and the experimenter has ``place_s`` to put them there); then the
+        trial's clock at 0 for VICON and the Omega 3 released to the loop's force. Raises
+        :class:`HardwareError` when VICON does not see both robots or they are not placed."""
         mocap = self.mocap
         mocap.restart()
         t0 = time.monotonic_ns()
+        told = False
         while True:
             now = time.monotonic_ns() - t0
             mocap.drain_into(now, lambda f: None)
-            if min(mocap.seen_ns) >= 0:
+            seen = min(mocap.seen_ns) >= 0
+            off = _off_start(mocap.pose(), start) if seen and start is not None else None
+            if seen and off is None:
                 break
-            if now > timeout_s * 1e9:
-                seen = zip(mocap.tracker.names, mocap.seen_ns, strict=True)
-                names = [n for n, s in seen if s < 0]
+            if not seen and now > timeout_s * 1e9:
+                pairs = zip(mocap.tracker.names, mocap.seen_ns, strict=True)
+                names = [n for n, s in pairs if s < 0]
                 raise HardwareError(
                     f"vicon: {', '.join(names)} not seen within {timeout_s:g} s "
                     "(Tracker running, objects named as in the rig file, robots in the volume?)"
                 )
+            if off is not None:
+                if not told and say is not None:
+                    say(f"place the robots at the start: {off}")
+                    told = True
+                if now > place_s * 1e9:
+                    raise HardwareError(f"the robots are not at the start: {off}")
             time.sleep(0.002)
         mocap.restart()  # the frames just taken belong to no trial
         if self.omega is not None:
@@ -215,4 +254,5 @@ class Devices:
             wall_clock=True,
             fault=self.fault,
             pictures=True,
+            kind="hardware",
         )

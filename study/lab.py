@@ -66,6 +66,7 @@ class Lab:
     #: gone), else None; polled at the monitor rate.
     fault: Callable[[int], str | None] | None = None
     pictures: bool = False  #: the camera gives pictures, logged on /camera/image (the real rig)
+    kind: str = "simulation"  #: "simulation" or "hardware" (the log's metadata says which)
 
 
 def _profile(name: str) -> LabProfile:

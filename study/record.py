@@ -120,8 +120,10 @@ def record_trial(
     (subject, attempt, protocol, protocol_sha256) to :func:`trial_metadata`."""
     meta = trial_metadata(setup, **(identity or {}), devices=devices)
     lab = (trial_options or {}).get("lab")
-    if lab is not None and lab.pictures:
-        log_options.setdefault("images", True)  # the real camera's pictures go in the log
+    if lab is not None:
+        meta["kind"] = lab.kind  # a real rig's log is re-checked, not re-simulated
+        if lab.pictures:
+            log_options.setdefault("images", True)  # the real camera's pictures go in the log
     with TrialLog(path, meta, **log_options) as log:
         try:
             return run_trial(setup, log=log, **(trial_options or {}))

@@ -225,14 +225,15 @@ class Seat:
             except MasterError as exc:
                 raise RigError(f"rig {rig.name}: {exc}") from None
 
-    def begin(self) -> None:
-        """A trial starts (the window shows the view; the real rig's clock starts, the Omega 3
-        leaves its holding spring)."""
+    def begin(self, setup: TrialSetup) -> None:
+        """A trial starts (the window shows the view; on the real rig the robots are seen at
+        the start, the clock starts; the Omega 3 leaves its holding spring)."""
         if self.devices is not None:
             from study.hardware import HardwareError
+            from study.lab import start_pose
 
             try:
-                self.devices.begin()
+                self.devices.begin(start_pose(setup), say=self.say)
             except HardwareError as exc:
                 raise RigError(f"rig {self.rig.name}: {exc}") from None
         elif self.omega is not None:
@@ -470,7 +471,7 @@ def _run(
         options |= {"abort": console.poll, "on_status": console.status}
         console.start(title, practice)
     try:
-        seat.begin()
+        seat.begin(setup)
         return record_trial(
             setup, log, trial_options=options, identity=identity, devices=seat.describe()
         )

@@ -34,7 +34,10 @@ DUTY = 9  #: 9, 10: robot 1 (left, right); 11, 12: robot 2
 FRAMES = 13
 STOP = 14
 LONGEST = 15  #: s, the longest gap between two frames sent (the stand-in's own lateness)
-SIZE = 16
+CARRY = 16  #: s: both robots standing this long are carried back to the start (0: never)
+CARRIED = 17  #: times they were carried back
+START = 18  #: 18-23, the start pose
+SIZE = 24
 
 
 def wheel_speed(compare: int, limit: float) -> float:
@@ -62,6 +65,7 @@ def _floor(
     start = last = time.perf_counter()
     frame = 0
     last_sent = start
+    standing_since = start
     try:
         while arr[STOP] == 0.0 and os.getppid() == parent:
             time.sleep(max(0.0, start + (frame + 1) * period - time.perf_counter()))
@@ -77,6 +81,14 @@ def _floor(
                 arr[3 * k] = x + v * dt * math.cos(mid)
                 arr[3 * k + 1] = y + v * dt * math.sin(mid)
                 arr[3 * k + 2] = phi + w * dt
+            if any(robot.duty() != (NEUTRAL, NEUTRAL) for robot in robots):
+                standing_since = now
+            elif arr[CARRY] > 0 and now - standing_since > arr[CARRY]:
+                home = [arr[START + k] for k in range(6)]
+                if any(abs(arr[Q + k] - home[k]) > 1e-9 for k in range(6)):
+                    for k in range(6):  # the experimenter puts them back for the next trial
+                        arr[Q + k] = home[k]
+                    arr[CARRIED] += 1
             # Tracker's cameras run on their own clock: the frame number is the time's (a late
             # send skips numbers, as a datagram lost would)
             frame = max(frame + 1, int((now - start) * rate_hz))
@@ -112,11 +124,15 @@ class Floor:
         port: int,
         names: tuple[str, str] = ("robot1", "robot2"),
         rate_hz: int = 240,
+        carry_back_s: float = 0.0,
     ) -> None:
+        """``carry_back_s``: once both robots have stood still this long away from ``start``,
+        they are put back on it (the experimenter between trials; 0: never)."""
         ctx = mp.get_context("spawn")
         self.arr: Any = ctx.Array("d", SIZE, lock=False)
         for k, v in enumerate(start):
-            self.arr[Q + k] = float(v)
+            self.arr[Q + k] = self.arr[START + k] = float(v)
+        self.arr[CARRY] = carry_back_s
         for k in range(4):
             self.arr[DUTY + k] = NEUTRAL
         self.arr[FILMING] = 1.0
@@ -147,6 +163,10 @@ class Floor:
     def longest_gap(self) -> float:
         """s, the longest time between two frames sent so far."""
         return float(self.arr[LONGEST])
+
+    def carried(self) -> int:
+        """Times the robots were carried back to the start."""
+        return int(self.arr[CARRIED])
 
     def frames(self) -> int:
         return int(self.arr[FRAMES])

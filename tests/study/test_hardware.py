@@ -28,7 +28,7 @@ from devices.screen.station import ParticipantScreen, PersonOperator
 from study.hardware import Devices, HardwareError
 from study.lab import screen_scene, start_pose
 from study.logread import read_log
-from study.record import record_trial
+from study.record import record_trial, verify
 from study.rig import Rig, load_rig
 from study.trial import TrialSetup
 from tests.devices.avr import NEUTRAL, build
@@ -70,9 +70,16 @@ def free_udp_port() -> int:
 class StandIns:
     """Both emulated robots, the floor and Tracker, and the rig file that names them."""
 
-    def __init__(self, built: tuple[Path, Path], video: Path, tmp: Path, setup: TrialSetup):
+    def __init__(
+        self,
+        built: tuple[Path, Path],
+        video: Path,
+        tmp: Path,
+        setup: TrialSetup,
+        carry_back_s: float = 0.0,
+    ) -> None:
         self.port = free_udp_port()
-        self.floor = Floor(built, GEOMETRY, start_pose(setup), self.port)
+        self.floor = Floor(built, GEOMETRY, start_pose(setup), self.port, carry_back_s=carry_back_s)
         self.rig_path = tmp / "bench.toml"
         self.rig_path.write_text(
             'kind = "hardware"\nparticipant = "person"\ninput = "omega"\n'
@@ -279,3 +286,54 @@ def test_study_check_on_the_stand_ins(
     assert r.stderr.strip().startswith(
         f"error: rig {bench.rig_path.stem}: mocap: vicon, 0 frames/s"
     )
+
+
+def test_a_whole_session_on_the_stand_ins_through_study_run(
+    built: tuple[Path, Path],
+    video: Path,
+    tmp_path: Path,
+    display: str,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``study run --rig`` on the real rig's stand-ins, in a pseudo-terminal: the preflight before
+    the first trial, each trial started once VICON sees the robots at the start (the stand-in's
+    experimenter carries them back after each run), practice, attempts and forms to the end."""
+    from study.subjects import add_subject
+    from tests.study.test_forms import Pty, _answer_until
+    from tests.study.test_person_session import _forms_to_the_end, _protocol
+
+    bench = StandIns(built, video, tmp_path, TrialSetup(condition="H/V"), carry_back_s=0.5)
+    try:
+        data = tmp_path / "data"
+        add_subject(data, "A", consent_given=True, form_version="v1")
+        monkeypatch.setenv("DISPLAY", display)
+        monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+        args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+        t = Pty("run", *args, "--rig", str(bench.rig_path))
+        t.expect("ok   master", "FAIL", timeout=60)
+        _answer_until(t, "attempt 1")
+        screen = t.screen  # (the forms start each screen afresh)
+        _forms_to_the_end(t)
+        code, err = t.finish()
+    finally:
+        bench.close()
+    assert code == 0, err
+    assert "rig bench: checking every device" in screen
+    for device in ("mocap", "robot 1", "robot 2", "camera", "master"):
+        assert f"ok   {device}" in screen
+    sdir = data / "A"
+    records = sorted(sdir.glob("*/attempt-*.json"))
+    assert len(records) == 2
+    for rec in records:
+        r = json.loads(rec.read_text())
+        assert (r["outcome"], r["counts"]) == ("timeout", "measured"), r
+        assert (r["rig"], r["input"], r["haptic_display"]) == ("hardware", "omega", "omega")
+        log = read_log(rec.with_suffix(".mcap"))
+        assert log.metadata["trial"]["profile"] == "hardware"
+        assert len(log.images) > 60  # 3 s of pictures
+        assert len(log.signal("/mocap/frame")) > 2 * 0.8 * 240 * 3
+        check = verify(rec.with_suffix(".mcap"))  # re-checked: the controller re-run on its inputs
+        assert (check.kind, check.max_trajectory_diff) == ("hardware", None)
+        assert check.ok
+        assert check.steps > 1000
+    assert bench.floor.carried() >= 3  # after each practice run and the first attempt
