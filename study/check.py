@@ -214,10 +214,16 @@ def check_devices(
                 screen.show_picture(shot.image)
         time.sleep(0.0005)
     elapsed = (time.monotonic_ns() - t0) * 1e-9
-    robots.stop(0)
-    time.sleep(0.05)
-    for link in robots.links:
-        link.poll()
+    sent1 = [link.sent for link in robots.links]
+    stop_seqs = [{(link.seq + k) & 0xFF for k in range(3)} for link in robots.links]
+    robots.stop(0)  # three stop frames each: the robots must acknowledge one of them
+    stopped = [False, False]
+    deadline = time.monotonic() + 0.5
+    while not all(stopped) and time.monotonic() < deadline:
+        time.sleep(0.005)
+        for i, link in enumerate(robots.links):
+            link.poll()
+            stopped[i] = stopped[i] or link.last_ack_seq in stop_seqs[i]
     found = []
     rate = frames[0] / elapsed
     gaps = [b - a for a, b in itertools.pairwise(arrivals)]
@@ -234,7 +240,7 @@ def check_devices(
         )
     )
     for i, link in enumerate(robots.links):
-        sent, acked = link.sent - sent0[i], link.acked - acked0[i]
+        sent, acked = sent1[i] - sent0[i], min(link.acked - acked0[i], sent1[i] - sent0[i])
         rtt = sorted(link.round_trips)
         why = link.fault()
         if rtt:
@@ -243,10 +249,11 @@ def check_devices(
             latency = f"round trip median {median:.1f} ms, p99 {worst:.1f} ms"
         else:
             latency = "no acknowledgement"
-        ok = why is None and sent > 0 and acked >= 0.9 * sent
+        ok = why is None and sent > 0 and acked >= 0.9 * sent and stopped[i]
         detail = (
             f"{link.port_name}, {sent / elapsed:.0f} frames/s, {acked} of {sent} "
-            f"acknowledged, {latency}; stopped"
+            f"acknowledged, {latency}; "
+            + ("stop acknowledged" if stopped[i] else "the stop was not acknowledged")
         )
         found.append(Finding(f"robot {i + 1}", ok, why or detail))
     crate = (camera.captured - cam0) / elapsed

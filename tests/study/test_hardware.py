@@ -270,6 +270,7 @@ def test_study_check_on_the_stand_ins(
     for device in ("screen", "mocap", "robot 1", "robot 2", "camera", "master"):
         assert any(line.startswith(f"ok   {device}") for line in lines), r.stdout
     assert "round trip median" in r.stdout
+    assert r.stdout.count("stop acknowledged") == 2
     assert f"rig {bench.rig_path.stem}: every device works" in r.stdout
     assert bench.standing()
     # VICON gone: the check fails, naming it
@@ -337,3 +338,62 @@ def test_a_whole_session_on_the_stand_ins_through_study_run(
         assert check.ok
         assert check.steps > 1000
     assert bench.floor.carried() >= 3  # after each practice run and the first attempt
+
+
+def test_a_person_with_the_omega_drives_the_simulated_lab(
+    display: str,  # noqa: F811
+    monkeypatch: pytest.MonkeyPatch,
+    tmp_path: Path,
+) -> None:
+    """``input = "omega"`` on a simulated rig: the stand-in SDK's handle drives, the haptic cue
+    goes to the device, and ``study check`` finds the Omega 3 (a missing one is one line)."""
+    from devices.omega import OmegaMaster
+    from study.lab import person_seat, simulated_lab
+
+    rig = tmp_path / "sim-omega.toml"
+    rig.write_text(
+        (ROOT / "protocols" / "rigs" / "sim-omega.toml")
+        .read_text()
+        .replace("forcedimension_core.dhd", "tests.devices.fake_dhd")
+    )
+    env = {**os.environ, "DISPLAY": display, "PYTHONPATH": str(ROOT)}
+    env.pop("SDL_VIDEODRIVER", None)
+    r = subprocess.run(
+        [sys.executable, "-m", "study", "check", "--rig", str(rig)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "ok   master  Omega 3, handle at" in r.stdout
+    r = subprocess.run(
+        [sys.executable, "-m", "study", "check", "--rig", str(rig)],
+        capture_output=True,
+        text=True,
+        env={**env, "FAKE_DHD_NODEVICE": "1"},
+        timeout=120,
+    )
+    assert r.returncode == 1
+    assert r.stderr.strip() == "error: rig sim-omega: master: no Omega 3 found (no device)"
+
+    monkeypatch.setenv("DISPLAY", display)
+    monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    screen = ParticipantScreen(screen_scene(TrialSetup().course), input="omega")
+    screen.open()
+    omega = OmegaMaster("tests.devices.fake_dhd")
+    try:
+        setup = TrialSetup(condition="H/V", time_limit=3.0)
+        lab = simulated_lab(setup, person_seat(screen, master=omega), wall_clock=True)
+        omega.hold(False)
+        screen.begin()
+        log = tmp_path / "t.mcap"
+        result = record_trial(setup, log, trial_options={"lab": lab})
+    finally:
+        omega.close()
+        screen.close()
+    assert result.outcome == "timeout"
+    master = read_log(log).signal("/master")
+    assert np.median(master["yh"]) == pytest.approx(0.02, abs=1e-4)
+    assert np.abs(master["fx"]).max() > 0.0
+    assert result.signals["x2_est"][-1] - result.signals["x2_est"][0] > 0.05
