@@ -333,7 +333,11 @@ def run_trial(
     schedule = Schedule(tasks + extra)
     if timings is not None:
         schedule, spent = schedule.timed()
-    last_ns = _run_schedule(schedule, setup, log, on_wall, end)
+    try:
+        last_ns = _run_schedule(schedule, setup, log, on_wall, end)
+    except BaseException:  # a task failed (a driver raised): the robots stop all the same
+        drive.stop(int(rows[-len(SIGNALS)] * 1e9) if rows else 0)
+        raise
     if last_ns is None:  # interrupted: the time of the last controller step
         last_ns = int(rows[-len(SIGNALS)] * 1e9) if rows else 0
         end.append(("abort", "interrupted", last_ns))

@@ -160,3 +160,34 @@ def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
         h.update(r.signals[name].tobytes())
     h.update(json.dumps([r.outcome, r.reason, r.time, r.line2_time]).encode())
     assert h.hexdigest() == digest
+
+
+def test_a_driver_that_raises_mid_trial_still_stops_the_robots() -> None:
+    """A task that raises (a driver's bug, a device error nobody turned into a fault) ends the
+    trial with the exception, and the robots are told to stop first."""
+    from study.lab import simulated_lab
+
+    setup = TrialSetup(condition="NH/NV", seed=1, time_limit=5.0)
+    lab = simulated_lab(setup)
+    calls: list[str] = []
+    inner = lab.drive
+
+    class Breaking:
+        def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
+            calls.append("send")
+            if len(calls) == 300:
+                raise RuntimeError("the driver broke")
+            inner.send(now_ns, u)
+
+        def stop(self, now_ns: int) -> None:
+            calls.append("stop")
+            inner.stop(now_ns)
+
+        def fault(self) -> str | None:
+            return None
+
+    lab.drive = Breaking()
+    with pytest.raises(RuntimeError, match="the driver broke"):
+        run_trial(setup, lab=lab)
+    assert calls[-1] == "stop"
+    assert calls.count("send") == 300
