@@ -76,7 +76,7 @@ def check_rig(rig: Rig) -> list[Finding]:
                     omega_sdk=rig.omega_sdk if rig.omega else None,
                 )
             except HardwareError as exc:
-                return [*found, Finding("rig", False, str(exc))]
+                return [*found, Finding(_which(str(exc)), False, str(exc))]
             try:
                 found += check_devices(devices, screen=screen)
             finally:
@@ -87,6 +87,14 @@ def check_rig(rig: Rig) -> list[Finding]:
         if screen is not None:
             screen.close()
     return found
+
+
+def _which(message: str) -> str:
+    """The device a driver's error names (its messages start with it)."""
+    for start, device in (("robot", "robots"), ("vicon", "mocap"), ("camera", "camera")):
+        if message.startswith(start):
+            return device
+    return "master"
 
 
 def _screen(rig: Rig) -> ParticipantScreen:
