@@ -246,9 +246,12 @@ class _EchoPort:
 
     def __init__(self, *args: object, **kwargs: object) -> None:
         self.answer = True
+        self.takes: int | None = None  #: bytes the port takes per write (None: all)
         self._back = b""
 
     def write(self, frame: bytes) -> int:
+        if self.takes is not None:
+            return self.takes
         got = decode(frame)
         if got is not None and self.answer:
             self._back += ack(got[0])
@@ -287,3 +290,24 @@ def test_a_pause_between_trials_is_not_a_dead_link() -> None:
     assert link.fault() == "robot link echo: no acknowledgement for 110 ms"
     assert link.round_trips
     assert max(link.round_trips) == 0.0  # the echo answered at once
+
+
+def test_a_port_that_takes_no_data_is_a_dead_link() -> None:
+    """The radio's buffer full: writes go through partly or not at all. A moment of that is
+    survived (the firmware resynchronises after a cut frame); 20 ms of it is a dead link."""
+    now = [0.0]
+    port = _EchoPort()
+    link = RobotLink("full", GEOMETRY, clock=lambda: now[0], opener=lambda *a, **k: port)
+    link.send(0.1, 0.0)
+    port.takes = 3  # a partial write, then none
+    link.send(0.1, 0.0)
+    now[0] += 0.015
+    port.takes = 0
+    link.send(0.1, 0.0)
+    assert link.fault() is None  # 15 ms: the radio may catch up
+    now[0] += 0.01
+    link.send(0.1, 0.0)
+    assert link.fault() == (
+        "robot link full: the port took no data for 25 ms (the radio is not taking data)"
+    )
+    assert link.sent == 1  # the refused frames were not counted as sent
