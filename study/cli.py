@@ -253,11 +253,15 @@ def replay(
         raise _fail(str(exc)) from None
     traj = "n/a (hardware)" if v.max_trajectory_diff is None else f"{v.max_trajectory_diff:.3g}"
     typer.echo(
-        f"{file}: {v.kind} log, {v.steps} controller steps re-run; "
-        f"largest difference: trajectory {traj}, controller outputs {v.max_command_diff:.3g}"
+        f"{file}: {v.kind} log, {v.steps} controller steps re-run ({v.verified_s:.2f} s), "
+        f"{len(v.compared)} channels compared; largest difference: trajectory {traj}, "
+        f"controller outputs {v.max_command_diff:.3g}"
     )
+    for problem in v.problems:
+        typer.echo(f"  {problem}")
     if not v.ok:
-        typer.echo("error: the log does not reproduce", err=True)
+        why = v.problems[0] if v.problems else "it does not reproduce"
+        typer.echo(f"error: not verified: {why}", err=True)
         raise typer.Exit(code=1)
     typer.echo("verified: identical")
 

@@ -69,7 +69,12 @@ class TrialLog:
             self._file = open(self.path, "xb")  # noqa: SIM115 (owned by the writer thread)
         except OSError as exc:
             raise LogError(f"{self.path}: cannot create ({exc.strerror})") from None
-        w = Writer(self._file, compression=CompressionType.ZSTD, chunk_size=512 * 1024)
+        w = Writer(
+            self._file,
+            compression=CompressionType.ZSTD,
+            chunk_size=512 * 1024,
+            enable_data_crcs=True,  # the reader checks the whole data section, and each chunk
+        )
         w.start(profile=PROFILE, library="teleop-study")
         self._ids: dict[str, int] = {}
         self._packers = {}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import struct
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,23 +79,6 @@ class LogData:
         ]
 
 
-def _string(buf: bytes | memoryview, pos: int) -> tuple[str, int]:
-    n = _U32.unpack_from(buf, pos)[0]
-    return bytes(buf[pos + 4 : pos + 4 + n]).decode(), pos + 4 + n
-
-
-def _map(buf: bytes | memoryview, pos: int) -> tuple[dict[str, str], int]:
-    n = _U32.unpack_from(buf, pos)[0]
-    end = pos + 4 + n
-    pos += 4
-    out = {}
-    while pos < end:
-        k, pos = _string(buf, pos)
-        v, pos = _string(buf, pos)
-        out[k] = v
-    return out, end
-
-
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "":
         return data
@@ -105,8 +89,28 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     raise LogError(f"unsupported chunk compression {compression!r}")
 
 
+class _DamageError(Exception):
+    """Raised inside the walk: what is wrong, at which byte of the file."""
+
+    def __init__(self, offset: int, what: str) -> None:
+        super().__init__(what)
+        self.offset, self.what = offset, what
+
+
+#: The record kinds of MCAP version 0 (any other opcode in one of the project's logs is damage).
+_KNOWN = frozenset(range(0x01, 0x10))
+_FOOTER_SIZE = 9 + 20  # opcode, length, summary start, summary offset start, summary CRC
+
+
 def read_log(path: str | Path, channels: Iterable[str] | None = None) -> LogData:
-    """Read a log; ``channels`` limits which topics are decoded (all by default)."""
+    """Read a log; ``channels`` limits which topics are decoded (all by default).
+
+    Every check MCAP offers is made: each chunk's CRC and size after decompression, the data
+    section's CRC and the summary's CRC when the file is finished, every record inside its
+    bounds, known kinds only, messages of registered channels of the right size. Any damage is
+    a :class:`LogError` naming the file, the byte offset and what is wrong, never numbers. A
+    file cut off by a crash (it lacks the closing magic) reads up to its last complete record
+    and says so (``complete`` False)."""
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -114,83 +118,183 @@ def read_log(path: str | Path, channels: Iterable[str] | None = None) -> LogData
         raise LogError(f"{p}: cannot read ({exc.strerror})") from None
     if not raw.startswith(MAGIC):
         raise LogError(f"{p}: not an MCAP file")
-    wanted = set(channels) if channels is not None else None
+    try:
+        return _read(p, raw, set(channels) if channels is not None else None)
+    except _DamageError as d:
+        raise LogError(f"{p}: damaged at byte {d.offset}: {d.what}") from None
+
+
+def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
     out = LogData(p)
+    finished = len(raw) >= len(MAGIC) * 2 + _FOOTER_SIZE and raw.endswith(MAGIC)
     chan_topic: dict[int, str] = {}
     chan_schema: dict[int, int] = {}
     schema_names: dict[int, str] = {}
     parts: dict[str, list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
+    data_end: list[int] = []  # the DataEnd record's offset and CRC, once found
 
-    def records(buf: bytes, start: int, top: bool) -> None:
+    def text(buf: bytes | memoryview, pos: int, end: int, base: int) -> tuple[str, int]:
+        if pos + 4 > end:
+            raise _DamageError(base + pos, "a string runs past its record")
+        n = _U32.unpack_from(buf, pos)[0]
+        if pos + 4 + n > end:
+            raise _DamageError(base + pos, "a string runs past its record")
+        try:
+            return bytes(buf[pos + 4 : pos + 4 + n]).decode(), pos + 4 + n
+        except UnicodeDecodeError:
+            raise _DamageError(base + pos, "a string that is not UTF-8") from None
+
+    def records(buf: bytes, start: int, top: bool, base: int) -> None:
+        """Walk the records of ``buf`` from ``start`` (the file itself, or a chunk's records
+        whose first byte is at file offset ``base``)."""
         pos, n = start, len(buf)
         picks: dict[int, list[int]] = {}
         mv = memoryview(buf)
-        while pos + 9 <= n:
+        first = top
+        while pos < n:
+            if pos + 9 > n:
+                if top and not finished:
+                    return  # cut off inside a record's head
+                raise _DamageError(base + pos, "a record cut short")
             op = buf[pos]
             length = _U64.unpack_from(buf, pos + 1)[0]
             body = pos + 9
-            if body + length > n:
-                break  # cut off: stop at the last complete record
+            end = body + length
+            if op not in _KNOWN:
+                raise _DamageError(base + pos, f"unknown record kind 0x{op:02x}")
+            if first and op != _OP_HEADER:
+                raise _DamageError(base + pos, "the file does not start with a header")
+            first = False
+            if end > n:
+                if top and not finished:
+                    break  # cut off by a crash: stop at the last complete record
+                raise _DamageError(base + pos, f"a record (kind 0x{op:02x}) runs past its end")
             if op == _OP_MESSAGE:
+                if length < 22:
+                    raise _DamageError(base + pos, "a message record too short")
                 cid = _U16.unpack_from(buf, body)[0]
+                if cid not in chan_topic:
+                    raise _DamageError(base + pos, f"a message of unknown channel {cid}")
                 lst = picks.get(cid)
                 if lst is None:
                     lst = picks[cid] = []
                 lst.append(body)
             elif op == _OP_CHUNK:
-                q = body + 24
-                size = _U64.unpack_from(buf, body + 16)[0]
-                compression, q = _string(mv, q + 4)
-                dlen = _U64.unpack_from(buf, q)[0]
-                data = _decompress(compression, bytes(mv[q + 8 : q + 8 + dlen]), size)
-                records(data, 0, False)
+                chunk(buf, mv, body, end, base + pos)
             elif op == _OP_SCHEMA:
+                if length < 2:
+                    raise _DamageError(base + pos, "a schema record too short")
                 sid = _U16.unpack_from(buf, body)[0]
-                schema_names[sid], _ = _string(mv, body + 2)
+                schema_names[sid], _ = text(mv, body + 2, end, base)
             elif op == _OP_CHANNEL:
+                if length < 4:
+                    raise _DamageError(base + pos, "a channel record too short")
                 cid, sid = _U16.unpack_from(buf, body)[0], _U16.unpack_from(buf, body + 2)[0]
-                topic, _ = _string(mv, body + 4)
+                if sid not in schema_names:
+                    raise _DamageError(base + pos, f"channel {cid} names unknown schema {sid}")
+                topic, _ = text(mv, body + 4, end, base)
                 chan_topic[cid], chan_schema[cid] = topic, sid
             elif op == _OP_METADATA:
-                name, q = _string(mv, body)
-                out.metadata[name], _ = _map(mv, q)
-            elif op == _OP_DATA_END and top:
-                out.complete = True
-                return
-            pos = body + length
+                name, q = text(mv, body, end, base)
+                out.metadata[name] = meta_map(mv, q, end, base)
+            elif op == _OP_DATA_END:
+                if not top:
+                    raise _DamageError(base + pos, "a data-end record inside a chunk")
+                if length < 4:
+                    raise _DamageError(base + pos, "a data-end record too short")
+                data_end[:] = [pos, _U32.unpack_from(buf, body)[0]]
+                break
+            elif op in (_OP_HEADER, _OP_FOOTER) and not top:
+                raise _DamageError(base + pos, f"a record of kind 0x{op:02x} inside a chunk")
+            pos = end
         if picks:
-            decode(buf, picks)
+            decode(buf, picks, base)
 
-    def decode(buf: bytes, picks: dict[int, list[int]]) -> None:
+    def meta_map(buf: memoryview, pos: int, end: int, base: int) -> dict[str, str]:
+        if pos + 4 > end:
+            raise _DamageError(base + pos, "a metadata map runs past its record")
+        size = _U32.unpack_from(buf, pos)[0]
+        stop = pos + 4 + size
+        if stop > end:
+            raise _DamageError(base + pos, "a metadata map runs past its record")
+        pos += 4
+        out_map = {}
+        while pos < stop:
+            k, pos = text(buf, pos, stop, base)
+            v, pos = text(buf, pos, stop, base)
+            out_map[k] = v
+        return out_map
+
+    def chunk(buf: bytes, mv: memoryview, body: int, end: int, at: int) -> None:
+        if end - body < 32:
+            raise _DamageError(at, "a chunk record too short")
+        size = _U64.unpack_from(buf, body + 16)[0]
+        crc = _U32.unpack_from(buf, body + 24)[0]
+        compression, q = text(mv, body + 28, end, 0)
+        if q + 8 > end:
+            raise _DamageError(at, "a chunk's data length runs past its record")
+        dlen = _U64.unpack_from(buf, q)[0]
+        if q + 8 + dlen != end:
+            raise _DamageError(at, "a chunk's data length disagrees with its record")
+        try:
+            data = _decompress(compression, bytes(mv[q + 8 : q + 8 + dlen]), size)
+        except LogError as exc:
+            raise _DamageError(at, str(exc)) from None
+        except Exception as exc:  # the decompressors' own errors
+            raise _DamageError(at, f"a chunk that does not decompress ({exc})") from None
+        if len(data) != size:
+            raise _DamageError(at, f"a chunk of {len(data)} bytes, its record says {size}")
+        if crc and zlib.crc32(data) != crc:
+            raise _DamageError(at, "a chunk whose CRC does not match its data")
+        records(data, 0, False, at)  # offsets inside a chunk are reported at the chunk
+
+    def decode(buf: bytes, picks: dict[int, list[int]], base: int) -> None:
         u8 = np.frombuffer(buf, dtype=np.uint8)
         for cid, offsets in picks.items():
-            topic = chan_topic.get(cid)
-            if topic is None or (wanted is not None and topic not in wanted):
+            topic = chan_topic[cid]
+            if wanted is not None and topic not in wanted:
                 continue
             spec = SIGNALS.get(topic)
             out.message_count += len(offsets)
+            o = np.asarray(offsets, dtype=np.int64)
+            lengths = u8[(o - 8)[:, None] + np.arange(8)].copy().view("<u8").ravel()
             if spec is not None:
-                o = np.asarray(offsets, dtype=np.int64)[:, None]
-                t = u8[o + np.arange(6, 14)].copy().view("<i8").ravel()
+                wrong = np.flatnonzero(lengths != 22 + spec.size)
+                if wrong.size:
+                    at = base + int(o[wrong[0]]) - 9
+                    raise _DamageError(at, f"a {topic} message of the wrong size")
+                t = u8[o[:, None] + np.arange(6, 14)].copy().view("<i8").ravel()
                 k = len(spec.fields)
-                vals = u8[o + np.arange(26, 26 + 8 * k)].copy().view("<f8").reshape(-1, k)
+                vals = u8[o[:, None] + np.arange(26, 26 + 8 * k)].copy().view("<f8").reshape(-1, k)
                 parts.setdefault(topic, []).append((t, vals))
             elif topic == IMAGE_TOPIC:
-                for b in offsets:
-                    length = _U64.unpack_from(buf, b - 8)[0]
+                for b, length in zip(offsets, lengths.tolist(), strict=True):
                     try:
                         stamp, _, jpeg, _ = decode_image(bytes(buf[b + 22 : b + length]))
                     except (ValueError, struct.error):
-                        raise LogError(f"{p}: a damaged camera picture") from None
+                        raise _DamageError(base + b - 9, "a damaged camera picture") from None
                     out.images.append((stamp, jpeg))
             else:
                 lst = out.messages.setdefault(topic, [])
-                for b in offsets:
-                    length = _U64.unpack_from(buf, b - 8)[0]
+                for b, length in zip(offsets, lengths.tolist(), strict=True):
                     t = _U64.unpack_from(buf, b + 6)[0]
-                    lst.append((t, json.loads(bytes(buf[b + 22 : b + length]))))
+                    try:
+                        lst.append((t, json.loads(bytes(buf[b + 22 : b + length]))))
+                    except (UnicodeDecodeError, json.JSONDecodeError):
+                        raise _DamageError(
+                            base + b - 9, f"a {topic} message that is not JSON"
+                        ) from None
 
-    records(raw, len(MAGIC), True)
+    records(raw, len(MAGIC), True, 0)
+    if data_end:
+        at, crc = data_end
+        if crc and zlib.crc32(raw[:at]) != crc:
+            raise _DamageError(at, "the data section's CRC does not match its bytes")
+        if finished:
+            _check_summary(raw, at)
+        out.complete = finished
+    elif finished:
+        raise _DamageError(len(raw) - len(MAGIC), "a closing magic but no data-end record")
     for cid, topic in chan_topic.items():
         out.topics[topic] = schema_names.get(chan_schema[cid], "")
     for topic, chunks in parts.items():
@@ -207,3 +311,24 @@ def read_log(path: str | Path, channels: Iterable[str] | None = None) -> LogData
                 topic, np.zeros(0, np.int64), {f: np.zeros(0) for f in SIGNALS[topic].fields[:k]}
             )
     return out
+
+
+def _check_summary(raw: bytes, data_end_at: int) -> None:
+    """The footer of a finished file: where it says, and the summary's CRC."""
+    foot = len(raw) - len(MAGIC) - _FOOTER_SIZE
+    if raw[foot] != _OP_FOOTER or _U64.unpack_from(raw, foot + 1)[0] != 20:
+        raise _DamageError(foot, "no footer before the closing magic")
+    summary_start, offsets_start = (
+        _U64.unpack_from(raw, foot + 9)[0],
+        _U64.unpack_from(raw, foot + 17)[0],
+    )
+    crc = _U32.unpack_from(raw, foot + 25)[0]
+    data_end_stop = data_end_at + 9 + _U64.unpack_from(raw, data_end_at + 1)[0]
+    if summary_start and not data_end_stop <= summary_start <= foot:
+        raise _DamageError(foot, "the footer's summary offset is outside the file's summary")
+    if offsets_start and not data_end_stop <= offsets_start <= foot:
+        raise _DamageError(foot, "the footer's summary-offset start is outside the file's summary")
+    if crc:
+        start = summary_start or foot
+        if zlib.crc32(raw[start : foot + 9 + 16]) != crc:
+            raise _DamageError(foot, "the summary's CRC does not match its bytes")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import struct
 import tempfile
@@ -135,24 +136,27 @@ def record_trial(
 def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:
     """Rewrite a log cut off by a crash into a complete, indexed file; returns (path, messages).
 
-    Everything up to the last complete record is kept; the original is left untouched.
+    Everything up to the last complete record is kept; the original is left untouched. A file
+    that is damaged, not merely cut off, is refused (:class:`LogError` naming the byte).
     """
     src = Path(path)
     dst = Path(out) if out is not None else src.with_name(src.stem + ".recovered.mcap")
     if dst.exists():
         raise LogError(f"{dst}: already exists (logs are never overwritten)")
+    read_log(src)  # damage (not a cut) is refused here, naming the byte: nothing is written
     try:
         data = src.open("rb")
     except OSError as exc:
         raise LogError(f"{src}: cannot read ({exc.strerror})") from None
     count = 0
     with data, dst.open("xb") as fout:
-        w = Writer(fout, compression=CompressionType.ZSTD)
+        w = Writer(fout, compression=CompressionType.ZSTD, enable_data_crcs=True)
         started = False
         schemas: dict[int, int] = {}
         channels: dict[int, int] = {}
         try:
-            for rec in StreamReader(data, skip_magic=False, emit_chunks=False).records:
+            reader = StreamReader(data, skip_magic=False, emit_chunks=False, validate_crcs=True)
+            for rec in reader.records:
                 if isinstance(rec, Header):
                     w.start(profile=rec.profile or PROFILE, library=rec.library)
                     started = True
@@ -185,17 +189,29 @@ class Verification:
 
     kind: str  #: simulation or hardware
     steps: int  #: controller steps compared
-    max_trajectory_diff: float | None  #: largest |re-run - recorded| of the true poses (simulation)
+    max_trajectory_diff: float | None  #: largest |re-run - recorded| over the re-run channels
     max_command_diff: float  #: largest |re-run - recorded| of the controller outputs
+    complete: bool = True  #: the log has its end record (a cut-off log is never identical)
+    verified_s: float = 0.0  #: how far into the trial the log was compared, s
+    problems: tuple[str, ...] = ()  #: what does not reproduce or does not match, in words
+    compared: tuple[str, ...] = ()  #: the channels compared
 
     @property
     def ok(self) -> bool:
-        return self.max_command_diff == 0.0 and (self.max_trajectory_diff in (None, 0.0))
+        return (
+            self.complete
+            and not self.problems
+            and self.max_command_diff == 0.0
+            and (self.max_trajectory_diff in (None, 0.0))
+        )
 
 
-#: Channels a simulated re-run must reproduce exactly (the master device and the cue are the
-#: participant's side, which the re-run replaces by the recorded master positions).
+#: Channels every re-run on the simulated lab must reproduce exactly. A synthetic participant's
+#: trial is re-run whole (the participant too), so every channel is compared; a person's is
+#: re-run from the master positions the controller read, so the master device's and the cue's
+#: channels (the person's side) can only be checked for their CRCs, not re-derived.
 _COMPARED = ("/sim/truth", "/mocap/frame", "/estimate", "/controller")
+_COMPARED_JSON = ("/tf", "/foxglove/scene")
 
 _OUT = ("v1", "w1", "v2", "w2", "u1L", "u2L", "u1C", "u2C", "ev", "ew", "dx", "dy", "efx", "efy",
         "tau_x", "tau_y", "next_u1L", "next_vd", "next_wd")  # fmt: skip
@@ -247,32 +263,79 @@ def recheck_controller(log: LogData, config: ControllerConfig) -> tuple[int, flo
 
 
 def verify(path: str | Path) -> Verification:
-    """Prove a log complete: re-run it and compare (see docs/log-format.md)."""
+    """Prove a log complete and unchanged: check its hashes, re-run it and compare every channel
+    the re-run can reproduce (see docs/log-format.md). A log cut off by a crash is compared as far
+    as it goes and is never identical."""
     log = read_log(path)
     meta = log.metadata.get("trial")
     if meta is None:
         raise LogError(f"{path}: no trial metadata record")
-    if meta.get("kind") == "simulation":
-        setup = setup_from_metadata(meta)
-        steps, command_diff = recheck_controller(log, setup.controller)
-        ctl = log.signal("/controller")
-        replay = list(zip(ctl.t_ns.tolist(), ctl["xh"].tolist(), ctl["yh"].tolist(), strict=True))
-        with tempfile.TemporaryDirectory() as tmp:
-            again = Path(tmp) / "rerun.mcap"
-            with TrialLog(again, meta) as rerun_log:
+    problems: list[str] = []
+    if not log.complete:
+        problems.append("the log is cut off (no end record)")
+    course_text = meta.get("course", "")
+    if hashlib.sha256(course_text.encode()).hexdigest() != meta.get("course_sha256"):
+        problems.append("the course text does not match its recorded SHA-256")
+    ctl = log.signal("/controller")
+    verified_s = float(ctl.t_ns[-1]) * 1e-9 if len(ctl) else 0.0
+    if meta.get("kind") != "simulation":
+        steps, command_diff = recheck_controller(log, ControllerConfig(**_controller_dict(meta)))
+        return Verification(
+            meta.get("kind", "hardware"), steps, None, command_diff, log.complete, verified_s,
+            tuple(problems), ("/estimate", "/controller"),
+        )  # fmt: skip
+    setup = setup_from_metadata(meta)
+    steps, command_diff = recheck_controller(log, setup.controller)
+    synthetic = meta.get("participant_params", "null") != "null"
+    with tempfile.TemporaryDirectory() as tmp:
+        again = Path(tmp) / "rerun.mcap"
+        with TrialLog(again, meta) as rerun_log:
+            if synthetic:  # the whole trial again, the synthetic participant too
+                run_trial(setup, log=rerun_log)
+            else:  # a person: the master positions the controller read, in their place
+                replay = list(
+                    zip(ctl.t_ns.tolist(), ctl["xh"].tolist(), ctl["yh"].tolist(), strict=True)
+                )
                 run_trial(setup, log=rerun_log, replay_master=replay)
-            new = read_log(again, _COMPARED)
-        traj = 0.0
-        for topic in _COMPARED:
-            a, b = log.signal(topic), new.signal(topic)
-            if len(a) != len(b) or not np.array_equal(a.t_ns, b.t_ns):
-                return Verification("simulation", steps, float("inf"), command_diff)
-            for name in a.fields:
-                if len(a):
-                    traj = max(traj, float(np.max(np.abs(a[name] - b[name]))))
-        return Verification("simulation", steps, traj, command_diff)
-    steps, command_diff = recheck_controller(log, ControllerConfig(**_controller_dict(meta)))
-    return Verification(meta.get("kind", "hardware"), steps, None, command_diff)
+        new = read_log(again)
+    signals = [t for t in log.signals if synthetic or t in _COMPARED]
+    if synthetic and _virtual(log):
+        compared_json = [t for t in log.messages]
+    else:
+        compared_json = [t for t in _COMPARED_JSON if t in log.messages]
+        signals = [t for t in signals if t != "/timing"]
+    traj = 0.0
+    for topic in signals:
+        a, b = log.signal(topic), new.signals.get(topic)
+        k = len(a)
+        if b is None or len(b) < k or (log.complete and len(b) != k):
+            problems.append(f"{topic}: {k} messages recorded, {0 if b is None else len(b)} re-run")
+            continue
+        if not np.array_equal(a.t_ns, b.t_ns[:k]):
+            problems.append(f"{topic}: the message times differ")
+            continue
+        for name in a.fields:
+            if k:
+                d = np.abs(a[name] - b[name][:k])
+                both_nan = np.isnan(a[name]) & np.isnan(b[name][:k])
+                worst = float(np.max(np.where(both_nan, 0.0, d)))
+                if worst != worst:
+                    worst = float("inf")
+                traj = max(traj, worst)
+    for topic in compared_json:
+        a_msgs, b_msgs = log.messages[topic], new.messages.get(topic, [])
+        if a_msgs != b_msgs[: len(a_msgs)] or (log.complete and len(a_msgs) != len(b_msgs)):
+            problems.append(f"{topic}: the messages differ from the re-run's")
+    return Verification(
+        "simulation", steps, traj, command_diff, log.complete, verified_s, tuple(problems),
+        tuple(signals + compared_json),
+    )  # fmt: skip
+
+
+def _virtual(log: LogData) -> bool:
+    """The trial ran on the virtual clock (its /timing rows say so)."""
+    timing = log.signals.get("/timing")
+    return timing is None or len(timing) == 0 or bool(np.all(timing["virtual"] == 1.0))
 
 
 def _controller_dict(meta: dict[str, str]) -> dict[str, Any]:

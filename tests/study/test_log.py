@@ -13,6 +13,7 @@ import textwrap
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -192,7 +193,7 @@ def test_sigkill_leaves_a_readable_prefix_that_recover_completes(tmp_path: Path,
 def test_recover_refuses_what_is_not_mcap(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"hello")
-    with pytest.raises(LogError, match="nothing to recover"):
+    with pytest.raises(LogError, match="not an MCAP file"):
         recover(bad)
     assert not (tmp_path / "x.recovered.mcap").exists()
 
@@ -217,15 +218,23 @@ def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
     assert "outcome: abort" in out
 
 
-def _alter_one_command(src: Path, dst: Path, alter: bool = True, kind: str | None = None) -> None:
-    """Copy a log, changing the recorded xh of one /controller message by 1 micrometre (and the
-    metadata's kind, if given)."""
+def _alter_one_command(
+    src: Path,
+    dst: Path,
+    alter: bool = True,
+    kind: str | None = None,
+    topic: str = "/controller",
+    meta: dict[str, str] | None = None,
+) -> None:
+    """Copy a log (valid CRCs: the mcap package writes it), changing the first field of one
+    ``topic`` message after 1 s by 1e-6 (and the metadata's kind and ``meta``, if given)."""
     with src.open("rb") as f, dst.open("wb") as g:
         w = Writer(g)
         schemas: dict[int, int] = {}
         channels: dict[int, int] = {}
         topics: dict[int, str] = {}
         done = False
+        changes = meta or {}
         for rec in StreamReader(f).records:
             if isinstance(rec, Header):
                 w.start(rec.profile, rec.library)
@@ -240,16 +249,12 @@ def _alter_one_command(src: Path, dst: Path, alter: bool = True, kind: str | Non
                 meta = dict(rec.metadata)
                 if kind is not None:
                     meta["kind"] = kind
+                meta.update(changes)
                 w.add_metadata(rec.name, meta)
             elif isinstance(rec, Message):
                 data = rec.data
-                if (
-                    alter
-                    and not done
-                    and topics[rec.channel_id] == "/controller"
-                    and rec.log_time > 10**9
-                ):
-                    xh = struct.unpack_from("<d", data, 4)[0]  # xh is the first field
+                if alter and not done and topics[rec.channel_id] == topic and rec.log_time > 10**9:
+                    xh = struct.unpack_from("<d", data, 4)[0]  # the first field
                     data = data[:4] + struct.pack("<d", xh + 1e-6) + data[12:]
                     done = True
                 w.add_message(channels[rec.channel_id], rec.log_time, data, rec.publish_time)
@@ -286,6 +291,56 @@ def test_verify_passes_on_a_simulated_trial_and_fails_on_an_altered_command(
     assert cli.returncode == 0, cli.stderr
     assert "verified: identical" in cli.stdout
     json.dumps(good.__dict__)  # plain data
+
+
+@pytest.mark.parametrize(
+    ("change", "problem"),
+    [
+        ({"topic": "/master"}, "/master"),  # the hand's side, re-run with the participant
+        ({"topic": "/cue"}, "/cue"),
+        ({"topic": "/timing", "alter": True}, "/timing"),
+        (
+            {"alter": False, "meta": {"course": "# edited\n"}},
+            "the course text does not match its recorded SHA-256",
+        ),
+    ],
+)
+def test_verify_compares_every_channel_and_the_hashes(
+    logged: tuple[Path, object], tmp_path: Path, change: dict[str, Any], problem: str
+) -> None:
+    path, _ = logged
+    altered = tmp_path / "altered.mcap"
+    if "meta" in change:  # the course text edited, its hash kept: the re-run is of another course
+        text = read_log(path).metadata["trial"]["course"]
+        change = {**change, "meta": {"course": text + "# edited\n"}}
+    _alter_one_command(path, altered, **change)
+    bad = verify(altered)
+    assert not bad.ok
+    assert any(problem in p for p in bad.problems) or bad.max_trajectory_diff, bad
+
+
+def test_a_cut_off_log_is_never_identical(logged: tuple[Path, object], tmp_path: Path) -> None:
+    """kill -9 during a trial leaves a file without its end: verify compares what there is, says
+    how far, and exits 1."""
+    path, _ = logged
+    raw = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(raw[: len(raw) * 2 // 3])
+    v = verify(cut)
+    assert not v.complete
+    assert not v.ok
+    assert v.problems[0] == "the log is cut off (no end record)"
+    assert v.problems[1:] == ()  # what there is reproduces
+    assert v.max_trajectory_diff == 0.0
+    assert 0.0 < v.verified_s < SETUP.time_limit
+    cli = subprocess.run(
+        [sys.executable, "-m", "study", "replay", str(cut), "--verify"],
+        capture_output=True,
+        text=True,
+    )
+    assert cli.returncode == 1
+    assert cli.stderr.strip() == "error: not verified: the log is cut off (no end record)"
+    assert f"({v.verified_s:.2f} s)" in cli.stdout
 
 
 def test_wall_clock_trial_logs_deadline_statistics_each_second(tmp_path: Path) -> None:
