@@ -458,7 +458,7 @@ def tlx(
     """Fill the NASA-TLX form for one condition in the terminal (saved once, never overwritten)."""
     from study.forms import FormAborted, Terminal, performance_index, run_tlx
     from study.protocol import ProtocolError, load_protocol
-    from study.store import StoreError, write_new
+    from study.store import StoreError, SubjectLock, append_manifest, write_new
     from study.subjects import SubjectError, subject_dir, subjects
     from study.trial import TrialError, parse_condition
 
@@ -473,8 +473,13 @@ def tlx(
             raise StoreError(f"{path}: already answered (answers are never overwritten)")
         if failures < 0:
             raise TrialError("failures: must be >= 0")
-        with Terminal() as term:
-            answers = run_tlx(term, f"subject {subject}, condition {name}", proto.tlx_weights)
+        lock = SubjectLock(path.parent, "study tlx")
+        try:
+            with Terminal() as term:
+                answers = run_tlx(term, f"subject {subject}, condition {name}", proto.tlx_weights)
+        except BaseException:
+            lock.release()
+            raise
         record = {
             "subject": subject,
             "condition": name,
@@ -486,7 +491,9 @@ def tlx(
             "ultimate_failure": ultimate_failure,
             "performance_index": performance_index(failures, ultimate_failure),
         }
-        write_new(path, record)
+        with lock:
+            write_new(path, record)
+            append_manifest(path.parent, path)
     except FormAborted:
         raise _left_form() from None
     except (ProtocolError, SubjectError, StoreError, TrialError) as exc:
@@ -502,7 +509,7 @@ def survey(
 ) -> None:
     """Fill the closing survey (satisfaction and helpfulness per condition) in the terminal."""
     from study.forms import FormAborted, Terminal, run_form, survey_items
-    from study.store import StoreError, write_new
+    from study.store import StoreError, SubjectLock, append_manifest, write_new
     from study.subjects import SubjectError, load_plan, subject_dir, subjects
 
     try:
@@ -512,20 +519,20 @@ def survey(
         path = subject_dir(data, subject) / "survey.json"
         if path.exists():
             raise StoreError(f"{path}: already answered (answers are never overwritten)")
-        with Terminal() as term:
-            values = run_form(
-                term,
-                f"Survey (subject {subject}): smaller is better",
-                survey_items(list(plan.order)),
-            )
-        answers: dict[str, dict[str, int | str]] = {}
-        for key, value in values.items():
-            cond, item = key.split("|")
-            answers.setdefault(cond, {})[item] = value
-        write_new(
-            path,
-            {"subject": subject, "synthetic": False, "smaller_is_better": True, "answers": answers},
-        )
+        with SubjectLock(path.parent, "study survey"):
+            with Terminal() as term:
+                values = run_form(
+                    term,
+                    f"Survey (subject {subject}): smaller is better",
+                    survey_items(list(plan.order)),
+                )
+            answers: dict[str, dict[str, int | str]] = {}
+            for key, value in values.items():
+                cond, item = key.split("|")
+                answers.setdefault(cond, {})[item] = value
+            record = {"subject": subject, "synthetic": False, "smaller_is_better": True}
+            write_new(path, {**record, "answers": answers})
+            append_manifest(path.parent, path)
     except FormAborted:
         raise _left_form() from None
     except (SubjectError, StoreError) as exc:

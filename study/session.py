@@ -43,7 +43,14 @@ from study.logread import read_log
 from study.protocol import Protocol
 from study.record import record_trial, recover
 from study.rig import Rig, RigError, check_rig_protocol, load_rig
-from study.store import append_manifest, read, sha256_file, write_new
+from study.store import (
+    SubjectLock,
+    append_manifest,
+    manifest_files,
+    read,
+    sha256_file,
+    write_new,
+)
 from study.subjects import Plan, make_plan, subject_dir
 from study.trial import TrialResult, TrialSetup
 
@@ -115,14 +122,20 @@ def run_session(
         raise RigError(
             "a person's session needs the experimenter's console: run 'study run' in a terminal"
         )
+    sdir = subject_dir(data, subject)
+    # one session per subject at a time (the lock goes with the process, even a killed one)
+    lock = SubjectLock(sdir, "study run") if sdir.is_dir() else None
     seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
     try:
         seat.open()  # a window that cannot open is refused before anything is written
         plan = make_plan(data, subject, protocol)  # written first, or the existing one
+        _sweep_manifest(sdir)
         seat.params = synthetic_params(plan)
         return _conditions(data, subject, protocol, plan, seat)
     finally:
         seat.close()
+        if lock is not None:
+            lock.release()
 
 
 class Seat:
@@ -578,6 +591,7 @@ def _haptic_gain(
     elif haptic and _chosen_gain(cdir.parent) == kh:
         record["chosen_by"] = "participant, in an earlier haptic condition"
     write_new(path, {"kh": kh, **record})
+    append_manifest(cdir.parent, path)
     return kh
 
 
@@ -620,17 +634,19 @@ def _practice(
         log = cdir / f"practice-{n:02d}.mcap"
         rec_path = cdir / f"practice-{n:02d}.json"
         if log.exists():  # interrupted before its record: keep the log, record it, run again
+            note = _keep_interrupted(cdir, log)
             write_new(
                 rec_path,
                 {
                     "condition": name,
                     "run": n,
                     "outcome": "aborted",
-                    "reason": "interrupted",
+                    "reason": "interrupted" + note,
                     "log": log.name,
                     **seat.describe(),
                 },
             )
+            append_manifest(cdir.parent, rec_path)
             runs.append(read(rec_path))
             continue
         if console is None and any(not _interrupted(r) for r in runs):
@@ -716,13 +732,7 @@ def _attempt_records(cdir: Path, seat: Seat) -> list[dict[str, Any]]:
         if rec_path.exists():
             records.append(read(rec_path))
         elif log.exists():
-            note = "interrupted; the attempt is run again"
-            try:
-                if not read_log(log).complete:
-                    fixed, _ = recover(log)
-                    note += f"; recovered into {fixed.name}"
-            except LogError as exc:
-                note += f"; log unreadable ({exc})"
+            note = "interrupted; the attempt is run again" + _keep_interrupted(cdir, log)
             rec = {
                 "condition": cdir.name.replace("-", "/"),
                 "attempt": n,
@@ -733,10 +743,53 @@ def _attempt_records(cdir: Path, seat: Seat) -> list[dict[str, Any]]:
                 **seat.describe(),
             }
             write_new(rec_path, rec)
+            append_manifest(cdir.parent, rec_path)
             records.append(rec)
         else:
             return records
         n += 1
+
+
+def _sweep_manifest(sdir: Path) -> None:
+    """List the files a killed session wrote but had no time to list (its records are written
+    atomically, so a record on disk is whole; a log with its record was finished before the
+    record was written). A log without its record is the interrupted run's, which its condition
+    handles when it comes to it (:func:`_keep_interrupted`)."""
+    from study.store import unlisted
+
+    missing, _ = unlisted(sdir)
+    for name in missing:
+        path = sdir / name
+        recovered = name.endswith(".recovered.mcap")
+        if path.suffix == ".mcap" and not recovered and not path.with_suffix(".json").exists():
+            continue  # the interrupted run's log
+        append_manifest(sdir, path)
+
+
+def _keep_interrupted(cdir: Path, log: Path) -> str:
+    """The log of a run interrupted before its record (a killed session): kept as it is, a
+    complete copy recovered if it was cut off, both listed in the manifest. Returns what the
+    run's record says of it."""
+    note = ""
+    sdir = cdir.parent
+    try:
+        if not read_log(log).complete:
+            fixed = log.with_name(log.stem + ".recovered.mcap")
+            if not fixed.exists():
+                fixed, _ = recover(log)
+            note = f"; recovered into {fixed.name}"
+            _list_once(sdir, fixed)
+    except LogError as exc:
+        note = f"; log unreadable ({exc})"
+    _list_once(sdir, log)
+    return note
+
+
+def _list_once(sdir: Path, path: Path) -> None:
+    """Put ``path`` in the subject's manifest unless it is there already (a resume after a
+    kill in the middle of this may see it listed)."""
+    if str(path.relative_to(sdir)) not in manifest_files(sdir):
+        append_manifest(sdir, path)
 
 
 def _failures(protocol: Protocol) -> tuple[str, ...]:

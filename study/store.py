@@ -70,7 +70,107 @@ def append_manifest(folder: Path, path: Path) -> None:
         },
         sort_keys=True,
     )
-    with (folder / "manifest.jsonl").open("a", encoding="utf-8") as f:
+    with (folder / MANIFEST).open("a", encoding="utf-8") as f:
         f.write(line + "\n")
         f.flush()
         os.fsync(f.fileno())
+
+
+MANIFEST = "manifest.jsonl"
+
+
+def manifest_files(folder: Path) -> dict[str, str]:
+    """The files ``folder``'s manifest lists, with their SHA-256 (the last entry of each). A
+    line cut off by a crash is ignored."""
+    out: dict[str, str] = {}
+    try:
+        text = (folder / MANIFEST).read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        return out
+    except OSError as exc:
+        raise StoreError(f"{folder / MANIFEST}: cannot read ({exc.strerror})") from None
+    for line in text.splitlines():
+        try:
+            entry = json.loads(line)
+            out[str(entry["file"])] = str(entry["sha256"])
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+    return out
+
+
+def unlisted(folder: Path, known: dict[str, str] | None = None) -> tuple[list[str], list[str]]:
+    """Files in ``folder`` (a subject's) that its manifest does not list, and listed files whose
+    bytes differ from their recorded SHA-256 (or are gone). The manifest itself, the lock and
+    temporary files (names starting with a dot) are not data. ``known``: SHA-256s already
+    computed, by name relative to ``folder``."""
+    listed = manifest_files(folder)
+    known = known or {}
+
+    def digest(name: str) -> str:
+        return known.get(name) or sha256_file(folder / name)
+
+    on_disk = sorted(
+        str(p.relative_to(folder))
+        for p in folder.rglob("*")
+        if p.is_file() and not p.name.startswith(".") and p.name != MANIFEST
+    )
+    missing = [f for f in on_disk if f not in listed]
+    changed = [
+        f
+        for f, recorded in sorted(listed.items())
+        if not (folder / f).is_file() or digest(f) != recorded
+    ]
+    return missing, changed
+
+
+LOCK_NAME = ".session.lock"
+
+
+class LockedError(StoreError):
+    """Another process holds the subject's lock."""
+
+
+class SubjectLock:
+    """An exclusive OS lock on a subject's folder for a whole session (``flock`` on
+    ``LOCK_NAME``): the kernel releases it when the holder exits or dies, so a crash never leaves
+    a stale lock. The holder writes who it is into the file, for the one who is refused."""
+
+    def __init__(self, folder: Path, what: str) -> None:
+        import fcntl
+        import socket
+        import time
+
+        self.path = folder / LOCK_NAME
+        folder.mkdir(parents=True, exist_ok=True)
+        try:
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise StoreError(f"{self.path}: cannot open the lock ({exc.strerror})") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(self._fd, 4096, 0).decode("utf-8", "replace").strip()
+            os.close(self._fd)
+            raise LockedError(
+                f"{folder.name}: another session holds this subject ({holder or 'starting'}); "
+                "wait for it to end or stop it"
+            ) from None
+        since = time.strftime("%H:%M:%S")
+        info = f"{what}, pid {os.getpid()} on {socket.gethostname()} since {since}"
+        os.ftruncate(self._fd, 0)
+        os.pwrite(self._fd, info.encode(), 0)
+
+    def release(self) -> None:
+        import fcntl
+
+        if self._fd >= 0:
+            os.ftruncate(self._fd, 0)
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> SubjectLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()

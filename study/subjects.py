@@ -80,6 +80,9 @@ def add_subject(
     path = subject_dir(data, subject) / "subject.json"
     try:
         write_new(path, record)  # refuses an existing record even if one appeared meanwhile
+        from study.store import append_manifest
+
+        append_manifest(path.parent, path)
     except StoreError as exc:
         raise SubjectError(str(exc)) from None
     return record
@@ -176,6 +179,9 @@ def make_plan(data: Path, subject: str, protocol: Protocol, seed: int | None = N
         trial_seeds=tuple(derived_seeds(order_seed, len(names))),
     )
     write_new(path, plan.as_dict())
+    from study.store import append_manifest
+
+    append_manifest(path.parent, path)
     return plan
 
 
@@ -246,5 +252,18 @@ def status(data: Path, subject: str | None = None) -> list[str]:
                 line += "; complete"
         else:
             line += "; no plan yet"
-        lines.append(line)
+        lines.append(line + _manifest_note(data / s))
     return lines
+
+
+def _manifest_note(sdir: Path) -> str:
+    """What the status says of files the manifest does not list, or whose bytes changed."""
+    from study.store import unlisted
+
+    missing, changed = unlisted(sdir)
+    note = ""
+    if missing:
+        note += f"; NOT IN THE MANIFEST: {', '.join(missing)}"
+    if changed:
+        note += f"; CHANGED OR GONE SINCE RECORDED: {', '.join(changed)}"
+    return note

@@ -24,7 +24,7 @@ from study import __version__
 from study.analysis.extract import METRICS, LogSummary, summarize_log
 from study.forms import TLX_ITEMS
 from study.log import LogError
-from study.store import StoreError, read, sha256_file
+from study.store import StoreError, read, sha256_file, unlisted
 
 ATTEMPT_FILE = re.compile(r"attempt-(\d+)\.json")
 #: Cached summaries are only reused by the same extraction code.
@@ -52,6 +52,8 @@ class Study:
     subjects: list[str]
     exclusions: dict[str, str]  #: subject -> recorded reason
     problems: list[Problem] = field(default_factory=list)
+    #: files on disk the subject's manifest does not list, or whose bytes changed since listed
+    manifest: list[Problem] = field(default_factory=list)
     missing_forms: list[str] = field(default_factory=list)
     summaries: dict[str, LogSummary] = field(default_factory=dict)  #: log sha256 -> summary
     hashes: dict[str, str] = field(default_factory=dict)  #: input file -> sha256
@@ -336,8 +338,18 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         "ultimate_failure",
         "synthetic",
     ]
+    manifest = []
+    for sid in subjects:
+        prefix = f"{sid}/"
+        known = {k[len(prefix) :]: v for k, v in hashes.items() if k.startswith(prefix)}
+        missing_files, changed = unlisted(data / sid, known)
+        manifest += [Problem(prefix + f, "not in the subject's manifest") for f in missing_files]
+        manifest += [
+            Problem(prefix + f, "changed or gone since the manifest listed it") for f in changed
+        ]
     return Study(
         data=data,
+        manifest=manifest,
         attempts=frame,
         tlx=pd.DataFrame(tlx_rows, columns=tlx_cols),
         survey=pd.DataFrame(

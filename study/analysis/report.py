@@ -170,6 +170,7 @@ def write_report(
     else:
         md.append("- every log and form could be read")
     md += [f"- missing form: {m}" for m in study.missing_forms]
+    md += [f"- `{p.path}`: {p.reason}" for p in study.manifest]
     md.append("")
 
     files: list[Path] = []
@@ -312,6 +313,7 @@ def write_report(
         + f"; {seconds:.1f} s",
     ]
     lines += [f"left out {p.path}: {p.reason}" for p in study.problems]
+    lines += [f"manifest: {p.path}: {p.reason}" for p in study.manifest]
     lines += [f"figure {s.relative_to(reports)} not drawn: {why}" for s, why in failed.items()]
     if cache:
         from study.store import sha256_file

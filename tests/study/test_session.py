@@ -291,3 +291,88 @@ def test_the_experimenter_runs_practice_picks_the_gain_aborts_and_marks_a_failur
     assert set(last) == {"t", "progress", "eL", "d"}
     assert 0.9 < last["progress"] <= 1.01
     assert abs(last["eL"]) < 0.01
+
+
+def test_a_second_session_on_the_same_subject_is_refused_and_a_killed_one_frees_it(
+    tmp_path: Path,
+) -> None:
+    """One session per subject at a time: the second says who holds the subject and exits 1,
+    changing nothing; kill -9 of the holder releases the lock (the kernel's), so the same
+    command then resumes."""
+    from study.store import LOCK_NAME, SubjectLock
+
+    data = tmp_path / "data"
+    add_subject(data, "L", consent_given=True, form_version="v1")
+    make_plan(data, "L", load_protocol("paper"), seed=11)
+    cmd = [sys.executable, "-m", "study", "run", "--subject", "L", "--data", str(data)]
+    first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lock = data / "L" / LOCK_NAME
+    while not (lock.exists() and lock.read_text().startswith("study run")):
+        assert first.poll() is None, first.communicate()
+        time.sleep(0.02)
+    before = sorted(
+        (p.relative_to(data), p.stat().st_size)
+        for p in data.rglob("*")
+        if p.is_file() and p.name != LOCK_NAME
+    )
+    second = run_study("run", "--subject", "L", "--data", str(data))
+    assert second.returncode == 1
+    err = second.stderr.strip()
+    assert err.startswith("error: L: another session holds this subject (study run, pid ")
+    assert f"pid {first.pid} on " in err
+    assert "\n" not in err
+    assert "Traceback" not in second.stderr
+    first.kill()  # kill -9: no chance to release anything
+    first.communicate(timeout=30)
+    after = {p.relative_to(data) for p in data.rglob("*") if p.is_file()}
+    assert {f for f, _ in before} <= after  # the second run took nothing away
+    with SubjectLock(data / "L", "test"):  # free again
+        pass
+
+
+def test_kill_9_at_random_moments_then_resume_loses_nothing_and_lists_everything(
+    tmp_path: Path,
+) -> None:
+    """``study run`` killed with SIGKILL at (seeded) random moments, three times, then run to
+    the end: every file the project wrote is in the subject's manifest with its SHA-256 (the
+    cut-off logs, their recovered copies and the aborted records written on resume too), none
+    listed is gone or changed, and ``study status`` says so."""
+    import random
+
+    from study.store import manifest_files, unlisted
+
+    def listed_names(folder: Path) -> list[str]:
+        return sorted(manifest_files(folder))
+
+    data = tmp_path / "data"
+    add_subject(data, "K", consent_given=True, form_version="v1")
+    make_plan(data, "K", load_protocol("paper"), seed=5)
+    cmd = [sys.executable, "-m", "study", "run", "--subject", "K", "--data", str(data)]
+    rng = random.Random(9)
+    seen: dict[str, str] = {}  # every file listed so far, and its digest
+    for _ in range(3):
+        child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        time.sleep(rng.uniform(1.0, 5.0))
+        child.kill()
+        child.communicate(timeout=30)
+        listed = manifest_files(data / "K")
+        for name, digest in seen.items():
+            assert listed.get(name) == digest, f"{name} lost or changed after a kill"
+        seen = listed
+    done = run_study("run", "--subject", "K", "--data", str(data))
+    assert done.returncode == 0, done.stderr
+    missing, changed = unlisted(data / "K")
+    recovered = [n for n in listed_names(data / "K") if n.endswith(".recovered.mcap")]
+    assert recovered  # the kills landed in trials: cut-off logs, recovered on resume, listed
+    assert (missing, changed) == ([], [])
+    listed = manifest_files(data / "K")
+    assert all(listed.get(n) == d for n, d in seen.items())
+    assert any(n.endswith(".json") and "attempt" in n for n in listed)
+    status = run_study("status", "K", "--data", str(data))
+    assert "complete" in status.stdout
+    assert "MANIFEST" not in status.stdout
+    (data / "K" / "stray.txt").write_text("x")
+    (data / "K" / "survey.json").write_text("{}")
+    status = run_study("status", "K", "--data", str(data))
+    assert "NOT IN THE MANIFEST: stray.txt" in status.stdout
+    assert "CHANGED OR GONE SINCE RECORDED: survey.json" in status.stdout
