@@ -78,7 +78,7 @@ def demo(
 ) -> None:
     """Run a whole synthetic study on the simulated lab into --data (resumes if interrupted),
     then write its report into --reports."""
-    from study.demo import run_synthetic_study
+    from study.demo import DemoError, run_synthetic_study
     from study.log import LogError
     from study.protocol import ProtocolError, load_protocol
     from study.rig import RigError, load_rig
@@ -95,7 +95,7 @@ def demo(
     except KeyboardInterrupt:
         typer.echo("error: interrupted; run 'study demo' again to resume", err=True)
         raise typer.Exit(code=130) from None
-    except (ProtocolError, SubjectError, StoreError, LogError, RigError) as exc:
+    except (ProtocolError, SubjectError, StoreError, LogError, RigError, DemoError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
     _report(data, reports, jobs)

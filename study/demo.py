@@ -14,7 +14,10 @@ part before and after the degradation.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -90,14 +93,105 @@ def format_demo(result: DemoResult) -> str:
     return "\n".join(lines)
 
 
-def _session_job(args: tuple[str, str, str, str]) -> str:
+class DemoError(RuntimeError):
+    """A synthetic session that could not run (its message says why)."""
+
+
+def _worker(
+    jobs: list[tuple[str, str, str, str]], taken: Any, done: Any, failed: Any, why: Any
+) -> None:
+    """A session worker (forked with SIGTERM and SIGINT blocked): takes the next session while
+    there is one. SIGTERM or Ctrl-C interrupts the session it runs, which finishes its log and
+    records the attempt as interrupted; between sessions the worker just ends. Never a
+    traceback: the main process says it once."""
+    import signal
+
+    in_session = [False]
+
+    def handler(signum: int, frame: object) -> None:
+        if in_session[0]:
+            raise KeyboardInterrupt
+        os._exit(130)
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT})
     from study.protocol import load_protocol
     from study.rig import load_rig
     from study.session import run_session
 
-    data, subject, protocol_path, rig_path = args
-    run_session(Path(data), subject, load_protocol(protocol_path), rig=load_rig(rig_path))
-    return subject
+    while True:
+        with taken.get_lock():
+            k = taken.value
+            taken.value += 1
+        if k >= len(jobs):
+            return
+        data, subject, protocol_path, rig_path = jobs[k]
+        in_session[0] = True
+        try:
+            run_session(Path(data), subject, load_protocol(protocol_path), rig=load_rig(rig_path))
+        except KeyboardInterrupt:
+            os._exit(130)
+        except Exception as exc:  # a session that cannot run: said once, by the main process
+            text = str(exc).encode()[:1000]
+            with failed.get_lock():
+                failed.value = k + 1
+                why[: len(text)] = text
+            os._exit(1)
+        in_session[0] = False
+        with done.get_lock():
+            done.value += 1
+
+
+def _run_workers(
+    jobs: list[tuple[str, str, str, str]], n: int, progress: Any, grace_s: float = 1.5
+) -> None:
+    """Run the sessions on ``n`` forked workers, calling ``progress(done)`` as they finish. On
+    Ctrl-C or SIGTERM (KeyboardInterrupt here) every worker is told to stop and given
+    ``grace_s`` to finish its log, then killed: the command ends within about 2 s."""
+    import signal
+    import time
+    from multiprocessing import get_context
+
+    ctx = get_context("fork")
+    taken, done = ctx.Value("i", 0), ctx.Value("i", 0)
+    failed, why = ctx.Value("i", 0), ctx.Array("c", 1001)
+    stop = {signal.SIGTERM, signal.SIGINT}
+    signal.pthread_sigmask(signal.SIG_BLOCK, stop)  # a signal now waits until handlers are set
+    try:
+        procs = [
+            ctx.Process(target=_worker, args=(jobs, taken, done, failed, why)) for _ in range(n)
+        ]
+        for p in procs:
+            p.start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, stop)
+    try:
+        seen = 0
+        while any(p.is_alive() for p in procs):
+            time.sleep(0.05)
+            if done.value != seen:
+                seen = done.value
+                progress(seen)
+        if done.value != seen:
+            progress(done.value)
+        if failed.value:
+            subject = jobs[failed.value - 1][1]
+            message = bytes(why[:]).split(b"\0", 1)[0].decode(errors="replace")
+            raise DemoError(f"{subject}: {message}")
+    except BaseException:
+        for p in procs:
+            if p.is_alive() and p.pid is not None:
+                with contextlib.suppress(OSError):
+                    os.kill(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for p in procs:
+            p.join(max(0.0, deadline - time.monotonic()))
+        for p in procs:
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+        raise
 
 
 def run_synthetic_study(
@@ -105,9 +199,6 @@ def run_synthetic_study(
 ) -> list[str]:
     """Register S01..Snn (synthetic consent), plan and run every session, with a progress bar on
     stderr; returns a summary. Re-running resumes: finished sessions are left as they are."""
-    import sys
-    from multiprocessing import get_context
-
     from study.subjects import add_subject, make_plan, status
     from study.subjects import subjects as registered
 
@@ -131,20 +222,16 @@ def run_synthetic_study(
 
     bar()
     jobs_list = [(str(data), sid, path, rig_path) for sid in ids]
-    # close() and join(), not the context manager's terminate(): terminate sends the workers
-    # SIGTERM, which a session treats as an interruption
-    pool = get_context("fork").Pool(max(1, min(jobs, len(ids))))
+
+    def progress(n: int) -> None:
+        nonlocal done
+        done = n
+        bar()
+
     try:
-        for _subject in pool.imap_unordered(_session_job, jobs_list):
-            done += 1
-            bar()
-        pool.close()
-    except BaseException:
-        pool.terminate()
-        raise
+        _run_workers(jobs_list, max(1, min(jobs, len(ids))), progress)
     finally:
-        pool.join()
-    sys.stderr.write("\n")
+        sys.stderr.write("\n")  # the bar's line ends; what follows gets a line of its own
     return [
         *status(data),
         f"{len(ids)} synthetic sessions in {data}",
