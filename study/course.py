@@ -247,6 +247,14 @@ def _number(table: dict[str, Any], key: str, path: str, *, positive: bool = Fals
     return float(value)
 
 
+def _known(table: dict[str, Any], path: str, keys: set[str]) -> None:
+    """Refuse a key the course format does not know (a misspelt one would be ignored)."""
+    unknown = sorted(set(table) - keys)
+    if unknown:
+        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise CourseError(f"{where}: unknown key (known: {', '.join(sorted(keys))})")
+
+
 def _points(value: Any, path: str, minimum: int) -> list[tuple[float, float]]:
     if not isinstance(value, list) or len(value) < minimum:
         raise CourseError(f"{path}: must be a list of at least {minimum} [x, y] pairs")
@@ -265,6 +273,7 @@ def parse_course(text: str, source: str = "course") -> Course:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CourseError(f"{source}: not valid TOML: {exc}") from None
+    _known(data, "", {"name", "width", "origin", "centerline", "stations", "obstacles", "route"})
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise CourseError("name: must be a non-empty string")
@@ -272,6 +281,7 @@ def parse_course(text: str, source: str = "course") -> Course:
     origin = data.get("origin")
     if not isinstance(origin, dict):
         raise CourseError("origin: missing table")
+    _known(origin, "origin", {"x", "y", "heading_deg"})
     x = _number(origin, "x", "origin")
     y = _number(origin, "y", "origin")
     heading = math.radians(_number(origin, "heading_deg", "origin"))
@@ -284,6 +294,8 @@ def parse_course(text: str, source: str = "course") -> Course:
         path = f"centerline[{i}]"
         if not isinstance(entry, dict):
             raise CourseError(f"{path}: must be a table")
+        if "straight" in entry or "arc_radius" in entry:
+            _known(entry, path, {"straight"} if "straight" in entry else {"arc_radius", "turn_deg"})
         if "straight" in entry:
             length = _number(entry, "straight", path, positive=True)
             piece = Piece(s, length, x, y, heading, 0.0, 0.0, x, y)
@@ -308,6 +320,7 @@ def parse_course(text: str, source: str = "course") -> Course:
     stations = data.get("stations")
     if not isinstance(stations, dict):
         raise CourseError("stations: missing table")
+    _known(stations, "stations", {"start", "line2", "point3", "finish"})
     st = {k: _number(stations, k, "stations") for k in ("start", "line2", "point3", "finish")}
     order = [st["start"], st["line2"], st["point3"], st["finish"]]
     if not (0.0 < order[0] < order[1] < order[2] < order[3] < total):
@@ -319,6 +332,7 @@ def parse_course(text: str, source: str = "course") -> Course:
         path = f"obstacles[{i}]"
         if not isinstance(entry, dict):
             raise CourseError(f"{path}: must be a table")
+        _known(entry, path, {"name", "polygon"})
         ob_name = entry.get("name", f"obstacle-{i}")
         vertices = _points(entry.get("polygon"), f"{path}.polygon", 3)
         n = len(vertices)
@@ -332,7 +346,11 @@ def parse_course(text: str, source: str = "course") -> Course:
         obstacles.append(
             Obstacle(str(ob_name), tuple(vertices), (min(xs), min(ys), max(xs), max(ys)))
         )
-    route = data.get("route", {}).get("offsets", [[0.0, 0.0], [total, 0.0]])
+    route_table = data.get("route", {})
+    if not isinstance(route_table, dict):
+        raise CourseError("route: must be a table")
+    _known(route_table, "route", {"offsets"})
+    route = route_table.get("offsets", [[0.0, 0.0], [total, 0.0]])
     offsets = _points(route, "route.offsets", 2)
     if any(b[0] <= a[0] for a, b in itertools.pairwise(offsets)):
         raise CourseError("route.offsets: stations must increase")
@@ -361,6 +379,8 @@ def load_course(path: str | Path) -> Course:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise CourseError(f"{p}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise CourseError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     return parse_course(text, str(p))
 
 

@@ -49,10 +49,16 @@ def weaving_command(t: np.ndarray) -> np.ndarray:
     return np.column_stack([0.02 * np.sin(2 * math.pi * t / 6.0) * ramp, 0.05 * ramp])
 
 
+MAX_SECONDS = 3600.0  #: the closed-loop example's longest run (its arrays grow with it)
+MAX_KH = 1000.0  #: N/m, beyond any haptic gain a hand could feel (the study's are 10-100)
+
+
 def run_demo(seconds: float = 30.0, degrade_at: float = 15.0, kh: float = 52.0) -> DemoResult:
     """Run the example; ValueError for a non-positive duration or a degradation outside it."""
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise ValueError(f"seconds: must be positive, got {seconds}")
+    if not (math.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
+        raise ValueError(f"seconds: must be in (0, {MAX_SECONDS:g}] s, got {seconds:g}")
+    if not (math.isfinite(kh) and 0.0 <= kh <= MAX_KH):
+        raise ValueError(f"kh: must be in [0, {MAX_KH:g}] N/m, got {kh:g}")
     if not (0.0 <= degrade_at < seconds):
         raise ValueError(f"degrade-at: must be in [0, {seconds}) s, got {degrade_at}")
     config = ControllerConfig()

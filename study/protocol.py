@@ -102,14 +102,43 @@ def _bool(table: dict[str, Any], key: str, path: str) -> bool:
 
 
 def _num(
-    table: dict[str, Any], key: str, path: str, *, minimum: float | None = None, unit: str = ""
+    table: dict[str, Any],
+    key: str,
+    path: str,
+    *,
+    minimum: float | None = None,
+    maximum: float | None = None,
+    above: float | None = None,
+    unit: str = "",
 ) -> float:
+    """A number in bounds: >= ``minimum``, > ``above``, <= ``maximum`` (docs/protocols.md)."""
     value = _get(table, key, path)
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ProtocolError(f"{path}.{key}: must be a number, got {value!r}")
+    u = f" {unit}" if unit else ""
     if minimum is not None and value < minimum:
-        raise ProtocolError(f"{path}.{key}: must be >= {minimum:g}{' ' + unit if unit else ''}")
+        raise ProtocolError(f"{path}.{key}: must be >= {minimum:g}{u}, got {value:g}")
+    if above is not None and value <= above:
+        raise ProtocolError(f"{path}.{key}: must be > {above:g}{u}, got {value:g}")
+    if maximum is not None and value > maximum:
+        raise ProtocolError(f"{path}.{key}: must be <= {maximum:g}{u}, got {value:g}")
     return float(value)
+
+
+#: Bounds of the protocol's numbers (beyond them a value is a typing mistake, not a design).
+MAX_GAIN = 100.0  #: 1/s, a tracking gain's entries (the study's are 4-10)
+MAX_HAPTIC_GAIN = 1000.0  #: N/m (the seed's 42-52)
+MAX_TIME_LIMIT = 3600.0  #: s (the seed's 100)
+MAX_WINDOW = 60.0  #: s, the degradation window (the seed's 1.5)
+MAX_PRACTICE = 3600.0  #: s, a synthetic participant's practice per condition
+
+
+def _known(table: dict[str, Any], path: str, keys: set[str]) -> None:
+    """Refuse a key the protocol does not know (a misspelt one would otherwise be ignored)."""
+    unknown = sorted(set(table) - keys)
+    if unknown:
+        where = f"{path}.{unknown[0]}" if path else unknown[0]
+        raise ProtocolError(f"{where}: unknown key (known: {', '.join(sorted(keys))})")
 
 
 def _choice(table: dict[str, Any], key: str, path: str, options: tuple[str, ...]) -> str:
@@ -124,9 +153,13 @@ def _gain(table: dict[str, Any], key: str, path: str) -> SymmetricGain:
     if not (
         isinstance(value, list)
         and len(value) == 3
-        and all(isinstance(v, int | float) for v in value)
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     ):
-        raise ProtocolError(f"{path}.{key}: must be [l11, l12, l22] in 1/s")
+        raise ProtocolError(f"{path}.{key}: must be [l11, l12, l22] in 1/s, got {value!r}")
+    if not all(math.isfinite(v) and abs(v) <= MAX_GAIN for v in value):
+        raise ProtocolError(
+            f"{path}.{key}: entries must be within +-{MAX_GAIN:g} 1/s, got {value!r}"
+        )
     try:
         return SymmetricGain.spd(*map(float, value), name=f"{path}.{key}")
     except ControllerConfigError as exc:
@@ -139,6 +172,8 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
+    _known(data, "", {"name", "description", "course", "order", "practice", "haptic", "gains",
+                      "trial", "forms", "conditions"})  # fmt: skip
     name = _get(data, "name", "")
     if not isinstance(name, str) or not name:
         raise ProtocolError("name: must be a non-empty string")
@@ -152,17 +187,25 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     except CourseError as exc:
         raise ProtocolError(f"course: {exc}") from None
 
-    order = _choice(_table(data, "order"), "policy", "order", ("random", "latin-square"))
+    order_table = _table(data, "order")
+    _known(order_table, "order", {"policy"})
+    order = _choice(order_table, "policy", "order", ("random", "latin-square"))
     practice = _table(data, "practice")
+    _known(practice, "practice", {"policy", "gains", "synthetic_s"})
     practice_policy = _choice(practice, "policy", "practice", ("block", "experimenter-ends"))
     practice_gains = _choice(practice, "gains", "practice", ("high",))
     practice_synthetic_s = (
-        _num(practice, "synthetic_s", "practice", minimum=0.0, unit="s")
+        _num(practice, "synthetic_s", "practice", minimum=0.0, maximum=MAX_PRACTICE, unit="s")
         if "synthetic_s" in practice
         else 20.0
     )
 
     haptic = _table(data, "haptic")
+    _known(haptic, "haptic", {"policy", "substitute", "gain", "min_gain", "default_gain"})
+
+    def haptic_num(table: dict[str, Any], key: str, path: str, minimum: float = 0.0) -> float:
+        return _num(table, key, path, minimum=minimum, maximum=MAX_HAPTIC_GAIN, unit="N/m")
+
     haptic_policy = _choice(haptic, "policy", "haptic", ("fixed", "subject-chooses"))
     substitute = (
         _choice(haptic, "substitute", "haptic", ("pull", "rumble"))
@@ -170,31 +213,34 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         else None
     )
     if haptic_policy == "fixed":
-        fixed: float | None = _num(haptic, "gain", "haptic", minimum=0.0, unit="N/m")
+        fixed: float | None = haptic_num(haptic, "gain", "haptic")
         min_gain = 0.0
         default_gain = fixed or 0.0
     else:
         fixed = None
-        min_gain = _num(haptic, "min_gain", "haptic", minimum=0.0, unit="N/m")
-        default_gain = _num(haptic, "default_gain", "haptic", minimum=min_gain, unit="N/m")
+        min_gain = haptic_num(haptic, "min_gain", "haptic")
+        default_gain = haptic_num(haptic, "default_gain", "haptic", min_gain)
 
     gains = _table(data, "gains")
+    _known(gains, "gains", {"high", "low", "degrade_at_line2", "window_s"})
     high = _gain(gains, "high", "gains")
     low = _gain(gains, "low", "gains")
     degrade = _bool(gains, "degrade_at_line2", "gains")
-    window = _num(gains, "window_s", "gains", minimum=0.0, unit="s")
+    window = _num(gains, "window_s", "gains", above=0.0, maximum=MAX_WINDOW, unit="s")
 
     trial = _table(data, "trial")
-    time_limit = _num(trial, "time_limit_s", "trial", minimum=1.0, unit="s")
+    _known(trial, "trial", {"time_limit_s", "failure", "redo_failures", "ultimate_failure_after"})
+    time_limit = _num(trial, "time_limit_s", "trial", minimum=1.0, maximum=MAX_TIME_LIMIT, unit="s")
     failures = _get(trial, "failure", "trial")
     if not (isinstance(failures, list) and all(f in ("collision", "timeout") for f in failures)):
         raise ProtocolError("trial.failure: must be a list of 'collision' and 'timeout'")
     redo = _bool(trial, "redo_failures", "trial")
     ultimate = _get(trial, "ultimate_failure_after", "trial")
-    if isinstance(ultimate, bool) or not isinstance(ultimate, int) or ultimate < 1:
-        raise ProtocolError("trial.ultimate_failure_after: must be a whole number >= 1")
+    if isinstance(ultimate, bool) or not isinstance(ultimate, int) or not 1 <= ultimate <= 100:
+        raise ProtocolError("trial.ultimate_failure_after: must be a whole number in 1-100")
 
     forms = _table(data, "forms")
+    _known(forms, "forms", {"tlx", "tlx_weights", "performance_index", "survey", "demographics"})
     tlx = _bool(forms, "tlx", "forms")
     tlx_weights = _bool(forms, "tlx_weights", "forms")
     index = _choice(forms, "performance_index", "forms", ("20-per-failure", "none"))
@@ -210,6 +256,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         path = f"conditions[{i}]"
         if not isinstance(entry, dict):
             raise ProtocolError(f"{path}: must be a table")
+        _known(entry, path, {"name", "haptic", "visual", "haptic_gain"})
         cname = _choice(entry, "name", path, CONDITION_NAMES)
         if cname in seen:
             raise ProtocolError(f"{path}.name: {cname} appears twice")
@@ -224,7 +271,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
                 raise ProtocolError(
                     f"{path}.haptic_gain: only a haptic condition has a haptic gain"
                 )
-            gain = _num(entry, "haptic_gain", path, minimum=max(min_gain, 0.0), unit="N/m")
+            gain = haptic_num(entry, "haptic_gain", path, max(min_gain, 0.0))
         conditions.append(Condition(cname, h, v, gain))
     return Protocol(
         name=name,
@@ -268,4 +315,6 @@ def load_protocol(path: str | Path) -> Protocol:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ProtocolError(f"{p}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ProtocolError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     return dataclasses.replace(parse_protocol(text, p.parent, str(p)), path=p)

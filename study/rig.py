@@ -117,6 +117,8 @@ def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
         raise RigError(f"{p}: cannot read ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise RigError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError as exc:
+        raise RigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     kind = data.get("kind")
     if kind not in ("simulated", "hardware"):
         raise RigError(f'{p}: kind: must be "simulated" or "hardware", got {kind!r}')

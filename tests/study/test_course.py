@@ -117,6 +117,13 @@ GOOD = (COURSES / "s-corridor.toml").read_text()
             r"centerline\[0\]: needs 'straight'",
         ),
         (('name = "s-corridor"', "name = "), r"not valid TOML"),
+        (("width = 1.1", "width = 1.1\nwidht = 1.2"), r"widht: unknown key"),
+        (("finish = 9.4", "finish = 9.4\nfinsh = 9.5"), r"stations.finsh: unknown key"),
+        (("width = 1.1", "width = true"), r"course.width: must be a number"),
+        (
+            ("[[centerline]]\nstraight = 1.4", "[[centerline]]\nstraight = 1.4\nturn_deg = 5"),
+            r"centerline\[0\].turn_deg: unknown key",
+        ),
     ],
 )
 def test_bad_course_files_name_the_entry(edit: tuple[str, str], message: str) -> None:

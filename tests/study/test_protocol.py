@@ -79,7 +79,21 @@ def test_performance_is_section_4_2() -> None:
             'course = "courses/none.toml"',
             r"course: .*cannot read",
         ),
-        ("[trial]", "[trail]", r"trial: missing"),
+        ("[trial]", "[trail]", r"trail: unknown key \(known: conditions, course"),
+        ("window_s = 1.5", "window_secs = 1.5", r"gains.window_secs: unknown key"),
+        ("tlx = true", "tlx = true\ntxl = true", r"forms.txl: unknown key"),
+        ('name = "NH/V"', 'name = "NH/V"\nhaptc = false', r"conditions\[2\].haptc: unknown key"),
+        (
+            "high = [10.0, 0.0, 10.0]",
+            "high = [true, false, true]",
+            r"gains.high: must be \[l11, l12, l22\] in 1/s, got \[True, False, True\]",
+        ),
+        ("high = [10.0, 0.0, 10.0]", "high = [1e300, 0.0, 1e300]", r"gains.high: entries must"),
+        ("window_s = 1.5", "window_s = 0.0", r"gains.window_s: must be > 0 s, got 0"),
+        ("window_s = 1.5", "window_s = 1e9", r"gains.window_s: must be <= 60 s"),
+        ("time_limit_s = 100.0", "time_limit_s = 1e12", r"trial.time_limit_s: must be <= 3600 s"),
+        ("default_gain = 52.0", "default_gain = 1e6", r"haptic.default_gain: must be <= 1000"),
+        ("synthetic_s = 20.0", "synthetic_s = true", r"practice.synthetic_s: must be a number"),
     ],
 )
 def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:
