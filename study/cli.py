@@ -271,9 +271,21 @@ subjects_app = typer.Typer(
 )
 app.add_typer(subjects_app, name="subjects")
 
-DataOption = Annotated[Path, typer.Option("--data", help="Folder of session data.")]
+
+def _folder(value: Path) -> Path:
+    """A folder option: it may not exist yet, but must not be a file."""
+    if value.exists() and not value.is_dir():
+        raise typer.BadParameter(f"{value} is a file, not a folder")
+    return value
+
+
+DataOption = Annotated[
+    Path, typer.Option("--data", help="Folder of session data.", callback=_folder)
+]
 ProtocolOption = Annotated[str, typer.Option(help="Protocol name or file.")]
-ReportsOption = Annotated[Path, typer.Option("--reports", help="Folder for the report.")]
+ReportsOption = Annotated[
+    Path, typer.Option("--reports", help="Folder for the report.", callback=_folder)
+]
 RigOption = Annotated[
     str, typer.Option(help="Rig: a name in protocols/rigs (sim-lab, sim-ideal) or a file.")
 ]
@@ -569,4 +581,9 @@ def main() -> None:
     except (typer.Abort, KeyboardInterrupt):
         typer.echo("error: interrupted", err=True)
         sys.exit(130)
+    except OSError as exc:  # a read-only folder, a full disk, ... whatever the command did
+        where = f"{exc.filename}: " if exc.filename else ""
+        what = exc.strerror or str(exc)
+        typer.echo(f"error: {where}{what}; what was recorded before is kept", err=True)
+        sys.exit(1)
     sys.exit(rc if isinstance(rc, int) else 0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
@@ -45,6 +46,8 @@ def read(path: Path) -> Any:
         raise StoreError(f"{path}: cannot read ({exc.strerror})") from None
     except json.JSONDecodeError as exc:
         raise StoreError(f"{path}: not valid JSON ({exc.msg})") from None
+    except UnicodeDecodeError as exc:
+        raise StoreError(f"{path}: not UTF-8 text (byte {exc.start})") from None
 
 
 def sha256_file(path: Path) -> str:
@@ -131,40 +134,48 @@ class LockedError(StoreError):
 
 
 class SubjectLock:
-    """An exclusive OS lock on a subject's folder for a whole session (``flock`` on
-    ``LOCK_NAME``): the kernel releases it when the holder exits or dies, so a crash never leaves
-    a stale lock. The holder writes who it is into the file, for the one who is refused."""
+    """An exclusive OS lock on a subject's folder for a whole session (``flock`` on the folder
+    itself): the kernel releases it when the holder exits or dies, so a crash never leaves a
+    stale lock, and taking it creates nothing. While it holds the lock the holder says who it is
+    in ``LOCK_NAME`` (removed when it lets go), for the one who is refused."""
 
     def __init__(self, folder: Path, what: str) -> None:
         import fcntl
         import socket
         import time
 
-        self.path = folder / LOCK_NAME
-        folder.mkdir(parents=True, exist_ok=True)
+        self.info = folder / LOCK_NAME
         try:
-            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            self._fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
         except OSError as exc:
-            raise StoreError(f"{self.path}: cannot open the lock ({exc.strerror})") from None
+            raise StoreError(f"{folder}: cannot lock ({exc.strerror})") from None
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(self._fd, 4096, 0).decode("utf-8", "replace").strip()
             os.close(self._fd)
+            try:
+                holder = self.info.read_text(encoding="utf-8", errors="replace").strip()
+            except OSError:
+                holder = ""
             raise LockedError(
                 f"{folder.name}: another session holds this subject ({holder or 'starting'}); "
                 "wait for it to end or stop it"
             ) from None
         since = time.strftime("%H:%M:%S")
-        info = f"{what}, pid {os.getpid()} on {socket.gethostname()} since {since}"
-        os.ftruncate(self._fd, 0)
-        os.pwrite(self._fd, info.encode(), 0)
+        text = f"{what}, pid {os.getpid()} on {socket.gethostname()} since {since}\n"
+        tmp = self.info.with_name(self.info.name + ".tmp")
+        try:
+            tmp.write_text(text, encoding="utf-8")
+            tmp.replace(self.info)
+        except OSError:
+            tmp.unlink(missing_ok=True)  # a read-only folder: the lock holds all the same
 
     def release(self) -> None:
         import fcntl
 
         if self._fd >= 0:
-            os.ftruncate(self._fd, 0)
+            with contextlib.suppress(OSError):
+                self.info.unlink(missing_ok=True)
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = -1

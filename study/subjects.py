@@ -144,6 +144,29 @@ class Plan:
         }
 
 
+def consent_record(data: Path, subject: str) -> dict[str, Any]:
+    """The subject's registration record, checked: informed consent given, with its date and
+    form version (a ``subject.json`` that is not one is refused by name)."""
+    path = subject_dir(data, subject) / "subject.json"
+    try:
+        rec = read(path)
+    except StoreError as exc:
+        raise SubjectError(str(exc)) from None
+    consent = rec.get("consent") if isinstance(rec, dict) else None
+    ok = (
+        isinstance(consent, dict)
+        and consent.get("given") is True
+        and isinstance(consent.get("date"), str)
+        and isinstance(consent.get("form_version"), str)
+        and rec.get("id") == subject
+    )
+    if not ok:
+        raise SubjectError(
+            f"{path}: not a consent record for {subject} (id, consent.given, date, form_version)"
+        )
+    return dict(rec)
+
+
 def make_plan(data: Path, subject: str, protocol: Protocol, seed: int | None = None) -> Plan:
     """Write the subject's plan (condition order and seeds) or return the one already written."""
     sdir = subject_dir(data, subject)
@@ -151,6 +174,7 @@ def make_plan(data: Path, subject: str, protocol: Protocol, seed: int | None = N
         raise SubjectError(
             f"subject: {subject} is not registered (study subjects add {subject} ...)"
         )
+    consent_record(data, subject)
     path = sdir / "plan.json"
     if path.exists():
         plan = load_plan(data, subject)
@@ -211,8 +235,7 @@ def status(data: Path, subject: str | None = None) -> list[str]:
         raise SubjectError(f"subject: {subject} is not registered")
     lines = []
     for s in ids:
-        rec = read(data / s / "subject.json")
-        consent = rec["consent"]
+        consent = consent_record(data, s)["consent"]
         line = f"{s}: consent {consent['date']} (form {consent['form_version']})"
         if (data / s / "plan.json").exists():
             plan = load_plan(data, s)

@@ -96,6 +96,30 @@ def _rel(data: Path, path: Path) -> str:
         return str(path)
 
 
+def _bad_tlx(rec: dict[str, Any]) -> str | None:
+    """Why a NASA-TLX record cannot be used: a rating missing, not a whole number on the form's
+    5-point grid from 0 to 100, or a stored raw score that is not the ratings' mean (the score is
+    recomputed from the ratings, never taken from the record)."""
+    ratings = rec.get("ratings")
+    if not isinstance(ratings, dict):
+        return "not a NASA-TLX record"
+    for key, *_ in TLX_ITEMS:
+        v = ratings.get(key)
+        if isinstance(v, bool) or not isinstance(v, int):
+            return f"rating {key}: must be a whole number, got {v!r}"
+        if not 0 <= v <= 100 or v % 5:
+            return f"rating {key}: must be 0-100 in steps of 5 (the form's), got {v}"
+    raw = sum(ratings[k] for k, *_ in TLX_ITEMS) / len(TLX_ITEMS)
+    stored = rec.get("raw_score")
+    if stored is not None and (
+        isinstance(stored, bool)
+        or not isinstance(stored, int | float)
+        or abs(float(stored) - raw) > 1e-9
+    ):
+        return f"raw score {stored!r} is not the mean of its ratings ({raw:.2f})"
+    return None
+
+
 def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     """Read the study in ``data``; summaries cached in ``cache`` (none: always recomputed)."""
     problems: list[Problem] = []
@@ -118,8 +142,16 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
             problems.append(Problem(_rel(data, path), str(exc).split(": ", 1)[-1]))
             return None
 
-    for sid in subjects:
+    from study.subjects import SubjectError, consent_record
+
+    for sid in list(subjects):
         sdir = data / sid
+        try:
+            consent_record(data, sid)
+        except SubjectError as exc:  # no consent on record: none of the subject's data is used
+            problems.append(Problem(f"{sid}/subject.json", str(exc).split(": ", 1)[-1]))
+            subjects.remove(sid)
+            continue
         plan = load(sdir / "plan.json") if (sdir / "plan.json").exists() else None
         excl = sdir / "exclusion.json"
         if excl.exists():
@@ -180,12 +212,16 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                     problems.append(Problem(_rel(data, tlx_path), "not a NASA-TLX record"))
                 continue
             ratings = rec["ratings"]
+            why = _bad_tlx(rec)
+            if why is not None:
+                problems.append(Problem(_rel(data, tlx_path), why))
+                continue
             tlx_rows.append(
                 {
                     "subject": sid,
                     "condition": rec.get("condition"),
                     **{k: ratings.get(k) for k, *_ in TLX_ITEMS},
-                    "raw": rec.get("raw_score"),
+                    "raw": sum(ratings[k] for k, *_ in TLX_ITEMS) / len(TLX_ITEMS),  # recomputed
                     "weighted": rec.get("weighted_score"),
                     "performance_index": rec.get("performance_index"),
                     "failures": rec.get("failures"),

@@ -171,6 +171,7 @@ def test_fill_review_and_save(data: Path) -> None:
 
 
 def test_ctrl_c_saves_nothing(data: Path) -> None:
+    before = {p.name: p.read_bytes() for p in (data / "A").iterdir()}
     t = Pty("tlx", "A", "--condition", "NH/NV", "--data", str(data))
     t.read("Mental Demand")
     t.keys(RIGHT, RIGHT, DOWN, RIGHT)
@@ -178,7 +179,8 @@ def test_ctrl_c_saves_nothing(data: Path) -> None:
     code, err = t.finish()
     assert code == 130
     assert "nothing was saved" in err
-    assert sorted(p.name for p in (data / "A").iterdir()) == ["subject.json"]
+    after = {p.name: p.read_bytes() for p in (data / "A").iterdir() if p.name != ".session.lock"}
+    assert after == before  # byte for byte (the form held the subject's lock, now free)
 
 
 def test_answers_are_never_overwritten(data: Path) -> None:
