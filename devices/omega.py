@@ -111,6 +111,7 @@ class OmegaMaster:
         )
         self._proc.start()
         self._f = (0.0, 0.0)
+        self._held = (-1, 0.0, 0.0)
         if not ours.poll(timeout_s):
             self.close()
             raise MasterError(f"the Omega 3's process did not start within {timeout_s:g} s")
@@ -121,7 +122,12 @@ class OmegaMaster:
         self.name = str(msg[1])
 
     def read(self, now_ns: int) -> tuple[float, float]:
-        xh, yh = sh.read(self._dev, (XH, YH))
+        """The handle, sampled once per instant of the loop (every task of an instant sees the
+        same position, so the master channel and the controller agree in the log)."""
+        t, xh, yh = self._held
+        if t != now_ns:
+            xh, yh = sh.read(self._dev, (XH, YH))
+            self._held = (now_ns, xh, yh)
         return xh, yh
 
     def apply_force(self, now_ns: int, fx: float, fy: float) -> None:

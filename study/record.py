@@ -278,6 +278,9 @@ def verify(path: str | Path) -> Verification:
         problems.append("the course text does not match its recorded SHA-256")
     ctl = log.signal("/controller")
     verified_s = float(ctl.t_ns[-1]) * 1e-9 if len(ctl) else 0.0
+    synthetic = meta.get("participant_params", "null") != "null"
+    if not synthetic:  # a person's or the real rig's: the master channel must be what was read
+        problems += _master_agrees(log)
     if meta.get("kind") != "simulation":
         steps, command_diff = recheck_controller(log, ControllerConfig(**_controller_dict(meta)))
         return Verification(
@@ -286,7 +289,6 @@ def verify(path: str | Path) -> Verification:
         )  # fmt: skip
     setup = setup_from_metadata(meta)
     steps, command_diff = recheck_controller(log, setup.controller)
-    synthetic = meta.get("participant_params", "null") != "null"
     with tempfile.TemporaryDirectory() as tmp:
         again = Path(tmp) / "rerun.mcap"
         with TrialLog(again, meta) as rerun_log:
@@ -330,6 +332,26 @@ def verify(path: str | Path) -> Verification:
         "simulation", steps, traj, command_diff, log.complete, verified_s, tuple(problems),
         tuple(signals + compared_json),
     )  # fmt: skip
+
+
+def _master_agrees(log: LogData) -> list[str]:
+    """A person's (or the real rig's) master channel cannot be re-derived: it must at least hold
+    a record at every controller step, with the position the controller read then (the input is
+    sampled once per instant of the loop)."""
+    master, ctl = log.signals.get("/master"), log.signal("/controller")
+    if master is None or not len(ctl):
+        return []
+    at = np.searchsorted(master.t_ns, ctl.t_ns)
+    ok = at < len(master)
+    ok[ok] = master.t_ns[at[ok]] == ctl.t_ns[ok]
+    if not ok.all():
+        return [f"/master: no record at {int((~ok).sum())} of the controller's steps"]
+    bad = (master["xh"][at] != ctl["xh"]) | (master["yh"][at] != ctl["yh"])
+    if bad.any():
+        return [
+            f"/master: the handle differs from what the controller read at {int(bad.sum())} steps"
+        ]
+    return []
 
 
 def _virtual(log: LogData) -> bool:

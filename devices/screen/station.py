@@ -249,9 +249,15 @@ class ScreenMaster:
         self.force_limit = force_limit
         self.substitute = substitute
         self._f = (0.0, 0.0)
+        self._held = (-1, 0.0, 0.0)  # (instant, xh, yh): the input sampled once per instant
 
     def read(self, now_ns: int) -> tuple[float, float]:
-        xh, yh = self.screen.command()
+        """The person's command, sampled once per instant of the loop (every task of an instant
+        sees the same input, so the master channel and the controller agree in the log)."""
+        t, xh, yh = self._held
+        if t != now_ns:
+            xh, yh = self.screen.command()
+            self._held = (now_ns, xh, yh)
         if self.substitute == "pull":
             fx, fy = self._f
             return xh + fx / PULL_STIFFNESS, yh + fy / PULL_STIFFNESS

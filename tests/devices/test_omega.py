@@ -37,9 +37,9 @@ def test_the_device_process_hands_over_position_and_force(
         omega.hold(False)
         omega.apply_force(0, 1.0, 2.0)  # master space: 1 N to the left, 2 N away
         t0, s0 = time.perf_counter(), omega.steps()
-        samples = []
+        samples: list[tuple[float, float]] = []
         while time.perf_counter() - t0 < 1.0:
-            samples.append(omega.read(0))
+            samples.append(omega.read(len(samples) + 1))  # each read a new instant of the loop
             time.sleep(0.01)
         rate = (omega.steps() - s0) / (time.perf_counter() - t0)
         assert omega.fault() is None
@@ -84,9 +84,9 @@ def test_each_shared_array_has_one_writer_so_reads_never_spin() -> None:
             writes += 1
         assert omega._cmd[sh.SEQ] == 2 * (writes + 1)  # every write counted (and the hold)
         reads = []
-        for _ in range(2000):
+        for k in range(2000):
             r0 = time.perf_counter()
-            omega.read(0)
+            omega.read(k + 1)  # a new instant each time: a real read of the shared memory
             reads.append(time.perf_counter() - r0)
         reads.sort()
         assert reads[len(reads) // 2] < 50e-6  # a read is a few memory accesses, not 1000 retries

@@ -405,3 +405,17 @@ def test_shared_memory_reads_are_consistent_and_never_hang() -> None:
     arr[sh.SEQ] += 1.0  # a writer that died in the middle of a write
     arr[sh.XH] = 0.03
     assert sh.read(arr, (sh.XH, sh.YH)) == (0.03, 0.02)  # returns, with what is there
+
+
+def test_the_input_is_sampled_once_per_instant() -> None:
+    """Every task of one instant of the loop sees the same command, however the window moves it
+    meanwhile (the log's /master and /controller then agree); the next instant samples anew."""
+    from devices.screen.station import ScreenMaster
+
+    still = _Still(0.01, 0.02)
+    screen: Any = still
+    master = ScreenMaster(screen, 12.0, None)
+    assert master.read(5_000_000) == (0.01, 0.02)
+    still.at = (0.03, 0.04)  # the window wrote a new command within the instant
+    assert master.read(5_000_000) == (0.01, 0.02)
+    assert master.read(6_000_000) == (0.03, 0.04)

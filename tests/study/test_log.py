@@ -225,9 +225,10 @@ def _alter_one_command(
     kind: str | None = None,
     topic: str = "/controller",
     meta: dict[str, str] | None = None,
+    after: int = 10**9,
 ) -> None:
     """Copy a log (valid CRCs: the mcap package writes it), changing the first field of one
-    ``topic`` message after 1 s by 1e-6 (and the metadata's kind and ``meta``, if given)."""
+    ``topic`` message after ``after`` ns by 1e-6 (and the metadata's kind and ``meta``, if given)."""
     with src.open("rb") as f, dst.open("wb") as g:
         w = Writer(g)
         schemas: dict[int, int] = {}
@@ -253,7 +254,7 @@ def _alter_one_command(
                 w.add_metadata(rec.name, meta)
             elif isinstance(rec, Message):
                 data = rec.data
-                if alter and not done and topics[rec.channel_id] == topic and rec.log_time > 10**9:
+                if alter and not done and topics[rec.channel_id] == topic and rec.log_time > after:
                     xh = struct.unpack_from("<d", data, 4)[0]  # the first field
                     data = data[:4] + struct.pack("<d", xh + 1e-6) + data[12:]
                     done = True
@@ -317,6 +318,25 @@ def test_verify_compares_every_channel_and_the_hashes(
     bad = verify(altered)
     assert not bad.ok
     assert any(problem in p for p in bad.problems) or bad.max_trajectory_diff, bad
+
+
+def test_a_persons_master_channel_must_be_what_the_controller_read(
+    logged: tuple[Path, object], tmp_path: Path
+) -> None:
+    """A person's /master cannot be re-derived by a re-run; at each controller step it must hold
+    the position the controller read (the input is sampled once per instant)."""
+    path, _ = logged
+    person = {"participant_params": "null", "operator": "person", "input": "mouse"}
+    same = tmp_path / "person.mcap"
+    _alter_one_command(path, same, alter=False, meta=person)
+    good = verify(same)
+    assert good.ok, good
+    assert "/master" not in good.compared  # not re-run: the person's side
+    changed = tmp_path / "person-changed.mcap"
+    _alter_one_command(path, changed, topic="/master", meta=person, after=10**9 + 1_000_000)
+    bad = verify(changed)
+    assert not bad.ok
+    assert bad.problems == ("/master: the handle differs from what the controller read at 1 steps",)
 
 
 def test_a_cut_off_log_is_never_identical(logged: tuple[Path, object], tmp_path: Path) -> None:
