@@ -59,7 +59,7 @@ def test_demo_prints_table_1_metrics_and_the_degradation_shows() -> None:
         (("closed-loop", "--seconds", "abc"), 2, "Invalid value for '--seconds'"),
         (("closed-loop", "--bogus"), 2, "No such option: --bogus"),
         (("nope",), 2, "No such command 'nope'"),
-        (("closed-loop", "--seconds", "0"), 1, "seconds: must be positive"),
+        (("closed-loop", "--seconds", "0"), 1, "seconds: must be in (0, 3600] s"),
         (("closed-loop", "--seconds", "5", "--degrade-at", "9"), 1, "degrade-at: must be in"),
     ],
 )

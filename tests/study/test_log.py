@@ -228,7 +228,7 @@ def _alter_one_command(
     after: int = 10**9,
 ) -> None:
     """Copy a log (valid CRCs: the mcap package writes it), changing the first field of one
-    ``topic`` message after ``after`` ns by 1e-6 (and the metadata's kind and ``meta``, if given)."""
+    ``topic`` message after ``after`` ns by 1e-6 (and the metadata's kind and ``meta``)."""
     with src.open("rb") as f, dst.open("wb") as g:
         w = Writer(g)
         schemas: dict[int, int] = {}

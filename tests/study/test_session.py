@@ -378,36 +378,36 @@ def test_kill_9_at_random_moments_then_resume_loses_nothing_and_lists_everything
     assert "CHANGED OR GONE SINCE RECORDED: survey.json" in status.stdout
 
 
-@pytest.mark.parametrize("whom", ["the main process", "the process group"])
-def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(
-    tmp_path: Path, whom: str
-) -> None:
+def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(tmp_path: Path) -> None:
+    """SIGTERM to the main process, then (started again) to its whole process group: each
+    time it ends within 2 s, in one line, exit 130, its workers gone; the third run resumes."""
     data, reports = tmp_path / "data", tmp_path / "reports"
     cmd = [sys.executable, "-m", "study", "demo", "--subjects", "2", "--data", str(data)]
     cmd += ["--reports", str(reports)]
-    child = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
-    while not list(data.glob("S0*/*/attempt-01.mcap")):  # sessions are in their trials
-        assert child.poll() is None, child.communicate()
-        time.sleep(0.05)
-    workers = [
-        int(p) for p in Path(f"/proc/{child.pid}/task/{child.pid}/children").read_text().split()
-    ]
-    assert workers
-    t0 = time.monotonic()
-    if whom == "the main process":
-        child.send_signal(signal.SIGTERM)
-    else:
-        os.killpg(child.pid, signal.SIGTERM)
-    _, err = child.communicate(timeout=30)
-    assert time.monotonic() - t0 < 2.0
-    assert child.returncode == 130
-    assert "Traceback" not in err
-    assert err.strip().splitlines()[-1] == "error: interrupted; run 'study demo' again to resume"
-    for pid in workers:  # every worker gone (or a zombie nobody waits for)
-        status = Path(f"/proc/{pid}/status")
-        assert not status.exists() or "zombie" in status.read_text()
+    for n, whom in enumerate(("the main process", "the process group")):
+        child = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+        )
+        while len(list(data.glob("S0*/*/attempt-*.mcap"))) <= n:  # sessions in their trials
+            assert child.poll() is None, child.communicate()
+            time.sleep(0.05)
+        kids = Path(f"/proc/{child.pid}/task/{child.pid}/children").read_text().split()
+        workers = [int(p) for p in kids]
+        assert workers
+        t0 = time.monotonic()
+        if whom == "the main process":
+            child.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(child.pid, signal.SIGTERM)
+        _, err = child.communicate(timeout=30)
+        assert time.monotonic() - t0 < 2.0, whom
+        assert child.returncode == 130
+        assert "Traceback" not in err
+        last = err.strip().splitlines()[-1]
+        assert last == "error: interrupted; run 'study demo' again to resume"
+        for pid in workers:  # every worker gone (or a zombie nobody waits for)
+            status = Path(f"/proc/{pid}/status")
+            assert not status.exists() or "zombie" in status.read_text()
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert "2 synthetic sessions" in again.stdout
