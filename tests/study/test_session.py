@@ -384,16 +384,17 @@ def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(tmp_path
     data, reports = tmp_path / "data", tmp_path / "reports"
     cmd = [sys.executable, "-m", "study", "demo", "--subjects", "2", "--data", str(data)]
     cmd += ["--reports", str(reports)]
-    for n, whom in enumerate(("the main process", "the process group")):
+    for whom in ("the main process", "the process group"):
+        logs = set(data.glob("S0*/*/*.mcap"))
         child = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
         )
-        while len(list(data.glob("S0*/*/attempt-*.mcap"))) <= n:  # sessions in their trials
+        children = Path(f"/proc/{child.pid}/task/{child.pid}/children")
+        workers: list[int] = []
+        while not workers or set(data.glob("S0*/*/*.mcap")) <= logs:  # a new trial is running
             assert child.poll() is None, child.communicate()
             time.sleep(0.05)
-        kids = Path(f"/proc/{child.pid}/task/{child.pid}/children").read_text().split()
-        workers = [int(p) for p in kids]
-        assert workers
+            workers = [int(p) for p in children.read_text().split()]
         t0 = time.monotonic()
         if whom == "the main process":
             child.send_signal(signal.SIGTERM)
