@@ -279,7 +279,14 @@ def verify(path: str | Path) -> Verification:
     ctl = log.signal("/controller")
     verified_s = float(ctl.t_ns[-1]) * 1e-9 if len(ctl) else 0.0
     synthetic = meta.get("participant_params", "null") != "null"
-    if not synthetic:  # a person's or the real rig's: the master channel must be what was read
+    events = log.events()
+    on_course = bool(events) and events[-1][1] in ("success", "collision", "timeout")
+    # A synthetic participant's finished trial that ended on the course is re-run whole. One the
+    # experimenter or a signal ended (at a moment no re-run reproduces), and a person's, are
+    # re-run from the master positions the controller read: their master channel must then be
+    # what was read.
+    whole = synthetic and log.complete and on_course
+    if not whole:
         problems += _master_agrees(log)
     if meta.get("kind") != "simulation":
         steps, command_diff = recheck_controller(log, ControllerConfig(**_controller_dict(meta)))
@@ -292,16 +299,16 @@ def verify(path: str | Path) -> Verification:
     with tempfile.TemporaryDirectory() as tmp:
         again = Path(tmp) / "rerun.mcap"
         with TrialLog(again, meta) as rerun_log:
-            if synthetic:  # the whole trial again, the synthetic participant too
+            if whole:  # the whole trial again, the synthetic participant too
                 run_trial(setup, log=rerun_log)
-            else:  # a person: the master positions the controller read, in their place
+            else:  # the master positions the controller read, in the participant's place
                 replay = list(
                     zip(ctl.t_ns.tolist(), ctl["xh"].tolist(), ctl["yh"].tolist(), strict=True)
                 )
                 run_trial(setup, log=rerun_log, replay_master=replay)
         new = read_log(again)
-    signals = [t for t in log.signals if synthetic or t in _COMPARED]
-    if synthetic and _virtual(log):
+    signals = [t for t in log.signals if whole or t in _COMPARED]
+    if whole and _virtual(log):
         compared_json = [t for t in log.messages]
     else:
         compared_json = [t for t in _COMPARED_JSON if t in log.messages]
@@ -310,16 +317,18 @@ def verify(path: str | Path) -> Verification:
     for topic in signals:
         a, b = log.signal(topic), new.signals.get(topic)
         k = len(a)
+        if b is not None and not log.complete:
+            k = min(k, len(b))  # cut off: as far as both go (the re-run ends at its last input)
         if b is None or len(b) < k or (log.complete and len(b) != k):
             problems.append(f"{topic}: {k} messages recorded, {0 if b is None else len(b)} re-run")
             continue
-        if not np.array_equal(a.t_ns, b.t_ns[:k]):
+        if not np.array_equal(a.t_ns[:k], b.t_ns[:k]):
             problems.append(f"{topic}: the message times differ")
             continue
         for name in a.fields:
             if k:
-                d = np.abs(a[name] - b[name][:k])
-                both_nan = np.isnan(a[name]) & np.isnan(b[name][:k])
+                d = np.abs(a[name][:k] - b[name][:k])
+                both_nan = np.isnan(a[name][:k]) & np.isnan(b[name][:k])
                 worst = float(np.max(np.where(both_nan, 0.0, d)))
                 if worst != worst:
                     worst = float("inf")

@@ -392,3 +392,22 @@ def test_verify_a_hardware_log_rechecks_the_controller(logged, tmp_path: Path) -
     bad = verify(bad_path)
     assert not bad.ok
     assert bad.max_command_diff > 0
+
+
+def test_a_synthetic_trial_ended_by_the_experimenter_verifies(tmp_path: Path) -> None:
+    """An attempt the experimenter aborted (or a signal interrupted) ended at a moment no
+    re-run of the participant reproduces: it is re-run from the controller's inputs, and the
+    master channel must be what the controller read."""
+    polls = [0]
+
+    def abort() -> object:
+        polls[0] += 1
+        return "aborted by the experimenter" if polls[0] > 150 else None
+
+    path = tmp_path / "aborted.mcap"
+    setup = TrialSetup(condition="H/V", seed=2, time_limit=10.0)
+    result = record_trial(setup, path, trial_options={"abort": abort})
+    assert result.outcome == "abort"
+    v = verify(path)
+    assert v.ok, v
+    assert "/master" not in v.compared
