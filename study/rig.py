@@ -20,11 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from devices.robot_model import DriveGeometry
-from devices.screen.station import INPUTS, SUBSTITUTES
+from devices.screen.station import INPUTS, NO_INPUT, SUBSTITUTES
 from study.protocol import PROTOCOLS, Protocol
 
 #: The master device's own input: the Omega 3, which displays the haptic force itself.
-OMEGA = "omega"
+OMEGA = NO_INPUT
 #: What a person can drive with: the Omega 3 or an input at the participant's screen.
 PERSON_INPUTS = (OMEGA, *INPUTS)
 #: The simulated lab's profile whose geometry the screen draws on the real rig (the sponge and

@@ -6,12 +6,14 @@ The trial loop closes through all of them."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,7 +28,7 @@ from devices.screen.draw import CUE_LINE, layout
 from devices.screen.scene import Camera
 from devices.screen.station import ParticipantScreen, PersonOperator
 from study.hardware import Devices, HardwareError
-from study.lab import screen_scene, start_pose
+from study.lab import Lab, screen_scene, start_pose
 from study.logread import read_log
 from study.record import record_trial, verify
 from study.rig import Rig, load_rig
@@ -114,6 +116,28 @@ def _screen(x_display: str, monkeypatch: pytest.MonkeyPatch) -> ParticipantScree
     return ParticipantScreen(screen_scene(TrialSetup().course), input="omega", pictures=True)
 
 
+@contextlib.contextmanager
+def _on_the_rig(
+    bench: StandIns, x_display: str, monkeypatch: pytest.MonkeyPatch
+) -> Iterator[tuple[ParticipantScreen, Devices, Lab]]:
+    """The participant's window and the rig's devices open, and a trial's lab from them (the
+    person at the window, the Omega 3 stand-in as the master); all closed afterwards."""
+    screen = _screen(x_display, monkeypatch)
+    screen.open()
+    assert bench.rig.hardware is not None
+    try:
+        devices = Devices(
+            bench.rig.hardware, picture_size=screen.picture_size, omega_sdk=bench.rig.omega_sdk
+        )
+        try:
+            assert devices.omega is not None
+            yield screen, devices, devices.lab(PersonOperator(screen), devices.omega)
+        finally:
+            devices.close()
+    finally:
+        screen.close()
+
+
 def test_a_trial_closes_the_loop_through_every_stand_in(
     bench: StandIns,
     display: str,  # noqa: F811
@@ -121,16 +145,8 @@ def test_a_trial_closes_the_loop_through_every_stand_in(
     tmp_path: Path,
 ) -> None:
     setup = TrialSetup(condition="H/V", profile="hardware", time_limit=4.0)
-    screen = _screen(display, monkeypatch)
-    screen.open()
-    assert bench.rig.hardware is not None
-    devices = Devices(
-        bench.rig.hardware, picture_size=screen.picture_size, omega_sdk=bench.rig.omega_sdk
-    )
     log = tmp_path / "trial.mcap"
-    try:
-        assert devices.omega is not None
-        lab = devices.lab(PersonOperator(screen), devices.omega)
+    with _on_the_rig(bench, display, monkeypatch) as (screen, devices, lab):
         start = bench.floor.pose()
         devices.begin()
         screen.begin()
@@ -142,9 +158,6 @@ def test_a_trial_closes_the_loop_through_every_stand_in(
         after_stop = bench.floor.pose()
         time.sleep(0.3)
         still = bench.floor.pose()
-    finally:
-        devices.close()
-        screen.close()
     assert (result.outcome, result.reason) == ("timeout", "over the 4 s limit")
     # the person pushed the handle 20 mm forward: the camera robot drove along the corridor
     course = setup.course
@@ -196,23 +209,12 @@ def test_vicon_lost_mid_trial_ends_the_attempt_with_the_reason(
     tmp_path: Path,
 ) -> None:
     setup = TrialSetup(condition="NH/NV", profile="hardware", time_limit=6.0)
-    screen = _screen(display, monkeypatch)
-    screen.open()
-    assert bench.rig.hardware is not None
-    devices = Devices(bench.rig.hardware, omega_sdk=bench.rig.omega_sdk)
-    try:
-        assert devices.omega is not None
-        lab = devices.lab(PersonOperator(screen), devices.omega)
+    with _on_the_rig(bench, display, monkeypatch) as (screen, devices, lab):
         devices.begin()
         screen.begin()
-        import threading
-
         threading.Timer(1.0, bench.floor.film, (False,)).start()
         result = record_trial(setup, tmp_path / "t.mcap", trial_options={"lab": lab})
         devices.end()
-    finally:
-        devices.close()
-        screen.close()
     assert result.outcome == "abort"
     assert result.reason.startswith("vicon: no frame for")
     assert 1.2 <= result.time <= 1.6  # 250 ms after the last frame (and a monitor step)
