@@ -148,7 +148,10 @@ def export(
     except OSError as exc:
         raise _fail(f"{exc.filename or out}: {exc.strerror}") from None
     except ImportError as exc:
-        raise _fail(f"parquet needs pyarrow ({exc})") from None
+        raise _fail(
+            f"a .parquet needs pyarrow ({exc}): pip install 'teleop-study[parquet]', "
+            "or write a .csv"
+        ) from None
     typer.echo(f"{out}: {n} attempts")
 
 
@@ -282,12 +285,14 @@ def _folder(value: Path) -> Path:
 DataOption = Annotated[
     Path, typer.Option("--data", help="Folder of session data.", callback=_folder)
 ]
-ProtocolOption = Annotated[str, typer.Option(help="Protocol name or file.")]
+ProtocolOption = Annotated[
+    str, typer.Option(help="Protocol: a file, or a name in protocols/ (paper, performance).")
+]
 ReportsOption = Annotated[
     Path, typer.Option("--reports", help="Folder for the report.", callback=_folder)
 ]
 RigOption = Annotated[
-    str, typer.Option(help="Rig: a name in protocols/rigs (sim-lab, sim-ideal) or a file.")
+    str, typer.Option(help="Rig: a file, or a name in protocols/rigs (sim-lab, sim-person, ...).")
 ]
 
 
@@ -550,6 +555,21 @@ def survey(
     except (SubjectError, StoreError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"saved {path}")
+
+
+@app.command()
+def init(
+    folder: Annotated[Path, typer.Argument(help="The new study folder (new or empty).")],
+) -> None:
+    """Make a study folder: the built-in protocols, course and rigs to edit, data/, reports/."""
+    from study.init import InitError, init_study
+
+    try:
+        written = init_study(folder)
+    except InitError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"{folder}: a study folder ({len(written)} files, data/, reports/)")
+    typer.echo(f"next: cd {folder} && study subjects add A --consent-given --consent-form v1")
 
 
 @contextlib.contextmanager

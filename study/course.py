@@ -15,6 +15,7 @@ import math
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -384,7 +385,7 @@ def load_course(path: str | Path) -> Course:
     return parse_course(text, str(p))
 
 
-COURSES = Path(__file__).resolve().parent.parent / "protocols" / "courses"
+COURSES = Path(str(resources.files("protocols"))) / "courses"
 
 
 def default_course() -> Course:

@@ -12,6 +12,7 @@ import hashlib
 import math
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,33 @@ from controller.errors import ControllerConfigError
 from controller.gains import SymmetricGain
 from study.course import Course, CourseError, load_course
 
-PROTOCOLS = Path(__file__).resolve().parent.parent / "protocols"
+#: The built-in protocols, courses and rigs: the ``protocols`` package's data (package data in
+#: an installed wheel, the repository's ``protocols/`` in a checkout).
+PROTOCOLS = Path(str(resources.files("protocols")))
+
+
+def find_file(ref: str | Path, folder: str = "") -> Path:
+    """The file ``ref`` names: a path if one exists, else a name (``paper``, ``sim-lab``).
+
+    A name is looked up in the current folder's ``protocols/<folder>`` first (a study folder made
+    by ``study init``, or the repository), then among the built-in files. What is not found is
+    returned as given, for the caller to report as unreadable.
+    """
+    p = Path(ref)
+    if p.exists() or p.suffix or len(p.parts) != 1:
+        return p
+    for base in (Path("protocols"), PROTOCOLS):
+        candidate = base / folder / f"{p}.toml"
+        if candidate.is_file():
+            return candidate
+    return p
+
+
+def builtin_names(folder: str = "") -> list[str]:
+    """The names of the built-in files in ``folder`` (``""``, ``"courses"``, ``"rigs"``)."""
+    return sorted(f.stem for f in (PROTOCOLS / folder).glob("*.toml"))
+
+
 CONDITION_NAMES = ("NH/NV", "H/NV", "NH/V", "H/V")
 
 
@@ -307,12 +334,14 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
 
 
 def load_protocol(path: str | Path) -> Protocol:
-    """Load a protocol file (a name like ``paper`` means ``protocols/paper.toml``)."""
-    p = Path(path)
-    if not p.suffix and not p.exists():
-        p = PROTOCOLS / f"{p}.toml"
+    """Load a protocol file, or a protocol by name (``paper``; :func:`find_file`)."""
+    p = find_file(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProtocolError(
+            f"{p}: no such file, nor a built-in protocol ({', '.join(builtin_names())})"
+        ) from None
     except OSError as exc:
         raise ProtocolError(f"{p}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError as exc:

@@ -200,15 +200,14 @@ def render(path: str | Path, out: str | Path, fps: float = 15.0, speed: float = 
     if not (fps >= 1 and speed > 0):
         raise LogError("fps: must be a whole number >= 1; speed: must be positive")
     rate = round(fps)
+    ffmpeg = _ffmpeg() if suffix == ".mp4" else None
     data = load_replay(path)
     viewer = Viewer(data)
     steps = frame_steps(data, rate, speed)
     if suffix == ".gif":
         writer: animation.AbstractMovieWriter = animation.PillowWriter(fps=rate)
     else:
-        import imageio_ffmpeg
-
-        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        matplotlib.rcParams["animation.ffmpeg_path"] = ffmpeg
         writer = animation.FFMpegWriter(
             fps=rate, codec="libx264", extra_args=["-pix_fmt", "yuv420p"]
         )
@@ -282,3 +281,20 @@ def show(path: str | Path, speed: float = 1.0) -> None:
     )
     plt.show()
     del anim
+
+
+def _ffmpeg() -> str:
+    """The ffmpeg program for an .mp4: the ``video`` extra's (imageio-ffmpeg), else the system's."""
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        import shutil
+
+        found = shutil.which("ffmpeg")
+        if found is None:
+            raise LogError(
+                "an .mp4 needs ffmpeg: pip install 'teleop-study[video]' (or install ffmpeg), "
+                "or write a .gif"
+            ) from None
+        return found
+    return str(imageio_ffmpeg.get_ffmpeg_exe())

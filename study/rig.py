@@ -21,7 +21,7 @@ from typing import Any
 
 from devices.robot_model import DriveGeometry
 from devices.screen.station import INPUTS, NO_INPUT, SUBSTITUTES
-from study.protocol import PROTOCOLS, Protocol
+from study.protocol import Protocol, builtin_names, find_file
 
 #: The master device's own input: the Omega 3, which displays the haptic force itself.
 OMEGA = NO_INPUT
@@ -31,7 +31,6 @@ PERSON_INPUTS = (OMEGA, *INPUTS)
 #: robots seen in the camera's pictures are real; the profile only sizes the window's scene).
 HARDWARE_PROFILE = "hardware"
 
-RIGS = PROTOCOLS / "rigs"
 DEFAULT_RIG = "sim-lab"
 
 
@@ -108,11 +107,12 @@ def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
     """Load a rig by name (``protocols/rigs/<name>.toml``) or path."""
     from devices.sim.profiles import PROFILES
 
-    p = Path(ref)
-    if not p.suffix and not p.exists():
-        p = RIGS / f"{p}.toml"
+    p = find_file(ref, "rigs")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        names = ", ".join(builtin_names("rigs"))
+        raise RigError(f"{p}: no such file, nor a built-in rig ({names})") from None
     except OSError as exc:
         raise RigError(f"{p}: cannot read ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:

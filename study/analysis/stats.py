@@ -2,8 +2,10 @@
 
 - Repeated-measures ANOVA, haptic x visual (both main effects and the interaction; each factor
   has two levels, so sphericity holds trivially), and the one-way four-level view with Mauchly's
-  test and the Greenhouse-Geisser correction (pingouin's ``rm_anova``). Effect sizes: partial
-  eta squared ``F df1 / (F df1 + df2)`` and pingouin's generalised eta squared.
+  test and the Greenhouse-Geisser correction, computed here from the sums of squares (numpy,
+  scipy's F and chi-squared tails; the tests check them against statsmodels' ``AnovaRM``, the
+  textbook formulas and pingouin). Effect sizes: partial eta squared ``F df1 / (F df1 + df2)``
+  and generalised eta squared (Bakeman 2005).
 - Friedman's test (chi-squared approximation with the tie correction, scipy) with Kendall's
   ``W = Q / (n (k - 1))``; pairwise Wilcoxon signed-rank tests (scipy), Holm-corrected.
   The Wilcoxon p-value is exact: the permutation distribution over all 2^n sign assignments of
@@ -47,41 +49,127 @@ def partial_eta_squared(F: float, df1: float, df2: float) -> float:
     return F * df1 / (F * df1 + df2) if math.isfinite(F) else math.nan
 
 
+def _sums_of_squares_2x2(y: np.ndarray) -> dict[str, float]:
+    """Sums of squares of a two-factor within-subject design, ``y[subject, a, b]``.
+
+    The textbook decomposition (Maxwell and Delaney, *Designing Experiments and Analyzing Data*,
+    ch. 12): each effect's SS from the marginal means, each error term the effect-by-subject
+    interaction, and ``total = S + A + B + AB + AS + BS + ABS``.
+    """
+    n, na, nb = y.shape
+    g = y.mean()
+    m_s = y.mean(axis=(1, 2))
+    m_a = y.mean(axis=(0, 2))
+    m_b = y.mean(axis=(0, 1))
+    m_ab = y.mean(axis=0)
+    m_as = y.mean(axis=2)  # subject x a
+    m_bs = y.mean(axis=1)  # subject x b
+    ss: dict[str, float] = {
+        "S": na * nb * float(np.sum((m_s - g) ** 2)),
+        "A": n * nb * float(np.sum((m_a - g) ** 2)),
+        "B": n * na * float(np.sum((m_b - g) ** 2)),
+    }
+    ss["AB"] = n * float(np.sum((m_ab - g) ** 2)) - ss["A"] - ss["B"]
+    ss["AS"] = nb * float(np.sum((m_as - g) ** 2)) - ss["S"] - ss["A"]
+    ss["BS"] = na * float(np.sum((m_bs - g) ** 2)) - ss["S"] - ss["B"]
+    total = float(np.sum((y - g) ** 2))
+    ss["ABS"] = total - sum(ss.values())
+    return ss
+
+
 def rm_anova_2x2(wide: pd.DataFrame) -> list[dict[str, Any]]:
-    """Haptic x visual repeated-measures ANOVA on a subjects x (NH/NV, H/NV, NH/V, H/V) table."""
-    import pingouin as pg
+    """Haptic x visual repeated-measures ANOVA on a subjects x (NH/NV, H/NV, NH/V, H/V) table.
+
+    Each effect is tested against its own effect-by-subject error term, with (1, n - 1) degrees
+    of freedom (two levels per factor: sphericity holds trivially). Effect sizes: partial eta
+    squared and the generalised eta squared of an all-within design (Olejnik and Algina 2003;
+    Bakeman 2005, Table 1): ``SS_effect / (SS_effect + SS_subjects + every error SS)``.
+    """
+    from scipy import stats
 
     n = len(wide)
     if n < 2:
         return []
-    long = wide.reset_index().melt(id_vars="subject", var_name="condition", value_name="y")
-    long["haptic"] = long["condition"].str.startswith("H/").map({True: "H", False: "NH"})
-    long["visual"] = long["condition"].str.endswith("/V").map({True: "V", False: "NV"})
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        table = pg.rm_anova(long, dv="y", within=["haptic", "visual"], subject="subject")
+    y = np.empty((n, 2, 2))
+    for a, h in enumerate(("NH", "H")):
+        for b, v in enumerate(("NV", "V")):
+            y[:, a, b] = wide[f"{h}/{v}"].to_numpy(dtype=float)
+    ss = _sums_of_squares_2x2(y)
+    every_error = ss["S"] + ss["AS"] + ss["BS"] + ss["ABS"]
     out = []
-    for rec in table.to_dict("records"):
-        F, df1, df2 = float(rec["F"]), float(rec["ddof1"]), float(rec["ddof2"])
+    for effect, eff, err in (
+        ("haptic", "A", "AS"),
+        ("visual", "B", "BS"),
+        ("haptic x visual", "AB", "ABS"),
+    ):
+        df1, df2 = 1.0, float(n - 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            F = float(np.float64(ss[eff] / df1) / np.float64(ss[err] / df2))
+            ng2 = float(np.float64(ss[eff]) / np.float64(ss[eff] + every_error))
+        p = float(stats.f.sf(F, df1, df2)) if math.isfinite(F) else math.nan
         out.append(
             {
-                "effect": str(rec["Source"]).replace(" * ", " x "),
+                "effect": effect,
                 "n": n,
                 "F": F,
                 "df1": df1,
                 "df2": df2,
-                "p": float(rec["p_unc"]),
+                "p": p,
                 "partial_eta2": partial_eta_squared(F, df1, df2),
-                "generalized_eta2": float(rec["ng2"]),
+                "generalized_eta2": ng2,
             }
         )
     return out
 
 
+def mauchly(s: np.ndarray, n: int, k: int) -> tuple[float, float]:
+    """Mauchly's W and its p-value, from the p x p covariance ``s`` of orthonormal contrasts of
+    ``n`` subjects in ``k`` conditions.
+
+    ``W = det(S) / (tr(S) / p)^p``; ``-(n - 1) rho ln W`` is approximately chi-squared with
+    ``p (p + 1) / 2 - 1`` degrees of freedom, ``rho = 1 - (2p^2 + p + 2) / (6 p (n - 1))``
+    (Mauchly 1940), with Anderson's second-order term ``w2`` as in R's ``mauchly.test`` (Anderson,
+    *An Introduction to Multivariate Statistical Analysis*, 1958, sec. 10.7). Anderson's ``w2``
+    has ``3p`` where R writes ``3k`` (k the number of conditions, p = k - 1 in a one-way
+    design); R's is kept, so the p-value is the one analysts see in R (and SPSS-checked guides).
+    """
+    from scipy import stats
+
+    p = s.shape[0]
+    w = float(np.linalg.det(s) / (np.trace(s) / p) ** p)
+    if w <= 0.0 or p < 2:
+        return (w, math.nan) if p >= 2 else (1.0, 1.0)
+    df = n - 1
+    rho = 1 - (2 * p**2 + p + 2) / (6 * p * df)
+    w2 = (
+        (p + 2)
+        * (p - 1)
+        * (p - 2)
+        * (2 * p**3 + 6 * p**2 + 3 * k + 2)
+        / (288 * (df * p * rho) ** 2)
+    )
+    z = -df * rho * math.log(w)
+    f = p * (p + 1) / 2 - 1
+    pr1, pr2 = float(stats.chi2.sf(z, f)), float(stats.chi2.sf(z, f + 4))
+    return w, pr1 + w2 * (pr2 - pr1)
+
+
+def orthonormal_contrasts(k: int) -> np.ndarray:
+    """A k x (k - 1) matrix of orthonormal columns, each orthogonal to the constant vector."""
+    q, _ = np.linalg.qr(np.column_stack([np.ones(k), np.eye(k)[:, : k - 1]]))
+    return np.asarray(q[:, 1:])
+
+
 def rm_anova_oneway(wide: pd.DataFrame) -> dict[str, Any] | None:
     """One-way repeated-measures ANOVA over the conditions, with Mauchly's test and the
-    Greenhouse-Geisser epsilon and corrected p."""
-    import pingouin as pg
+    Greenhouse-Geisser epsilon and corrected p.
+
+    ``F = MS_conditions / MS_error`` on ``(k - 1, (k - 1)(n - 1))`` degrees of freedom; the
+    Greenhouse-Geisser epsilon ``tr(S)^2 / (p tr(S^2))`` from the covariance ``S`` of
+    orthonormal contrasts (Greenhouse and Geisser 1959) scales both; generalised eta squared is
+    ``SS_conditions / SS_total`` in a one-way within design.
+    """
+    from scipy import stats
 
     n, k = wide.shape
     if n < 3 or k < 2:
@@ -89,30 +177,38 @@ def rm_anova_oneway(wide: pd.DataFrame) -> dict[str, Any] | None:
     y = wide.to_numpy(dtype=float)
     if np.allclose(y - y.mean(axis=1, keepdims=True), 0.0):
         return None  # no subject's values differ between conditions: nothing to test
-    long = wide.reset_index().melt(id_vars="subject", var_name="condition", value_name="y")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        t = pg.rm_anova(
-            long, dv="y", within="condition", subject="subject", correction=True, detailed=True
-        )
-    eff, err = t.iloc[0], t.iloc[1]
-    F, df1, df2 = float(eff["F"]), float(eff["DF"]), float(err["DF"])
+    g = y.mean()
+    ss_cond = n * float(np.sum((y.mean(axis=0) - g) ** 2))
+    ss_subj = k * float(np.sum((y.mean(axis=1) - g) ** 2))
+    ss_total = float(np.sum((y - g) ** 2))
+    ss_err = ss_total - ss_cond - ss_subj
+    df1, df2 = float(k - 1), float((k - 1) * (n - 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        F = float(np.float64(ss_cond / df1) / np.float64(ss_err / df2))
+    p = float(stats.f.sf(F, df1, df2)) if math.isfinite(F) else math.nan
+    m = orthonormal_contrasts(k)
+    s = m.T @ np.cov(y, rowvar=False) @ m
+    with np.errstate(divide="ignore", invalid="ignore"):
+        eps = float(np.trace(s) ** 2 / ((k - 1) * np.trace(s @ s)))
+    if math.isfinite(eps):  # within [1 / (k - 1), 1] but for rounding
+        eps = min(1.0, max(1.0 / (k - 1), eps))
+    p_gg = float(stats.f.sf(F, eps * df1, eps * df2)) if math.isfinite(F) else math.nan
     # With fewer subjects than conditions the contrasts' covariance is singular: Mauchly's W is
     # 0 by construction, not evidence against sphericity, so the test is not reported.
-    spherical_test = n >= k
+    w, w_p = mauchly(s, n, k) if n >= k else (math.nan, math.nan)
     return {
         "n": n,
         "k": k,
         "F": F,
         "df1": df1,
         "df2": df2,
-        "p": float(eff["p_unc"]),
-        "gg_epsilon": float(eff["eps"]),
-        "p_gg": float(eff["p_GG_corr"]),
-        "mauchly_W": float(eff["W_spher"]) if spherical_test else math.nan,
-        "mauchly_p": float(eff["p_spher"]) if spherical_test else math.nan,
+        "p": p,
+        "gg_epsilon": eps,
+        "p_gg": p_gg,
+        "mauchly_W": w,
+        "mauchly_p": w_p,
         "partial_eta2": partial_eta_squared(F, df1, df2),
-        "generalized_eta2": float(eff["ng2"]),
+        "generalized_eta2": ss_cond / ss_total,
     }
 
 

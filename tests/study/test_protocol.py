@@ -6,7 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from study.protocol import PROTOCOLS, ProtocolError, load_protocol, parse_protocol
+from study.protocol import (
+    PROTOCOLS,
+    ProtocolError,
+    builtin_names,
+    find_file,
+    load_protocol,
+    parse_protocol,
+)
 
 PAPER = (PROTOCOLS / "paper.toml").read_text()
 
@@ -103,5 +110,30 @@ def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:
 
 
 def test_missing_protocol_file(tmp_path: Path) -> None:
-    with pytest.raises(ProtocolError, match="cannot read"):
+    with pytest.raises(ProtocolError, match=r"nope.toml: no such file, nor a built-in protocol"):
         load_protocol(tmp_path / "nope.toml")
+    with pytest.raises(ProtocolError, match=r"^nope: .*\(paper, performance\)$"):
+        load_protocol("nope")
+
+
+def test_a_reference_is_a_path_first_then_a_study_folders_name_then_a_built_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert find_file("paper") == PROTOCOLS / "paper.toml"  # nothing here: the built-in
+    assert find_file("sim-lab", "rigs") == PROTOCOLS / "rigs" / "sim-lab.toml"
+    (tmp_path / "protocols" / "courses").mkdir(parents=True)
+    (tmp_path / "protocols" / "courses" / "s-corridor.toml").write_text(
+        (PROTOCOLS / "courses" / "s-corridor.toml").read_text()
+    )
+    edited = PAPER.replace('name = "', 'name = "edited ', 1)
+    (tmp_path / "protocols" / "paper.toml").write_text(edited)
+    assert find_file("paper") == Path("protocols") / "paper.toml"  # the study folder's copy
+    assert load_protocol("paper").name.startswith("edited ")
+    assert load_protocol("performance").path == PROTOCOLS / "performance.toml"
+    course = PROTOCOLS / "courses" / "s-corridor.toml"
+    a_file = PAPER.replace('name = "', 'name = "a file ', 1)
+    (tmp_path / "paper").write_text(a_file.replace('"courses/s-corridor.toml"', f'"{course}"'))
+    assert load_protocol("paper").name.startswith("a file ")  # a path wins over a name
+    assert builtin_names() == ["paper", "performance"]
+    assert "sim-lab" in builtin_names("rigs")

@@ -224,15 +224,19 @@ def test_one_way_anova_mauchly_and_greenhouse_geisser_by_the_textbook(seed: int)
     y = wide.to_numpy()
     n, k = y.shape
     p = k - 1
-    # orthonormal contrasts orthogonal to the mean (QR of Helmert-like columns)
-    q, _ = np.linalg.qr(np.column_stack([np.ones(k), np.eye(k)[:, : k - 1]]))
-    m = q[:, 1:]
+    # Helmert contrasts, normalised: an orthonormal basis orthogonal to the mean, built
+    # independently of the QR basis the code uses (W and epsilon do not depend on the basis)
+    m = np.zeros((k, p))
+    for j in range(1, k):
+        m[:j, j - 1] = 1.0
+        m[j, j - 1] = -float(j)
+    m /= np.linalg.norm(m, axis=0)
     s = m.T @ np.cov(y, rowvar=False) @ m
     w = np.linalg.det(s) / (np.trace(s) / p) ** p
     chi2 = -(n - 1 - (2 * p * p + p + 2) / (6 * p)) * math.log(w)
     eps = np.trace(s) ** 2 / (p * np.trace(s @ s))
     assert r["mauchly_W"] == pytest.approx(w, rel=1e-6)
-    # pingouin follows R's mauchly.test, which adds Anderson's second-order term to the
+    # the p-value follows R's mauchly.test, which adds Anderson's second-order term to the
     # first-order chi-squared approximation; the two differ by a few thousandths at this n
     first_order = sps.chi2.sf(chi2, p * (p + 1) / 2 - 1)
     assert r["mauchly_p"] == pytest.approx(first_order, abs=0.01)
@@ -243,6 +247,55 @@ def test_one_way_anova_mauchly_and_greenhouse_geisser_by_the_textbook(seed: int)
     assert r["F"] == pytest.approx(F, rel=1e-9)
     assert r["p"] == pytest.approx(ref.loc["condition", "Pr > F"], rel=1e-7)
     assert r["p_gg"] == pytest.approx(sps.f.sf(F, eps * p, eps * p * (n - 1)), rel=1e-6)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4])
+def test_anovas_agree_with_pingouin(seed: int) -> None:
+    # pingouin (GPL, a test dependency only) is an independent implementation of both tables,
+    # Mauchly's p with R's second-order term included
+    import pingouin as pg
+
+    wide = _design(seed, n=9)
+    long = wide.reset_index().melt(id_vars="subject", var_name="condition", value_name="y")
+    one = stats.rm_anova_oneway(wide)
+    assert one is not None
+    ref = pg.rm_anova(long, dv="y", within="condition", subject="subject", correction=True)
+    row = ref.iloc[0]
+    for ours, theirs in (
+        ("F", "F"),
+        ("p", "p_unc"),
+        ("gg_epsilon", "eps"),
+        ("p_gg", "p_GG_corr"),
+        ("mauchly_W", "W_spher"),
+        ("mauchly_p", "p_spher"),
+        ("generalized_eta2", "ng2"),
+    ):
+        assert one[ours] == pytest.approx(float(row[theirs]), rel=1e-7), ours
+    long["haptic"] = long["condition"].str.startswith("H/").map({True: "H", False: "NH"})
+    long["visual"] = long["condition"].str.endswith("/V").map({True: "V", False: "NV"})
+    two = {r["effect"]: r for r in stats.rm_anova_2x2(wide)}
+    ref2 = pg.rm_anova(long, dv="y", within=["haptic", "visual"], subject="subject")
+    for rec in ref2.to_dict("records"):
+        mine = two[str(rec["Source"]).replace(" * ", " x ")]
+        assert mine["F"] == pytest.approx(rec["F"], rel=1e-9)
+        assert mine["p"] == pytest.approx(rec["p_unc"], rel=1e-7)
+        assert mine["generalized_eta2"] == pytest.approx(rec["ng2"], rel=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(2, 9),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_two_by_two_sums_of_squares_partition_the_total(n: int, seed: int) -> None:
+    y = np.random.default_rng(seed).normal(0, 3, (n, 2, 2))
+    ss = stats._sums_of_squares_2x2(y)
+    assert sum(ss.values()) == pytest.approx(float(np.sum((y - y.mean()) ** 2)), rel=1e-9)
+    assert all(v >= -1e-9 for v in ss.values())
+    # adding a constant per subject changes only SS_subjects
+    shifted = stats._sums_of_squares_2x2(y + np.arange(n)[:, None, None])
+    for key in ("A", "B", "AB", "AS", "BS", "ABS"):
+        assert shifted[key] == pytest.approx(ss[key], rel=1e-7, abs=1e-9)
 
 
 def test_mauchly_is_not_reported_with_fewer_subjects_than_conditions() -> None:

@@ -96,7 +96,7 @@ def test_register_plan_and_status(tmp_path: Path) -> None:
         ),
         (("subjects", "add", "A", "--consent-given", "--consent-form", "v9"), "already registered"),
         (("plan", "Z"), "Z is not registered"),
-        (("plan", "A", "--protocol", "nope"), "cannot read"),
+        (("plan", "A", "--protocol", "nope"), "nope: no such file, nor a built-in protocol"),
         (("status", "Q"), "Q is not registered"),
         (
             ("subjects", "add", "C", "--consent-given", "--consent-form", "v1"),
