@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 
 from study.logformat import (
     CDR_LE,
+    CLOCK_METADATA,
     EVENT_SCHEMA,
     EVENTS_TOPIC,
     IMAGE_SCHEMA,
@@ -55,12 +56,16 @@ class TrialLog:
         flush_s: float = _FLUSH_S,
         on_flush: Callable[[int], None] | None = None,
         images: bool = False,
+        start_ns: int | None = None,
     ) -> None:
         """Create ``path`` (never overwriting) and start the writer thread.
 
         ``flush_s``: longest wall time between flushes to disk; ``on_flush`` is called from the
         writer thread with the number of messages on disk after each flush. ``images``: the
         log has the camera's channel (:data:`study.logformat.IMAGE_TOPIC`; the real rig's).
+        ``start_ns``: the wall-clock time (ns since 1970) of trial time 0, now by default. The
+        loop's tasks give trial times; every message's log time is ``start_ns`` plus its trial
+        time, so the Foxglove app shows the real date, and its publish time is the trial time.
         """
         self.path = Path(path)
         if self.path.exists():
@@ -92,7 +97,13 @@ class TrialLog:
         if images:
             sid = w.register_schema(IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_SCHEMA)
             self._ids[IMAGE_TOPIC] = w.register_channel(IMAGE_TOPIC, "cdr", sid)
+        self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         w.add_metadata("trial", metadata)
+        w.add_metadata(
+            CLOCK_METADATA,
+            {"start_ns": str(self.start_ns), "log_time": "start_ns + trial time",
+             "publish_time": "trial time"},
+        )  # fmt: skip
         w.flush()
         self._writer = w
         self._pending: list[tuple[int, int, bytes]] = []
@@ -124,7 +135,8 @@ class TrialLog:
     def image(self, t_ns: int, jpeg: bytes) -> None:
         """One camera picture (JPEG), stamped with its capture time; handed over at once (a
         picture is large: the writer compresses and writes it off the loop's thread)."""
-        self._pending.append((self._ids[IMAGE_TOPIC], t_ns, encode_image(t_ns, jpeg)))
+        picture = encode_image(self.start_ns + t_ns, jpeg)
+        self._pending.append((self._ids[IMAGE_TOPIC], t_ns, picture))
         self._hand_over()
 
     def event(self, t_ns: int, event: str, detail: str = "") -> None:
@@ -140,6 +152,7 @@ class TrialLog:
     # --- writer thread ------------------------------------------------------------------------
     def _run(self) -> None:
         w = self._writer
+        start = self.start_ns
         last_flush = time.monotonic()
         try:
             while True:
@@ -150,7 +163,7 @@ class TrialLog:
                 if batch is None:
                     return
                 for cid, t_ns, data in batch:
-                    w.add_message(cid, t_ns, data, t_ns)
+                    w.add_message(cid, start + t_ns, data, t_ns)
                 self.messages += len(batch)
                 now = time.monotonic()
                 if now - last_flush >= self._flush_s:

@@ -11,15 +11,19 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
+from importlib import resources
 from typing import Any
 
 #: CDR encapsulation header, little-endian (the 4 bytes before every CDR payload).
 CDR_LE = b"\x00\x01\x00\x00"
 
 PROFILE = "teleop-study"  #: MCAP header profile
+#: The metadata record holding the wall-clock time of trial time 0 (``start_ns``).
+CLOCK_METADATA = "clock"
 
 
 @dataclass(frozen=True)
@@ -81,10 +85,10 @@ SIGNALS: dict[str, SignalChannel] = {
                 "w1",
                 "v2",
                 "w2",
-                "u1L",
-                "u2L",
-                "u1C",
-                "u2C",
+                "u1_l",
+                "u2_l",
+                "u1_c",
+                "u2_c",
                 "ev",
                 "ew",
                 "dx",
@@ -99,7 +103,7 @@ SIGNALS: dict[str, SignalChannel] = {
                 "feedforward",
                 "kh",
                 "mode",
-                "next_u1L",
+                "next_u1_l",
                 "next_vd",
                 "next_wd",
                 "next_primed",
@@ -136,12 +140,27 @@ SCENE_TOPIC = "/foxglove/scene"
 TF_TOPIC = "/tf"
 TF_RATE_HZ = 50
 
+#: ROS 2 field names (the rule Foxglove's ros2msg parser enforces): lower case, digits and single
+#: underscores, starting with a letter.
+ROS2_FIELD = re.compile(r"^[a-z](?:_?[a-z0-9]+)*$")
+
 EVENT_SCHEMA = json.dumps(
     {
         "title": "teleop_study.Event",
+        "description": "A task event of a trial (docs/log-format.md)",
         "type": "object",
-        "properties": {"event": {"type": "string"}, "detail": {"type": "string"}},
-    }
+        "properties": {
+            "event": {
+                "type": "string",
+                "enum": ["start", "line2", "success", "collision", "timeout", "abort"],
+                "description": "What happened",
+            },
+            "detail": {"type": "string", "description": "In words: what, where, why"},
+        },
+        "required": ["event", "detail"],
+        "additionalProperties": False,
+    },
+    separators=(",", ":"),
 ).encode()
 
 
@@ -157,9 +176,13 @@ def _yaw_quaternion(yaw: float) -> dict[str, float]:
     return {"x": 0.0, "y": 0.0, "z": math.sin(yaw / 2), "w": math.cos(yaw / 2)}
 
 
-_OBJECT = {"type": "object"}
-SCENE_SCHEMA = json.dumps({"title": "foxglove.SceneUpdate", **_OBJECT}).encode()
-TF_SCHEMA = json.dumps({"title": "foxglove.FrameTransforms", **_OBJECT}).encode()
+def _foxglove_schema(name: str) -> bytes:
+    """Foxglove's official JSON schema ``name`` (package data; study/schemas/README.md)."""
+    return (resources.files("study") / "schemas" / f"{name}.json").read_bytes().strip()
+
+
+SCENE_SCHEMA = _foxglove_schema("foxglove.SceneUpdate")
+TF_SCHEMA = _foxglove_schema("foxglove.FrameTransforms")
 
 
 #: The first-person-view camera's pictures (the real rig), JPEG in a CompressedImage, CDR-encoded.
@@ -222,6 +245,13 @@ def decode_image(msg: bytes) -> tuple[int, str, bytes, str]:
     return sec * 1_000_000_000 + nsec, frame_id, data, fmt
 
 
+#: A SceneEntity's primitive arrays, all required by foxglove.SceneUpdate; each entity fills some.
+_NO_PRIMITIVES: dict[str, list[Any]] = {
+    k: []
+    for k in ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+}
+
+
 def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, Any]:
     """A foxglove.SceneUpdate with the corridor walls, the boxes, line 2 and the finish line in
     the ``world`` frame, and a cylinder for each robot in its own frame (``robot1``, ``robot2``)."""
@@ -237,6 +267,8 @@ def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, A
             "scale_invariant": False,
             "points": [_vector(x, y) for x, y in points],
             "color": dict(zip("rgba", rgba, strict=True)),
+            "colors": [],
+            "indices": [],
         }
 
     grey, red, green = (0.6, 0.6, 0.6, 1.0), (0.9, 0.1, 0.1, 1.0), (0.1, 0.8, 0.2, 1.0)
@@ -246,6 +278,7 @@ def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, A
     lines.append(line(list(course.line_segment(course.finish_station)), green))
     entities: list[dict[str, Any]] = [
         {
+            **_NO_PRIMITIVES,
             "timestamp": _time(t_ns),
             "frame_id": "world",
             "id": "course",
@@ -258,6 +291,7 @@ def scene_update(course: Any, robot_radius: float, t_ns: int = 0) -> dict[str, A
     for name, rgba in (("robot1", (0.2, 0.4, 0.9, 1.0)), ("robot2", (0.9, 0.6, 0.1, 1.0))):
         entities.append(
             {
+                **_NO_PRIMITIVES,
                 "timestamp": _time(t_ns),
                 "frame_id": name,
                 "id": name,

@@ -22,7 +22,7 @@ import zstandard
 from numpy.typing import NDArray
 
 from study.log import LogError
-from study.logformat import IMAGE_TOPIC, SIGNALS, decode_image
+from study.logformat import CLOCK_METADATA, IMAGE_TOPIC, SIGNALS, decode_image
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
@@ -61,6 +61,8 @@ class LogData:
     messages: dict[str, list[tuple[int, Any]]] = field(default_factory=dict)  #: JSON channels
     images: list[tuple[int, bytes]] = field(default_factory=list)  #: camera: (capture ns, JPEG)
     complete: bool = False  #: the data section ended properly (the file was finished)
+    #: wall-clock ns of trial time 0 (every time above is trial time: log time minus this)
+    start_ns: int = 0
     message_count: int = 0  #: messages decoded (of the chosen channels)
 
     def signal(self, topic: str) -> SignalData:
@@ -297,9 +299,16 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
         raise _DamageError(len(raw) - len(MAGIC), "a closing magic but no data-end record")
     for cid, topic in chan_topic.items():
         out.topics[topic] = schema_names.get(chan_schema[cid], "")
+    start = _start_ns(out.metadata.get(CLOCK_METADATA))
+    if start is None:
+        raise _DamageError(0, f"the {CLOCK_METADATA} metadata has no whole start_ns")
+    out.start_ns = start
+    if start:
+        out.images = [(t - start, jpeg) for t, jpeg in out.images]
+        out.messages = {k: [(t - start, m) for t, m in v] for k, v in out.messages.items()}
     for topic, chunks in parts.items():
         spec = SIGNALS[topic]
-        t = np.concatenate([c[0] for c in chunks])
+        t = np.concatenate([c[0] for c in chunks]) - start
         v = np.concatenate([c[1] for c in chunks])
         out.signals[topic] = SignalData(
             topic, t, {f: v[:, i].copy() for i, f in enumerate(spec.fields)}
@@ -311,6 +320,14 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
                 topic, np.zeros(0, np.int64), {f: np.zeros(0) for f in SIGNALS[topic].fields[:k]}
             )
     return out
+
+
+def _start_ns(clock: dict[str, str] | None) -> int | None:
+    """Trial time 0 on the wall clock (0 for logs written before it was recorded)."""
+    if clock is None:
+        return 0
+    text = clock.get("start_ns", "")
+    return int(text) if text.isdigit() and len(text) <= 19 else None
 
 
 def _check_summary(raw: bytes, data_end_at: int) -> None:

@@ -213,8 +213,8 @@ class Verification:
 _COMPARED = ("/sim/truth", "/mocap/frame", "/estimate", "/controller")
 _COMPARED_JSON = ("/tf", "/foxglove/scene")
 
-_OUT = ("v1", "w1", "v2", "w2", "u1L", "u2L", "u1C", "u2C", "ev", "ew", "dx", "dy", "efx", "efy",
-        "tau_x", "tau_y", "next_u1L", "next_vd", "next_wd")  # fmt: skip
+_OUT = ("v1", "w1", "v2", "w2", "u1_l", "u2_l", "u1_c", "u2_c", "ev", "ew", "dx", "dy", "efx",
+        "efy", "tau_x", "tau_y", "next_u1_l", "next_vd", "next_wd")  # fmt: skip
 
 
 def recheck_controller(log: LogData, config: ControllerConfig) -> tuple[int, float]:
@@ -298,7 +298,7 @@ def verify(path: str | Path) -> Verification:
     steps, command_diff = recheck_controller(log, setup.controller)
     with tempfile.TemporaryDirectory() as tmp:
         again = Path(tmp) / "rerun.mcap"
-        with TrialLog(again, meta) as rerun_log:
+        with TrialLog(again, meta, start_ns=log.start_ns) as rerun_log:  # same wall stamps
             if whole:  # the whole trial again, the synthetic participant too
                 run_trial(setup, log=rerun_log)
             else:  # the master positions the controller read, in the participant's place

@@ -125,7 +125,7 @@ def start_pose(course: Course, L: float) -> tuple[float, float, float, float, fl
 SIGNALS = (
     "t", "x1", "y1", "phi1", "x2", "y2", "phi2",
     "x1_est", "y1_est", "phi1_est", "x2_est", "y2_est", "phi2_est", "phi2_rate_est",
-    "xh", "yh", "v1", "w1", "v2", "w2", "u1L", "u2L", "u1C", "u2C", "ev", "ew", "dx", "dy",
+    "xh", "yh", "v1", "w1", "v2", "w2", "u1_l", "u2_l", "u1_c", "u2_c", "ev", "ew", "dx", "dy",
     "lam11", "lam12", "lam22", "feedforward", "mode",
 )  # fmt: skip
 
@@ -308,8 +308,10 @@ def run_trial(
             x, y = read(now)
             log.signal("/cue", now, (ef[0], ef[1], x, y, 1.0 if visual else 0.0))
 
+        wall = log.start_ns  # the Foxglove messages' own stamps are on the wall clock
+
         def tf_task(now: int) -> None:
-            log.json(TF_TOPIC, now, frame_transforms(now, world()))
+            log.json(TF_TOPIC, now, frame_transforms(wall + now, world()))
 
         def timing_task(now: int) -> None:
             log.signal("/timing", now, (0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
@@ -318,7 +320,7 @@ def run_trial(
         extra = [Rate("tf", TF_RATE_HZ, tf_task)]
         if not on_wall:
             extra.append(Rate("timing", 1, timing_task))
-        log.json(SCENE_TOPIC, 0, scene_update(course, radius))
+        log.json(SCENE_TOPIC, 0, scene_update(course, radius, wall))
         log.event(
             0, "start", f"{setup.condition} seed {setup.seed} participant {setup.participant}"
         )

@@ -154,8 +154,8 @@ def test_pictures_in_the_log_read_back(tmp_path: Path, video: Path) -> None:
         decoded = [(m.log_time, msg) for _, _, m, msg in reader.iter_decoded_messages()]
     assert len(decoded) == len(shots)
     for (t, msg), s in zip(decoded, shots, strict=True):
-        assert t == s.t_ns
-        assert msg.timestamp.sec * 10**9 + msg.timestamp.nanosec == s.t_ns
+        assert t == data.start_ns + s.t_ns  # log time and the picture's stamp: the wall clock
+        assert msg.timestamp.sec * 10**9 + msg.timestamp.nanosec == data.start_ns + s.t_ns
         assert bytes(msg.data) == s.jpeg
         assert msg.format == "jpeg"
         assert msg.frame_id == "camera"

@@ -67,6 +67,7 @@ def test_the_wheel_ships_the_built_in_files(installed: Path) -> None:
     for name in ROOT.glob("protocols/**/*.toml"):
         assert name.relative_to(ROOT).as_posix() in names, name
     assert "devices/firmware/robot.c" in names
+    assert "study/schemas/foxglove.SceneUpdate.json" in names  # Foxglove's schemas, for the logs
     assert not any(n.startswith(("tests/", "benchmarks/", "data/", "reports/")) for n in names)
     meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
     text = zipfile.ZipFile(wheel).read(meta).decode()

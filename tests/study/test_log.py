@@ -38,12 +38,14 @@ def logged(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     return path, result
 
 
-def _official(path: Path) -> dict[str, list[tuple[int, bytes]]]:
-    """Every message through the mcap package's own seeking reader (independent of ours)."""
+def _official(path: Path, publish: bool = False) -> dict[str, list[tuple[int, bytes]]]:
+    """Every message through the mcap package's own seeking reader (independent of ours):
+    (log time, or publish time, and the bytes)."""
     out: dict[str, list[tuple[int, bytes]]] = {}
     with path.open("rb") as f:
         for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            out.setdefault(channel.topic, []).append((message.log_time, message.data))
+            t = message.publish_time if publish else message.log_time
+            out.setdefault(channel.topic, []).append((t, message.data))
     return out
 
 
@@ -58,7 +60,7 @@ def test_every_channel_round_trips(logged) -> None:  # type: ignore[no-untyped-d
         assert len(sig) == len(ref), topic
         if not ref:
             continue
-        assert sig.t_ns.tolist() == [t for t, _ in ref]
+        assert (sig.t_ns + data.start_ns).tolist() == [t for t, _ in ref]
         values = np.array([struct.unpack("<" + "d" * len(spec.fields), d[4:]) for _, d in ref])
         assert all(d[:4] == b"\x00\x01\x00\x00" for _, d in ref)  # CDR little-endian header
         for i, name in enumerate(spec.fields):
@@ -82,6 +84,27 @@ def test_every_channel_round_trips(logged) -> None:  # type: ignore[no-untyped-d
     meta = data.metadata["trial"]
     assert meta == trial_metadata(SETUP)
     assert meta["course_sha256"] == SETUP.course.sha256
+
+
+def test_log_times_are_on_the_wall_clock_and_publish_times_are_trial_times(
+    logged: tuple[Path, object],
+) -> None:
+    import time
+
+    path, _ = logged
+    data = read_log(path)
+    assert abs(data.start_ns - time.time_ns()) < 3600e9  # written by this test run: 2026, not 1970
+    assert data.metadata["clock"]["start_ns"] == str(data.start_ns)
+    published = _official(path, publish=True)
+    for topic, sig in data.signals.items():
+        assert sig.t_ns.tolist() == [t for t, _ in published.get(topic, [])], topic
+    assert 0 <= data.signal("/controller").t_ns[0] < 10**8  # trial time, not wall time
+    # the Foxglove messages' own stamps are wall-clock times too
+    first_tf = data.messages["/tf"][0]
+    stamp = first_tf[1]["transforms"][0]["timestamp"]
+    assert stamp["sec"] * 10**9 + stamp["nsec"] == data.start_ns + first_tf[0]
+    scene_stamp = data.messages["/foxglove/scene"][0][1]["entities"][0]["timestamp"]
+    assert scene_stamp["sec"] * 10**9 + scene_stamp["nsec"] == data.start_ns
 
 
 def test_chosen_channels_only(logged) -> None:  # type: ignore[no-untyped-def]
@@ -254,7 +277,12 @@ def _alter_one_command(
                 w.add_metadata(rec.name, meta)
             elif isinstance(rec, Message):
                 data = rec.data
-                if alter and not done and topics[rec.channel_id] == topic and rec.log_time > after:
+                if (
+                    alter
+                    and not done
+                    and topics[rec.channel_id] == topic
+                    and rec.publish_time > after
+                ):
                     xh = struct.unpack_from("<d", data, 4)[0]  # the first field
                     data = data[:4] + struct.pack("<d", xh + 1e-6) + data[12:]
                     done = True
