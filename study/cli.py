@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+import typer.core
 from typer.exceptions import TyperException
 
 from study import __version__
@@ -18,9 +19,41 @@ app = typer.Typer(
     name="study",
     help="Run, log and analyse human-subject studies of semi-autonomous teleoperation.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
+
+
+def _flag_type(self: typer.core.TyperOption, ctx: typer.Context) -> str | None:
+    """A flag takes no value, so its help shows no type (typer shows ``<bool>``)."""
+    return None if self.is_flag else _value_type(self, ctx)
+
+
+_value_type = typer.core.TyperOption.display_type_rich
+typer.core.TyperOption.display_type_rich = _flag_type  # type: ignore[method-assign,assignment]
+
+
+def _condition(value: str | None) -> str | None:
+    """A condition option: one of the four (any case), else a usage error (exit 2)."""
+    from study.protocol import CONDITION_NAMES
+
+    if value is not None and value.strip().upper() not in CONDITION_NAMES:
+        raise typer.BadParameter(f"must be one of {', '.join(CONDITION_NAMES)}, got {value!r}")
+    return value
+
+
+def _positive(value: float) -> float:
+    if not value > 0:
+        raise typer.BadParameter(f"must be > 0, got {value:g}")
+    return value
+
+
+def _profile(value: str) -> str:
+    from devices.sim.profiles import PROFILES
+
+    if value not in PROFILES:
+        raise typer.BadParameter(f"must be one of {', '.join(sorted(PROFILES))}, got {value!r}")
+    return value
 
 
 def _version(value: bool) -> None:
@@ -49,11 +82,13 @@ def _fail(message: str) -> typer.Exit:
 @app.command("closed-loop")
 def closed_loop_example(
     *,
-    seconds: Annotated[float, typer.Option(help="Length of the run, s.")] = 30.0,
+    seconds: Annotated[
+        float, typer.Option(help="Length of the run, s.", callback=_positive, max=3600)
+    ] = 30.0,
     degrade_at: Annotated[
-        float, typer.Option(help="Time the tracking gain starts to degrade, s.")
+        float, typer.Option(help="Time the tracking gain starts to degrade, s.", min=0)
     ] = 15.0,
-    kh: Annotated[float, typer.Option(help="Haptic gain of eq 24, N/m.")] = 52.0,
+    kh: Annotated[float, typer.Option(help="Haptic gain of eq 24, N/m.", min=0, max=1000)] = 52.0,
 ) -> None:
     """Drive the seed's controller on the exact kinematics and print Table 1 metrics."""
     from study.demo import format_demo, run_demo
@@ -68,10 +103,10 @@ def closed_loop_example(
 @app.command()
 def demo(
     *,
-    subjects: Annotated[int, typer.Option(help="Synthetic participants.")] = 7,
-    seed: Annotated[int, typer.Option(help="Seed of the synthetic study (>= 0).")] = 1,
+    subjects: Annotated[int, typer.Option(help="Synthetic participants.", min=1)] = 7,
+    seed: Annotated[int, typer.Option(help="Seed of the synthetic study.", min=0)] = 1,
     protocol: ProtocolOption = "paper",
-    jobs: Annotated[int, typer.Option(help="Sessions run at once (processes).")] = 2,
+    jobs: Annotated[int, typer.Option(help="Sessions run at once (processes).", min=1)] = 2,
     data: DataOption = Path("data"),
     reports: ReportsOption = Path("reports"),
     rig: RigOption = "sim-lab",
@@ -116,7 +151,7 @@ def report(
     *,
     data: DataOption = Path("data"),
     reports: ReportsOption = Path("reports"),
-    jobs: Annotated[int, typer.Option(help="Processes for reading logs and drawing.")] = 2,
+    jobs: Annotated[int, typer.Option(help="Processes for reading logs and drawing.", min=1)] = 2,
     cache: Annotated[bool, typer.Option(help="Reuse what an unchanged file gave before.")] = True,
     figures: Annotated[bool, typer.Option(help="Draw the figures.")] = True,
 ) -> None:
@@ -176,10 +211,14 @@ def exclude(
 @app.command()
 def sim(
     *,
-    condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.")] = "H/V",
-    seed: Annotated[int, typer.Option(help="Seed of the simulated study (>= 0).")] = 1,
-    profile: Annotated[str, typer.Option(help="Simulated hardware: lab or ideal.")] = "lab",
-    participant: Annotated[int, typer.Option(help="Synthetic participant number (>= 1).")] = 1,
+    condition: Annotated[
+        str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.", callback=_condition)
+    ] = "H/V",
+    seed: Annotated[int, typer.Option(help="Seed of the simulated study.", min=0)] = 1,
+    profile: Annotated[
+        str, typer.Option(help="Simulated hardware: lab or ideal.", callback=_profile)
+    ] = "lab",
+    participant: Annotated[int, typer.Option(help="Synthetic participant number.", min=1)] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     out: Annotated[
         Path | None, typer.Option(help="Record the trial to this MCAP file (never overwritten).")
@@ -231,8 +270,12 @@ def replay(
     out: Annotated[
         Path | None, typer.Option(help="Render to this .mp4 or .gif instead of a window.")
     ] = None,
-    speed: Annotated[float, typer.Option(help="Trial seconds per second of playback.")] = 2.0,
-    fps: Annotated[float, typer.Option(help="Frames per second of a rendered video.")] = 15.0,
+    speed: Annotated[
+        float, typer.Option(help="Trial seconds per second of playback.", callback=_positive)
+    ] = 2.0,
+    fps: Annotated[
+        float, typer.Option(help="Frames per second of a rendered video.", min=1, max=120)
+    ] = 15.0,
 ) -> None:
     """Look at a logged trial (window, or --out video), or prove it complete with --verify."""
     from study.log import LogError
@@ -464,9 +507,9 @@ def check(*, rig: RigOption = "sim-lab") -> None:
 def tlx(
     subject: Annotated[str, typer.Argument(help="A registered subject.")],
     *,
-    condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.")],
+    condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.", callback=_condition)],
     protocol: ProtocolOption = "paper",
-    failures: Annotated[int, typer.Option(help="Failed attempts in this condition.")] = 0,
+    failures: Annotated[int, typer.Option(help="Failed attempts in this condition.", min=0)] = 0,
     ultimate_failure: Annotated[
         bool, typer.Option(help="The condition ended in an ultimate failure.")
     ] = False,

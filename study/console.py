@@ -47,11 +47,11 @@ class TerminalConsole:
     def status(self, info: dict[str, float]) -> None:
         progress = 100 * max(0.0, info["progress"])
         line = (
-            f"\r{self.title}: t {info['t']:5.1f} s  progress {progress:3.0f} %  "
+            f"{self.title}: t {info['t']:5.1f} s  progress {progress:3.0f} %  "
             f"|eL| {1000 * abs(info['eL']):4.1f} mm  ||d|| {1000 * info['d']:4.1f} mm"
-            + ("   [e] end practice  [a] abort " if self.practice else "   [a] abort  [f] failure ")
+            + ("   [e] end practice  [a] abort" if self.practice else "   [a] abort  [f] failure")
         )
-        sys.stdout.write(line)
+        sys.stdout.write(status_line(line))
         sys.stdout.flush()
 
     def poll(self) -> object:
@@ -76,3 +76,15 @@ class TerminalConsole:
         if not answer:  # end of input
             return default
         return answer.strip() or default
+
+
+def status_line(text: str, columns: int | None = None) -> str:
+    """``text`` redrawn in place on one terminal line: cut to the terminal's width less one
+    column (a line as wide as the terminal wraps on many terminals, and every redraw then
+    scrolls), then the rest of the line cleared."""
+    import shutil
+
+    width = (columns or shutil.get_terminal_size().columns) - 1
+    if len(text) > width:
+        text = text[: max(0, width - 1)] + "…" if width > 1 else text[:width]
+    return "\r" + text + "\x1b[K"

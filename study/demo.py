@@ -27,6 +27,7 @@ import numpy as np
 from controller import ControllerConfig, SymmetricGain, TrackingGains, gain_schedule
 from controller.closed_loop import ClosedLoopResult, closed_loop, rest_pose
 from controller.metrics import TABLE1_ROWS, TrialMetrics, grasp_distance_error, trial_metrics
+from study.console import status_line
 
 #: Chosen example gains (1/s); the protocols of later issues hold the study's own values.
 HIGH_GAIN = SymmetricGain(10.0, 0.0, 10.0)
@@ -218,12 +219,17 @@ def run_synthetic_study(
     rig_path = str(rig.path) if rig is not None else "sim-lab"
     done = 0
 
+    on_terminal = sys.stderr.isatty()  # a bar only where it redraws; a log file gets none
+
     def bar() -> None:
+        if not on_terminal:
+            return
         width = 28
         filled = width * done // len(ids)
-        sys.stderr.write(
-            f"\rsynthetic study [{'#' * filled}{'.' * (width - filled)}] {done}/{len(ids)} sessions"
+        text = (
+            f"synthetic study [{'#' * filled}{'.' * (width - filled)}] {done}/{len(ids)} sessions"
         )
+        sys.stderr.write(status_line(text))
         sys.stderr.flush()
 
     bar()
@@ -237,7 +243,8 @@ def run_synthetic_study(
     try:
         _run_workers(jobs_list, max(1, min(jobs, len(ids))), progress)
     finally:
-        sys.stderr.write("\n")  # the bar's line ends; what follows gets a line of its own
+        if on_terminal:
+            sys.stderr.write("\n")  # the bar's line ends; what follows gets a line of its own
     return [
         *status(data),
         f"{len(ids)} synthetic sessions in {data}",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import select
 import sys
 import termios
 import tty
@@ -33,6 +34,10 @@ TLX_ITEMS: tuple[tuple[str, str, str, str], ...] = (
 PAIRS = tuple(itertools.combinations([k for k, *_ in TLX_ITEMS], 2))  # the 15 comparisons
 
 UP, DOWN, LEFT, RIGHT, ENTER, CTRL_C = "up", "down", "left", "right", "enter", "ctrl-c"
+ESC = "esc"
+#: How long the bytes of one escape sequence may straggle behind its Esc (terminals send them
+#: together; a person pressing Esc alone then another key is far slower than this).
+_ESC_WAIT_S = 0.05
 _KEYS = {
     "\x1b[A": UP,
     "\x1b[B": DOWN,
@@ -97,6 +102,7 @@ class Terminal:
         self.fd = sys.stdin.fileno() if fd_in is None else fd_in
         self.out = out or sys.stdout
         self._saved: list[Any] | None = None
+        self._pending = ""
 
     def __enter__(self) -> Terminal:
         if os.isatty(self.fd):
@@ -110,13 +116,41 @@ class Terminal:
         self.out.write("\r\n")
         self.out.flush()
 
+    def _read1(self) -> str:
+        if self._pending:
+            ch, self._pending = self._pending[0], self._pending[1:]
+            return ch
+        return os.read(self.fd, 1).decode(errors="replace")
+
+    def _more(self) -> bool:
+        """Another byte is there, or comes within the escape-sequence wait."""
+        return bool(self._pending) or bool(select.select([self.fd], [], [], _ESC_WAIT_S)[0])
+
     def key(self) -> str:
-        data = os.read(self.fd, 1).decode(errors="replace")
-        if data == "\x1b":
-            data += os.read(self.fd, 2).decode(errors="replace")
-        if data == "":
+        """The next key: a name from ``_KEYS``, :data:`ESC`, or the character typed.
+
+        An escape sequence (an arrow: Esc [ A, or Esc O A in application mode) is read whole; an
+        Esc with nothing after it within ``_ESC_WAIT_S`` is a lone :data:`ESC`, and an Esc followed
+        by anything else gives :data:`ESC` and keeps that key for the next call, so nothing typed
+        after a lone Esc is swallowed."""
+        ch = self._read1()
+        if ch == "":
             raise FormAborted("input closed")
-        return _KEYS.get(data, data)
+        if ch != "\x1b":
+            return _KEYS.get(ch, ch)
+        if not self._more():
+            return ESC
+        nxt = self._read1()
+        if nxt not in ("[", "O"):
+            self._pending = nxt + self._pending
+            return ESC
+        seq = "\x1b["
+        while len(seq) < 8 and self._more():
+            c = self._read1()
+            seq += c
+            if c.isalpha() or c == "~":
+                break
+        return _KEYS.get(seq, seq)
 
     def show(self, lines: list[str]) -> None:
         self.out.write("\x1b[2J\x1b[H" + "\r\n".join(lines) + "\r\n")

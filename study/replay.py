@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from study.console import status_line
 from study.course import Course, parse_course
 from study.log import LogError
 from study.logread import read_log
@@ -222,17 +223,22 @@ def render(path: str | Path, out: str | Path, fps: float = 15.0, speed: float = 
         target.unlink(missing_ok=True)  # no half-written video left behind
         raise
     finally:
-        sys.stderr.write("\n")
+        if sys.stderr.isatty():
+            sys.stderr.write("\n")
     return total
 
 
 def _progress(done: int, total: int) -> None:
+    """The rendering bar, on a terminal only (redrawn when the percentage moves)."""
+    if not sys.stderr.isatty():
+        return
     if done != total and (100 * done // total) == (100 * (done - 1) // total):
-        return  # redraw only when the percentage moves
+        return
     width = 30
     filled = width * done // total
     bar = "#" * filled + "." * (width - filled)
-    sys.stderr.write(f"\rrendering [{bar}] {100 * done // total:3d}% ({done}/{total} frames)")
+    text = f"rendering [{bar}] {100 * done // total:3d}% ({done}/{total} frames)"
+    sys.stderr.write(status_line(text))
     sys.stderr.flush()
 
 

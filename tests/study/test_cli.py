@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -125,19 +126,48 @@ def test_sim_json_depends_only_on_the_inputs() -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("sim", "--condition", "HV"), "condition: must be one of NH/NV, H/NV, NH/V, H/V"),
-        (("sim", "--profile", "moon"), "profile: must be one of ideal, lab"),
-        (("sim", "--seed", "-1"), "seed: must be >= 0"),
-        (("sim", "--participant", "0"), "participant: must be >= 1"),
+        (("sim", "--condition", "HV"), "'--condition': must be one of NH/NV, H/NV, NH/V, H/V"),
+        (("sim", "--condition", "X/Y"), "'--condition': must be one of NH/NV, H/NV, NH/V, H/V"),
+        (("sim", "--profile", "moon"), "'--profile': must be one of ideal, lab"),
+        (("sim", "--seed", "-1"), "'--seed': Input should be greater than or equal to 0"),
+        (("sim", "--participant", "0"), "'--participant': Input should be greater than or equal"),
         (("sim", "--seed", "x"), "Invalid value for '--seed'"),
+        (("demo", "--seed", "-1"), "'--seed'"),
+        (("demo", "--jobs", "0"), "'--jobs'"),
+        (("demo", "--subjects", "0"), "'--subjects'"),
+        (("report", "--jobs", "0"), "'--jobs'"),
+        (("closed-loop", "--seconds", "0"), "'--seconds': must be > 0"),
+        (("closed-loop", "--kh", "-1"), "'--kh'"),
+        (("replay", "x.mcap", "--speed", "0"), "'--speed': must be > 0"),
+        (("replay", "x.mcap", "--fps", "0"), "'--fps'"),
+        (("tlx", "A", "--condition", "X/Y"), "'--condition': must be one of"),
+        (("tlx", "A", "--condition", "H/V", "--failures", "-1"), "'--failures'"),
     ],
 )
-def test_sim_bad_options(args: tuple[str, ...], message: str) -> None:
+def test_bad_option_values_are_usage_errors(args: tuple[str, ...], message: str) -> None:
     result = study(*args)
-    assert result.returncode != 0
+    assert result.returncode == 2, result.stderr  # like every other usage error
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("error: Invalid value for ")
     assert message in lines[0]
+
+
+def test_help_offers_completion_and_shows_no_type_for_flags() -> None:
+    top = study("--help").stdout
+    assert "--install-completion" in top
+    assert "--show-completion" in top
+    for command in ("sim", "report", "replay", "tlx"):
+        out = study(command, "--help").stdout
+        assert "<bool>" not in out, command
+        assert "--help" in out
+    shown = subprocess.run(
+        [sys.executable, "-m", "study", "--show-completion", "bash"],
+        capture_output=True, text=True, timeout=60, check=False,
+        env={**os.environ, "SHELL": "/bin/bash"},
+    )  # fmt: skip
+    assert shown.returncode == 0, shown.stderr
+    assert "complete" in shown.stdout
 
 
 def test_study_check_opens_the_simulated_devices_and_says_what_it_found() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import io
 import json
 import os
 import pty
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from study.forms import PAIRS, TlxAnswers, performance_index
+from study.forms import PAIRS, Terminal, TlxAnswers, performance_index
 from study.subjects import add_subject
 
 UP, DOWN, RIGHT, LEFT, ENTER = "\x1b[A", "\x1b[B", "\x1b[C", "\x1b[D", "\r"
@@ -330,3 +331,28 @@ def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path) -> None:
         "collision",
         "timeout",
     )
+
+
+def test_a_lone_esc_does_not_swallow_the_next_key() -> None:
+    """On a real pseudo-terminal: Esc alone, then keys; arrows and application-mode arrows whole;
+    Esc followed at once by a letter (Alt+letter) gives Esc and keeps the letter."""
+    master, slave = pty.openpty()
+    try:
+        with Terminal(fd_in=slave, out=io.StringIO()) as term:
+            os.write(master, b"\x1b")
+            assert term.key() == "esc"
+            os.write(master, b"5")
+            assert term.key() == "5"  # was swallowed as the tail of an escape sequence
+            os.write(master, b"\x1b")
+            assert term.key() == "esc"
+            os.write(master, b"\x1b[A")  # an arrow after a lone Esc
+            assert term.key() == "up"
+            os.write(master, b"\x1bOB\x1b[C\x1bx\r")
+            assert [term.key() for _ in range(5)] == ["down", "right", "esc", "x", "enter"]
+            os.write(master, b"\x1b[1;5A")  # Ctrl+Up: read whole, not left half-read
+            assert term.key() == "\x1b[1;5A"
+            os.write(master, b"y")
+            assert term.key() == "y"
+    finally:
+        os.close(master)
+        os.close(slave)
