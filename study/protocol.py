@@ -48,6 +48,9 @@ def builtin_names(folder: str = "") -> list[str]:
 
 
 CONDITION_NAMES = ("NH/NV", "H/NV", "NH/V", "H/V")
+#: What a protocol may declare as its primary outcome (columns of the attempts table) and test.
+PRIMARY_MEASURES = ("eL_rms", "eL_max", "ev_rms", "ew_rms", "d_rms", "d_max", "time_s")
+PRIMARY_TESTS = ("anova_2x2", "anova_oneway", "mixed_model")
 
 
 class ProtocolError(ValueError):
@@ -62,6 +65,15 @@ class Condition:
     haptic: bool
     visual: bool
     haptic_gain: float | None  #: N/m, fixed for this condition (None: the protocol's policy)
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """The protocol's primary analysis, fixed before the data (``[analysis]``)."""
+
+    primary: str  #: the primary outcome, one of :data:`PRIMARY_MEASURES`
+    test: str  #: one of :data:`PRIMARY_TESTS`
+    alpha: float  #: the significance level of the primary test
 
 
 @dataclass(frozen=True)
@@ -99,6 +111,8 @@ class Protocol:
     #: how a person's input without force display shows the haptic force ("pull", "rumble"); None:
     #: it cannot, and H conditions are refused on such an input
     haptic_substitute: str | None = None
+    #: the declared primary analysis (``[analysis]``): None when the protocol declares none
+    analysis: Analysis | None = None
 
     def condition(self, name: str) -> Condition:
         """The condition called ``name``."""
@@ -200,7 +214,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
     _known(data, "", {"name", "description", "course", "order", "practice", "haptic", "gains",
-                      "trial", "forms", "conditions"})  # fmt: skip
+                      "trial", "forms", "conditions", "analysis"})  # fmt: skip
     name = _get(data, "name", "")
     if not isinstance(name, str) or not name:
         raise ProtocolError("name: must be a non-empty string")
@@ -274,6 +288,18 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     survey = _bool(forms, "survey", "forms")
     demographics = _bool(forms, "demographics", "forms")
 
+    analysis = None
+    if "analysis" in data:
+        table = _table(data, "analysis")
+        _known(table, "analysis", {"primary", "test", "alpha"})
+        analysis = Analysis(
+            primary=_choice(table, "primary", "analysis", PRIMARY_MEASURES),
+            test=_choice(table, "test", "analysis", PRIMARY_TESTS),
+            alpha=_num(table, "alpha", "analysis", above=0.0, maximum=0.5, unit="")
+            if "alpha" in table
+            else 0.05,
+        )
+
     raw = _get(data, "conditions", "")
     if not isinstance(raw, list) or not raw:
         raise ProtocolError("conditions: must be a non-empty list")
@@ -330,6 +356,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         source_text=text,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
         path=None,
+        analysis=analysis,
     )
 
 

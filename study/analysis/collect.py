@@ -57,6 +57,8 @@ class Study:
     missing_forms: list[str] = field(default_factory=list)
     summaries: dict[str, LogSummary] = field(default_factory=dict)  #: log sha256 -> summary
     hashes: dict[str, str] = field(default_factory=dict)  #: input file -> sha256
+    #: protocol name -> the SHA-256 of the protocol file its subjects were planned with
+    protocol_sha256: dict[str, set[str]] = field(default_factory=dict)
     cache_hits: int = 0
     cache_misses: int = 0
 
@@ -126,6 +128,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     hashes: dict[str, str] = {}
     subjects = sorted(p.parent.name for p in data.glob("*/subject.json")) if data.is_dir() else []
     exclusions: dict[str, str] = {}
+    planned: dict[str, set[str]] = {}
     attempts: list[dict[str, Any]] = []
     tlx_rows: list[dict[str, Any]] = []
     survey_rows: list[dict[str, Any]] = []
@@ -159,6 +162,8 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
             if isinstance(rec, dict):
                 exclusions[sid] = str(rec.get("reason", ""))
         protocol = plan.get("protocol", "") if isinstance(plan, dict) else ""
+        if isinstance(plan, dict) and isinstance(plan.get("protocol_sha256"), str):
+            planned.setdefault(protocol, set()).add(plan["protocol_sha256"])
         order = plan.get("order", []) if isinstance(plan, dict) else []
         for rec_path in sorted(sdir.glob("*/attempt-*.json")):
             if not ATTEMPT_FILE.fullmatch(rec_path.name):
@@ -397,6 +402,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         missing_forms=missing,
         summaries=summaries,
         hashes=hashes,
+        protocol_sha256=planned,
         cache_hits=hits,
         cache_misses=misses,
     )

@@ -96,13 +96,14 @@ def fig_trajectories(
     return fig
 
 
+#: The time series of Figures 11-22: (signal, label, factor from the log's unit to the label's).
 SERIES_PANELS = (
-    ("eL", "grasping distance error eL (m)"),
-    ("ev", "tracking error ev (m/s)"),
-    ("ew", "tracking error ew (rad/s)"),
-    ("d", "mismatch ||d|| (m)"),
-    ("xh", "turning command xh (m)"),
-    ("yh", "forward command yh (m)"),
+    ("eL", "grasping distance error eL (mm)", 1000.0),
+    ("ev", "tracking error ev (m/s)", 1.0),
+    ("ew", "tracking error ew (rad/s)", 1.0),
+    ("d", "mismatch ||d|| (mm)", 1000.0),
+    ("xh", "turning command xh (mm)", 1000.0),
+    ("yh", "forward command yh (mm)", 1000.0),
 )
 
 
@@ -111,11 +112,19 @@ def fig_timeseries(
     label: str,
     runs: Mapping[str, Mapping[str, LogSummary]],
     conditions: Sequence[str],
+    scale: float = 1.0,
 ) -> Figure:
     """Figures 11-22: one signal of every subject against time, one panel per condition (top to
-    bottom), with a dashed line in the subject's colour where its gain degradation starts."""
+    bottom), with a dashed line in the subject's colour where its gain degradation starts. Every
+    panel has the same y scale, so the conditions compare at a glance; ``scale`` converts the
+    log's unit to the label's (m to mm)."""
     fig, axes = plt.subplots(
-        len(conditions), 1, figsize=(9, 2.0 * len(conditions) + 0.6), sharex=True, squeeze=False
+        len(conditions),
+        1,
+        figsize=(9, 2.0 * len(conditions) + 0.6),
+        sharex=True,
+        sharey=True,
+        squeeze=False,
     )
     colours = plt.get_cmap("tab10")
     for j, c in enumerate(conditions):
@@ -125,12 +134,15 @@ def fig_timeseries(
             if run is None:
                 continue
             colour = colours(i % 10)
-            ax.plot(run.series["t"], run.series[key], color=colour, lw=0.6, label=sid)
+            ax.plot(run.series["t"], scale * run.series[key], color=colour, lw=0.6, label=sid)
             if run.line2_s is not None:
                 ax.axvline(run.line2_s, color=colour, lw=0.8, ls="--")
         ax.set_ylabel(c)
         ax.tick_params(labelsize=8)
-    axes[0, 0].set_title(f"{label}, per subject (dashed: gain degradation starts)", fontsize=10)
+    axes[0, 0].set_title(
+        f"{label}, per subject; one y scale for every condition (dashed: gain degradation starts)",
+        fontsize=10,
+    )
     axes[0, 0].legend(ncol=min(8, max(1, len(runs))), fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("t (s)")
     fig.subplots_adjust(left=0.09, right=0.99, bottom=0.07, top=0.95, hspace=0.12)
@@ -199,6 +211,7 @@ def fig_tlx(tlx: pd.DataFrame, survey: pd.DataFrame, conditions: Sequence[str]) 
         ax.set_ylim(0, 105)
         ax.set_ylabel("score (smaller is better)")
     axes[0].legend(ncol=4, fontsize=8, loc="upper center")
+    axes[0].set_title("bars: mean over subjects; error bars: ±1 SD; dots: each subject", fontsize=9)
     fig.tight_layout()
     return fig
 

@@ -46,6 +46,21 @@ FORM_ITEMS = (
     ("performance_index", "performance index"),
 )
 SURVEY_ITEMS = (("satisfaction", "satisfaction"), ("helpfulness", "helpfulness"))
+#: What each figure shows, under it in report.md.
+FIGURE_CAPTIONS = {
+    "trajectories": "Trajectories of both robots in the corridor, per subject and condition",
+    "timeseries-eL": "Grasping distance error |eL| against time (mm), per subject",
+    "timeseries-ev": "Tracking error ev against time (m/s), per subject",
+    "timeseries-ew": "Tracking error ew against time (rad/s), per subject",
+    "timeseries-d": "Mismatch ||d|| against time (mm), per subject",
+    "timeseries-xh": "Turning command xh against time (mm), per subject",
+    "timeseries-yh": "Forward command yh against time (mm), per subject",
+    "boxes-metrics": "Table 2's metrics per condition: boxes (median, quartiles, whiskers to "
+    "1.5 IQR), one dot per subject, grey lines join a subject's conditions",
+    "boxes-commands": "The master commands per condition (as the boxes above)",
+    "tlx": "NASA-TLX and survey: bars are means over subjects, error bars +-1 SD, dots subjects",
+    "polygon": "Mean score of each item per condition (smaller polygon: better)",
+}
 
 
 @dataclass
@@ -229,7 +244,11 @@ def write_report(
 
         # Statistics
         sdir = pdir / "stats"
-        md += ["### Statistics", ""]
+        analysis, why = _declared_analysis(
+            str(protocol), study.protocol_sha256.get(protocol, set())
+        )
+        primary_at = len(md)
+        md += ["### Statistics" + (" (exploratory)" if analysis is not None else ""), ""]
         skipped: list[str] = []
         anova2: list[dict[str, Any]] = []
         oneway: list[dict[str, Any]] = []
@@ -282,14 +301,17 @@ def write_report(
                 files.append(_write(sdir / f"{name}.csv", pd.DataFrame(rows).to_csv(index=False)))
         md += _stats_markdown(anova2, oneway, nonpar, pairs, mixed, len(conds))
         md += [f"- not computed: {s}" for s in skipped] + ([""] if skipped else [])
+        md[primary_at:primary_at] = _primary_markdown(analysis, why, anova2, oneway, mixed)
 
         # Figures
         if figures:
             drawings = _figure_jobs(pdir / "figures", measured, tlx, survey, conds, study)
             jobs_list += drawings
             md += ["### Figures", ""]
-            md += [f"- `{stem.relative_to(reports)}.png` / `.pdf`" for stem, _, _ in drawings]
-            md.append("")
+            for stem, _, _ in drawings:
+                rel = stem.relative_to(reports).as_posix()
+                caption = FIGURE_CAPTIONS.get(stem.name, stem.name)
+                md += [f"![{caption}]({rel}.png)", "", f"*{caption}* ([PDF]({rel}.pdf))", ""]
 
     drawn, reused, failed = _render_figures(jobs_list, cache_dir, jobs)
     files += [
@@ -385,8 +407,8 @@ def _figure_jobs(
         jobs.append(
             (fdir / "trajectories", partial(figs.fig_trajectories, runs, conds, course), key)
         )
-        for name, label in figs.SERIES_PANELS:
-            call = partial(figs.fig_timeseries, name, label, runs, conds)
+        for name, label, scale in figs.SERIES_PANELS:
+            call = partial(figs.fig_timeseries, name, label, runs, conds, scale)
             jobs.append((fdir / f"timeseries-{name}", call, key))
     if not measured.empty:
         key = _key(measured[["sha256", "subject", "condition"]].to_numpy().tolist())
@@ -394,7 +416,9 @@ def _figure_jobs(
             ("boxes-metrics", MEASURES, 3),
             ("boxes-commands", COMMANDS, 2),
         ):
-            panels = [(stats.complete_wide(measured, c, conds), lbl, u) for c, lbl, u in measures]
+            panels = [
+                _in_mm(stats.complete_wide(measured, c, conds), lbl, u) for c, lbl, u in measures
+            ]
             jobs.append((fdir / stem, partial(figs.fig_boxes, panels, ncols), key))
     if not tlx.empty:
         key = _key(tlx.to_numpy().tolist(), survey.to_numpy().tolist())
@@ -407,6 +431,11 @@ def _figure_jobs(
                 means[n] = [survey[survey["condition"] == c][k].astype(float).mean() for c in conds]
         jobs.append((fdir / "polygon", partial(figs.fig_polygon, means), key))
     return jobs
+
+
+def _in_mm(wide: pd.DataFrame, label: str, unit: str) -> tuple[pd.DataFrame, str, str]:
+    """A figure's panel with lengths in mm (the tables keep the seed's metres)."""
+    return (wide * 1000.0, label, "mm") if unit == "m" else (wide, label, unit)
 
 
 def _render_figures(
@@ -457,6 +486,73 @@ def _forms_table(frame: pd.DataFrame, items: Any, conds: list[str]) -> str:
     ns = [str(frame[frame["condition"] == c]["subject"].nunique()) for c in conds]
     rows.append(["N (subjects)", *ns])
     return _md_table(["item", *conds], rows)
+
+
+def _declared_analysis(name: str, planned: set[str]) -> tuple[Any, str]:
+    """The protocol's declared primary analysis, if the protocol file the sessions ran is here
+    (found by name as every command finds it, and with the SHA-256 the plans recorded)."""
+    from study.protocol import ProtocolError, load_protocol
+
+    try:
+        proto = load_protocol(name)
+    except ProtocolError:
+        return None, f"the protocol file `{name}` is not here, so its primary analysis is unknown"
+    if planned and proto.sha256 not in planned:
+        return None, (
+            f"the protocol file found for `{name}` is not the one its sessions were planned with "
+            "(another SHA-256), so its primary analysis is not taken from it"
+        )
+    if proto.analysis is None:
+        return None, "the protocol declares no primary analysis (`[analysis]`)"
+    return proto.analysis, ""
+
+
+def _primary_markdown(
+    analysis: Any,
+    why: str,
+    anova2: list[dict[str, Any]],
+    oneway: list[dict[str, Any]],
+    mixed: list[dict[str, Any]],
+) -> list[str]:
+    """The primary analysis first, as the protocol declared it; everything after is exploratory."""
+    if analysis is None:
+        return ["### Primary analysis", "", f"None: {why}. Every test below is exploratory.", ""]
+    label = next(lbl for col, lbl, _ in MEASURES if col == analysis.primary)
+    test = {
+        "anova_2x2": "2 x 2 repeated-measures ANOVA (haptic x visual)",
+        "anova_oneway": "one-way repeated-measures ANOVA over the conditions (Greenhouse-Geisser)",
+        "mixed_model": "linear mixed model y ~ haptic * visual + (1 | subject)",
+    }[analysis.test]
+    md = [
+        "### Primary analysis",
+        "",
+        f"Declared in the protocol before the data: outcome **{label}**, test: {test}, "
+        f"alpha = {analysis.alpha:g}. Every other test in this report is exploratory.",
+        "",
+    ]
+    rows: list[list[str]] = []
+    if analysis.test == "anova_2x2":
+        for r in (r for r in anova2 if r["measure"] == label):
+            verdict = "significant" if r["p"] < analysis.alpha else "not significant"
+            rows.append([r["effect"], f"F({r['df1']:g}, {r['df2']:g}) = {_g(r['F'], 3)}",
+                         _p(r["p"]), verdict])  # fmt: skip
+    elif analysis.test == "anova_oneway":
+        for r in (r for r in oneway if r["measure"] == label):
+            verdict = "significant" if r["p_gg"] < analysis.alpha else "not significant"
+            rows.append(["conditions", f"F({r['df1']:g}, {r['df2']:g}) = {_g(r['F'], 3)}, "
+                         f"ε = {_g(r['gg_epsilon'], 3)}", _p(r["p_gg"]), verdict])  # fmt: skip
+    else:
+        for r in (r for r in mixed if r["measure"] == label and r["term"] != "Intercept"):
+            verdict = "significant" if r["p"] < analysis.alpha else "not significant"
+            if not r["converged"]:
+                verdict = "the fit did not converge: not interpretable"
+            rows.append([r["term"], f"{_g(r['estimate'])} (SE {_g(r['se'])})", _p(r["p"]),
+                         verdict])  # fmt: skip
+    if rows:
+        md += [_md_table(["effect", "statistic", "p", f"at alpha = {analysis.alpha:g}"], rows), ""]
+    else:
+        md += ["Not computed: not enough complete subjects (see below).", ""]
+    return md
 
 
 def _stats_markdown(
@@ -540,7 +636,13 @@ def _stats_markdown(
     if mixed:
         md += [
             "Linear mixed model on every attempt that reached line 2 (measured and failed; "
-            "T on successful ones only): y ~ haptic * visual + (1 | subject), REML.",
+            "T on successful ones only): y ~ haptic * visual + (1 | subject), REML."
+            + (
+                " **†: the fit did not converge; its estimates and p-values are not "
+                "interpretable.**"
+                if any(not r["converged"] for r in mixed)
+                else ""
+            ),
             "",
         ]
         md.append(
@@ -553,7 +655,7 @@ def _stats_markdown(
                         _g(r["estimate"]),
                         _g(r["se"]),
                         _g(r["z"], 3),
-                        _p(r["p"]),
+                        _p(r["p"]) + ("" if r["converged"] else " †"),
                         str(r["n_attempts"]),
                         str(r["n_subjects"]),
                     ]

@@ -212,6 +212,83 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
         assert (pdir / "figures" / f"{stem}.pdf").read_bytes()[:5] == b"%PDF-"
 
 
+def test_the_report_leads_with_the_declared_primary_analysis_and_embeds_its_figures(
+    demo_study: DemoStudy,
+) -> None:
+    import re
+
+    reports = demo_study.reports
+    md = (reports / "report.md").read_text()
+    section = md[md.index("## Protocol `paper`") :]
+    primary, statistics = section.index("### Primary analysis"), section.index("### Statistics")
+    assert primary < statistics
+    assert "### Statistics (exploratory)" in section
+    assert "outcome **||d|| RMS**, test: 2 x 2 repeated-measures ANOVA" in section
+    # the primary rows are the ANOVA's own numbers for ||d|| RMS
+    anova = pd.read_csv(reports / "paper" / "stats" / "anova_2x2.csv")
+    for rec in anova[anova["measure"] == "||d|| RMS"].to_dict("records"):
+        verdict = "significant" if float(rec["p"]) < 0.05 else "not significant"
+        effect = re.escape(str(rec["effect"]))
+        pattern = rf"\| {effect} \| F\(1, \d+\) = [^|]+\| [^|]+ \| {verdict} \|"
+        row = re.search(pattern, section[primary:statistics])
+        assert row is not None, effect
+    # every figure is embedded, with a relative link that resolves from report.md
+    links = re.findall(r"!\[[^\]]+\]\(([^)]+\.png)\)", md)
+    assert len(links) >= 10
+    for link in links:
+        assert not link.startswith("/")
+        assert (reports / link).is_file(), link
+    assert "error bars +-1 SD" in md  # each figure's caption says what it shows
+
+
+def test_a_mixed_model_that_did_not_converge_is_marked_where_its_numbers_stand() -> None:
+    from study.analysis.report import _stats_markdown
+
+    row = {"measure": "|eL| RMS", "n_attempts": 30, "n_subjects": 7, "term": "haptic",
+           "estimate": 0.001, "se": 0.0005, "z": 2.0, "p": 0.045}  # fmt: skip
+    md = "\n".join(_stats_markdown([], [], [], [], [{**row, "converged": False}], 4))
+    assert "| 0.045 † |" in md
+    assert "†: the fit did not converge" in md
+    ok = "\n".join(_stats_markdown([], [], [], [], [{**row, "converged": True}], 4))
+    assert "†" not in ok
+
+
+def test_no_primary_analysis_without_the_protocol_that_ran(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from study.analysis.report import _declared_analysis
+    from study.protocol import load_protocol
+
+    monkeypatch.chdir(tmp_path)
+    paper = load_protocol("paper")
+    assert _declared_analysis("paper", {paper.sha256})[0] == paper.analysis
+    none, why = _declared_analysis("paper", {"0" * 64})
+    assert none is None
+    assert "not the one its sessions were planned with" in why
+    assert _declared_analysis("performance", set()) == (
+        None,
+        "the protocol declares no primary analysis (`[analysis]`)",
+    )
+    assert "is not here" in _declared_analysis("lost-protocol", set())[1]
+
+
+def test_time_series_share_one_y_scale_across_conditions_in_mm(demo_study: DemoStudy) -> None:
+    from study.analysis import figures
+    from study.analysis.collect import collect
+
+    study = collect(demo_study.data, None, 1)
+    measured = study.attempts[study.attempts["measured"]]
+    runs: dict[str, dict[str, object]] = {}
+    for r in measured.itertuples():
+        runs.setdefault(str(r.subject), {})[str(r.condition)] = study.summaries[str(r.sha256)]
+    conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
+    fig = figures.fig_timeseries("d", "mismatch ||d|| (mm)", runs, conds, 1000.0)  # type: ignore[arg-type]
+    limits = {ax.get_ylim() for ax in fig.axes}
+    assert len(limits) == 1  # one scale: a panel's small values are not blown up
+    top = max(float(np.max(s.series["d"])) for by in runs.values() for s in by.values())  # type: ignore[attr-defined]
+    assert limits.pop()[1] >= 1000.0 * top * 0.99  # drawn in mm
+
+
 def test_metrics_from_the_logs_equal_the_sessions_own(demo_study: DemoStudy) -> None:
     study = collect(demo_study.data, None, jobs=1)
     a = study.attempts[study.attempts["measured"]]
