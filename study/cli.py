@@ -7,7 +7,7 @@ import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 import typer.core
@@ -223,16 +223,19 @@ def sim(
     out: Annotated[
         Path | None, typer.Option(help="Record the trial to this MCAP file (never overwritten).")
     ] = None,
+    live: LiveOption = False,
+    live_port: LivePortOption = 8765,
 ) -> None:
-    """Run one trial on the simulated lab and print its outcome and Table 1 metrics."""
+    """Run one trial on the simulated lab and print its outcome and Table 1 metrics (with
+    --live, in real time, served to the Foxglove app as it runs)."""
     from study.course import CourseError
     from study.log import LogError
     from study.sim import format_text, report, simulate, to_json
     from study.trial import TrialError
 
     try:
-        with _terminate_as_interrupt():
-            setup, result = simulate(condition, seed, profile, participant, out)
+        with _live_view(live, live_port) as view, _terminate_as_interrupt():
+            setup, result = simulate(condition, seed, profile, participant, out, view)
     except (TrialError, CourseError, LogError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(to_json(report(setup, result)) if as_json else format_text(setup, result))
@@ -334,6 +337,36 @@ ProtocolOption = Annotated[
 ReportsOption = Annotated[
     Path, typer.Option("--reports", help="Folder for the report.", callback=_folder)
 ]
+LiveOption = Annotated[
+    bool,
+    typer.Option(
+        "--live", help="Serve the running trial to the Foxglove app (ws://localhost:PORT)."
+    ),
+]
+LivePortOption = Annotated[
+    int, typer.Option("--live-port", help="Port of the live view.", min=0, max=65535)
+]
+
+
+@contextlib.contextmanager
+def _live_view(enabled: bool, port: int) -> Iterator[Any]:
+    """The Foxglove live view for the command's trials, or None without ``--live``."""
+    if not enabled:
+        yield None
+        return
+    from study.live import LiveError, LiveView
+
+    try:
+        view = LiveView(port)
+    except LiveError as exc:
+        raise _fail(str(exc)) from None
+    typer.echo(f"live: open {view.url} in the Foxglove app (Open connection, Foxglove WebSocket)")
+    try:
+        yield view
+    finally:
+        view.close()
+
+
 RigOption = Annotated[
     str, typer.Option(help="Rig: a file, or a name in protocols/rigs (sim-lab, sim-person, ...).")
 ]
@@ -456,6 +489,8 @@ def run(
     protocol: ProtocolOption = "paper",
     data: DataOption = Path("data"),
     rig: RigOption = "sim-lab",
+    live: LiveOption = False,
+    live_port: LivePortOption = 8765,
 ) -> None:
     """Run or resume a subject's session on the rig: a synthetic participant on the simulated lab
     by default, or a person at the participant's screen (--rig sim-person)."""
@@ -474,8 +509,10 @@ def run(
         the_rig = load_rig(rig)
 
         console = TerminalConsole() if TerminalConsole.available() else None
-        with _terminate_as_interrupt():
-            run_session(data, subject, proto, on_event=typer.echo, console=console, rig=the_rig)
+        with _live_view(live, live_port) as view, _terminate_as_interrupt():
+            run_session(
+                data, subject, proto, on_event=typer.echo, console=console, rig=the_rig, live=view
+            )
     except KeyboardInterrupt:
         typer.echo(f"error: interrupted; 'study run --subject {subject}' resumes", err=True)
         raise typer.Exit(code=130) from None

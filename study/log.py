@@ -16,9 +16,12 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mcap.writer import CompressionType, Writer
+
+if TYPE_CHECKING:
+    from study.live import LiveView
 
 from study.logformat import (
     CDR_LE,
@@ -57,6 +60,7 @@ class TrialLog:
         on_flush: Callable[[int], None] | None = None,
         images: bool = False,
         start_ns: int | None = None,
+        live: LiveView | None = None,
     ) -> None:
         """Create ``path`` (never overwriting) and start the writer thread.
 
@@ -66,6 +70,8 @@ class TrialLog:
         ``start_ns``: the wall-clock time (ns since 1970) of trial time 0, now by default. The
         loop's tasks give trial times; every message's log time is ``start_ns`` plus its trial
         time, so the Foxglove app shows the real date, and its publish time is the trial time.
+        ``live``: a :class:`study.live.LiveView` that the writer thread also feeds, after each
+        batch is in the file (``--live``).
         """
         self.path = Path(path)
         if self.path.exists():
@@ -83,20 +89,28 @@ class TrialLog:
         w.start(profile=PROFILE, library="teleop-study")
         self._ids: dict[str, int] = {}
         self._packers = {}
-        for topic, ch in SIGNALS.items():
-            sid = w.register_schema(ch.schema, "ros2msg", ch.schema_text)
-            self._ids[topic] = w.register_channel(topic, "cdr", sid)
-            self._packers[topic] = ch.packer().pack
-        for topic, name, schema in (
-            (EVENTS_TOPIC, "teleop_study.Event", EVENT_SCHEMA),
-            (SCENE_TOPIC, "foxglove.SceneUpdate", SCENE_SCHEMA),
-            (TF_TOPIC, "foxglove.FrameTransforms", TF_SCHEMA),
-        ):
-            sid = w.register_schema(name, "jsonschema", schema)
-            self._ids[topic] = w.register_channel(topic, "json", sid)
+        channels: list[tuple[str, str, tuple[str, str, bytes]]] = [
+            (topic, "cdr", (ch.schema, "ros2msg", ch.schema_text)) for topic, ch in SIGNALS.items()
+        ]
+        channels += [
+            (EVENTS_TOPIC, "json", ("teleop_study.Event", "jsonschema", EVENT_SCHEMA)),
+            (SCENE_TOPIC, "json", ("foxglove.SceneUpdate", "jsonschema", SCENE_SCHEMA)),
+            (TF_TOPIC, "json", ("foxglove.FrameTransforms", "jsonschema", TF_SCHEMA)),
+        ]
         if images:
-            sid = w.register_schema(IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_SCHEMA)
-            self._ids[IMAGE_TOPIC] = w.register_channel(IMAGE_TOPIC, "cdr", sid)
+            channels.append((IMAGE_TOPIC, "cdr", (IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_SCHEMA)))
+        self._live = live
+        self._live_channels: dict[int, Any] = {}
+        for topic, encoding, (name, schema_encoding, schema) in channels:
+            sid = w.register_schema(name, schema_encoding, schema)
+            cid = w.register_channel(topic, encoding, sid)
+            self._ids[topic] = cid
+            if live is not None:
+                self._live_channels[cid] = live.channel(
+                    topic, encoding, (name, schema_encoding, schema)
+                )
+        for topic, ch in SIGNALS.items():
+            self._packers[topic] = ch.packer().pack
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         w.add_metadata("trial", metadata)
         w.add_metadata(
@@ -165,6 +179,8 @@ class TrialLog:
                 for cid, t_ns, data in batch:
                     w.add_message(cid, start + t_ns, data, t_ns)
                 self.messages += len(batch)
+                if self._live is not None:
+                    self._send_live(batch, start)
                 now = time.monotonic()
                 if now - last_flush >= self._flush_s:
                     w.flush()
@@ -174,6 +190,16 @@ class TrialLog:
                         self._on_flush(self.messages)
         except BaseException as exc:  # surfaced by close()
             self._error = exc
+
+    def _send_live(self, batch: list[tuple[int, int, bytes]], start: int) -> None:
+        """The batch just written, to the live view; a failure there never stops the log."""
+        live, channels = self._live, self._live_channels
+        assert live is not None
+        try:
+            for cid, t_ns, data in batch:
+                live.publish(channels[cid], start + t_ns, data)
+        except Exception:  # the viewer is a convenience: the file is what counts
+            self._live = None
 
     def close(self) -> None:
         """Write what is pending, the summary and the indexes; the file is then complete."""

@@ -110,6 +110,7 @@ def run_session(
     on_event: Callable[[str], None] | None = None,
     console: Console | None = None,
     rig: Rig | None = None,
+    live: Any = None,
 ) -> SessionProgress:
     """Run (or resume) a subject's whole session on ``rig`` (the simulated lab by default).
 
@@ -126,6 +127,7 @@ def run_session(
     # one session per subject at a time (the lock goes with the process, even a killed one)
     lock = SubjectLock(sdir, "study run") if sdir.is_dir() else None
     seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
+    seat.live = live  # a study.live.LiveView (--live): every attempt's log also feeds it
     try:
         seat.open()  # a window that cannot open is refused before anything is written
         plan = make_plan(data, subject, protocol)  # written first, or the existing one
@@ -157,6 +159,7 @@ class Seat:
         self.screen: Any = None
         self.devices: Any = None  #: the real rig's devices, once open
         self.omega: Any = None  #: the Omega 3, when the person drives with it
+        self.live: Any = None  #: the Foxglove live view (``--live``), fed by each log's writer
         self.substitute = protocol.haptic_substitute if rig.person and not rig.omega else None
         if rig.person:
             from devices.screen.station import ParticipantScreen
@@ -486,7 +489,12 @@ def _run(
     try:
         seat.begin(setup)
         return record_trial(
-            setup, log, trial_options=options, identity=identity, devices=seat.describe()
+            setup,
+            log,
+            trial_options=options,
+            identity=identity,
+            devices=seat.describe(),
+            live=seat.live,
         )
     finally:
         seat.end()

@@ -12,10 +12,16 @@ from study.trial import CONDITIONS, TrialError, TrialResult, TrialSetup, parse_c
 
 
 def simulate(
-    condition: str, seed: int, profile: str, participant: int, out: Path | None = None
+    condition: str,
+    seed: int,
+    profile: str,
+    participant: int,
+    out: Path | None = None,
+    live: Any = None,
 ) -> tuple[TrialSetup, TrialResult]:
     """Validate the options and run the trial (recording it to ``out`` if given);
-    :class:`TrialError` for bad options."""
+    :class:`TrialError` for bad options. ``live`` (a :class:`study.live.LiveView`): the trial
+    runs in real time and its log also feeds the live view (to a temporary file without ``out``)."""
     parse_condition(condition)
     if seed < 0:
         raise TrialError(f"seed: must be >= 0, got {seed}")
@@ -26,10 +32,19 @@ def simulate(
     )
     if profile not in PROFILES:
         raise TrialError(f"profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
-    if out is None:
-        return setup, run_trial(setup)
     from study.record import record_trial
 
+    if live is not None:
+        options = {"wall_clock": True}
+        if out is not None:
+            return setup, record_trial(setup, out, trial_options=options, live=live)
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            return setup, record_trial(setup, Path(tmp) / "live.mcap", trial_options=options,
+                                       live=live)  # fmt: skip
+    if out is None:
+        return setup, run_trial(setup)
     return setup, record_trial(setup, out)
 
 
