@@ -49,9 +49,9 @@ class TerminalConsole:
         line = (
             f"{self.title}: t {info['t']:5.1f} s  progress {progress:3.0f} %  "
             f"|eL| {1000 * abs(info['eL']):4.1f} mm  ||d|| {1000 * info['d']:4.1f} mm"
-            + ("   [e] end practice  [a] abort" if self.practice else "   [a] abort  [f] failure")
         )
-        sys.stdout.write(status_line(line))
+        keys = "  [e] end practice  [a] abort" if self.practice else "  [a] abort  [f] failure"
+        sys.stdout.write(status_line(line, tail=keys))
         sys.stdout.flush()
 
     def poll(self) -> object:
@@ -78,13 +78,17 @@ class TerminalConsole:
         return answer.strip() or default
 
 
-def status_line(text: str, columns: int | None = None) -> str:
-    """``text`` redrawn in place on one terminal line: cut to the terminal's width less one
-    column (a line as wide as the terminal wraps on many terminals, and every redraw then
-    scrolls), then the rest of the line cleared."""
+def status_line(text: str, columns: int | None = None, tail: str = "") -> str:
+    """``text`` then ``tail`` redrawn in place on one terminal line, cut to the terminal's width
+    less one column (a line as wide as the terminal wraps on many terminals, and every redraw
+    then scrolls), then the rest of the line cleared. ``text`` is cut first (marked with an
+    ellipsis), so the ``tail`` (the keys the experimenter can press) stays in view."""
     import shutil
 
     width = (columns or shutil.get_terminal_size().columns) - 1
-    if len(text) > width:
-        text = text[: max(0, width - 1)] + "…" if width > 1 else text[:width]
-    return "\r" + text + "\x1b[K"
+    if len(tail) > width:
+        tail = ""
+    room = width - len(tail)
+    if len(text) > room:
+        text = text[: max(0, room - 1)] + "…" if room > 1 else text[:room]
+    return "\r" + text + tail + "\x1b[K"

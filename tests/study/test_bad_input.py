@@ -70,13 +70,13 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], int, str]] = {
     ),
     "closed-loop for 1e12 s": (
         lambda tmp: ["closed-loop", "--seconds", "1e12"],
-        1,
-        r"seconds: must be in \(0, 3600\] s",
+        2,
+        r"'--seconds': Input should be less than or equal to 3600",
     ),
     "negative haptic gain": (
         lambda tmp: ["closed-loop", "--kh", "-5"],
-        1,
-        r"kh: must be in \[0, 1000\] N/m, got -5",
+        2,
+        r"'--kh': Input should be greater than or equal to 0",
     ),
     "misspelt protocol key": (_edit("window_s = 1.5", "windows = 1.5"), 1, r"gains.windows"),
     "booleans as gains": (

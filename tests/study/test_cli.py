@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -60,7 +59,7 @@ def test_demo_prints_table_1_metrics_and_the_degradation_shows() -> None:
         (("closed-loop", "--seconds", "abc"), 2, "Invalid value for '--seconds'"),
         (("closed-loop", "--bogus"), 2, "No such option: --bogus"),
         (("nope",), 2, "No such command 'nope'"),
-        (("closed-loop", "--seconds", "0"), 1, "seconds: must be in (0, 3600] s"),
+        (("closed-loop", "--seconds", "0"), 2, "'--seconds': must be > 0, got 0"),
         (("closed-loop", "--seconds", "5", "--degrade-at", "9"), 1, "degrade-at: must be in"),
     ],
 )
@@ -161,10 +160,10 @@ def test_help_offers_completion_and_shows_no_type_for_flags() -> None:
         out = study(command, "--help").stdout
         assert "<bool>" not in out, command
         assert "--help" in out
+    # from bash, as a user would: the completion detects the shell it is run from
     shown = subprocess.run(
-        [sys.executable, "-m", "study", "--show-completion", "bash"],
+        ["bash", "-c", f"{sys.executable} -m study --show-completion"],
         capture_output=True, text=True, timeout=60, check=False,
-        env={**os.environ, "SHELL": "/bin/bash"},
     )  # fmt: skip
     assert shown.returncode == 0, shown.stderr
     assert "complete" in shown.stdout

@@ -26,11 +26,19 @@ def test_a_status_line_fits_the_terminal_less_one_column(text: str, columns: int
         assert shown == text
 
 
-def test_the_status_line_at_80_columns_is_cut_with_a_mark() -> None:
-    long = "practice H/V: t  12.3 s  progress  40 %  |eL|  1.2 mm  ||d||  3.4 mm   [e] end practice"
-    line = status_line(long, 80)
+@given(text=st.text(max_size=200), tail=st.text(max_size=40), columns=st.integers(2, 300))
+def test_the_keys_stay_in_view_when_the_line_is_cut(text: str, tail: str, columns: int) -> None:
+    shown = status_line(text, columns, tail)[1:-3]
+    assert len(shown) <= columns - 1
+    if len(tail) <= columns - 1:
+        assert shown.endswith(tail)
+
+
+def test_the_status_line_at_80_columns_keeps_the_keys() -> None:
+    info = "H/V, practice 1 (kh 52 N/m): t  12.3 s  progress  40 %  |eL|  1.2 mm  ||d||  3.4 mm"
+    line = status_line(info, 80, tail="  [e] end practice  [a] abort")
     assert len(line[1:-3]) == 79
-    assert line[1:-3].endswith("…")
+    assert line[1:-3].endswith("…  [e] end practice  [a] abort")
 
 
 def test_progress_bars_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:

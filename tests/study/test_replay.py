@@ -44,7 +44,9 @@ def test_render_gif_headless_shows_the_robots_moving(short_log: Path, tmp_path: 
         [sys.executable, "-m", "study", *args], capture_output=True, text=True, env=env
     )
     assert cli.returncode == 0, cli.stderr
-    assert "100%" in cli.stderr  # the progress bar got to the end
+    assert (
+        "rendering [" not in cli.stderr
+    )  # no progress bar into a pipe (tests/study/test_console.py)
     with Image.open(out) as im:
         frames = int(getattr(im, "n_frames", 1))
         assert frames == len(frame_steps(load_replay(short_log), 4, 3.0))

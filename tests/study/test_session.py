@@ -168,7 +168,7 @@ def test_study_demo_runs_a_synthetic_study_writes_its_report_and_resumes(
     demo_study: DemoStudy,
 ) -> None:
     data, r = demo_study.data, demo_study.result
-    assert "4/4 sessions" in r.stderr  # the progress bar
+    assert "sessions" not in r.stderr  # no progress bar into a pipe, only on a terminal
     lines = r.stdout.strip().splitlines()
     assert lines[0].startswith("S01: consent")
     assert lines[0].endswith("; complete")
