@@ -89,6 +89,12 @@ class Console(Protocol_):
     def ask(self, question: str, default: str) -> str: ...
 
 
+#: Attempts in a row that the rig may end (a device fault, the window closed) before the session
+#: stops and says so; the experimenter's own aborts do not count. Each run of the command gets as
+#: many again, so a fixed rig resumes where it stopped.
+MAX_RIG_ABORTS = 3
+_BY_EXPERIMENTER = "aborted by the experimenter"
+
 #: The outcome of a practice run ended by the experimenter's key.
 PRACTICE_END = "practice-end"
 
@@ -301,6 +307,7 @@ def _conditions(
             _practice(cdir, name, protocol, plan, ci, seat, identity)
         kh = _haptic_gain(cdir, protocol, cond.haptic, cond.haptic_gain, plan, ci, console)
         records = _attempt_records(cdir, seat)
+        faults = 0  # attempts in a row that the rig ended (not the experimenter), this run
         while not _condition_done(records, protocol):
             n = len(records) + 1
             log = cdir / f"attempt-{n:02d}.mcap"
@@ -327,7 +334,16 @@ def _conditions(
                 if result.reason.startswith("interrupted"):  # Ctrl-C or SIGTERM: stop the session
                     say(f"{name}: attempt {n} interrupted at {result.time:.1f} s; stopping")
                     raise KeyboardInterrupt
-                say(f"{name}: attempt {n} aborted at {result.time:.1f} s; it runs again")
+                faults = 0 if result.reason.startswith(_BY_EXPERIMENTER) else faults + 1
+                if faults >= MAX_RIG_ABORTS:
+                    raise RigError(
+                        f"{name}: {faults} attempts in a row ended by the rig ({result.reason}); "
+                        "check it (study check --rig ...) and run the same command to resume"
+                    )
+                say(
+                    f"{name}: attempt {n} aborted at {result.time:.1f} s ({result.reason}); "
+                    "it runs again"
+                )
                 continue
             failed = result.outcome in _failures(protocol)
             rec = {

@@ -85,8 +85,13 @@ class Pty:
             os.write(self.master, k.encode())
             self.read(settle or "Ctrl-C")  # every screen ends with the key help
 
-    def finish(self) -> tuple[int, str]:
-        _, err = self.proc.communicate(timeout=30)
+    def finish(self, timeout: float = 60.0) -> tuple[int, str]:
+        """Wait for the program to end, reading the terminal meanwhile: a program whose terminal
+        output is not read blocks once the pty's buffer is full, and would never end."""
+        end = time.monotonic() + timeout
+        while self.proc.poll() is None and time.monotonic() < end:
+            self.pump(0.1)
+        _, err = self.proc.communicate(timeout=max(1.0, end - time.monotonic()))
         os.close(self.master)
         return self.proc.returncode, err.decode()
 

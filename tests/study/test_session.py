@@ -412,3 +412,39 @@ def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(tmp_path
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert "2 synthetic sessions" in again.stdout
+
+
+def test_a_rig_that_ends_every_attempt_stops_the_session_and_the_same_command_resumes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A device that faults at the start of every attempt (the stand-ins on a starved machine
+    did: 100 attempts aborted at 0.0 s) stops the session after three in a row, in one line,
+    each kept; the experimenter's own aborts do not count; a rerun gets three tries again."""
+    import study.session as session
+    from controller.metrics import TrialMetrics
+    from study.rig import RigError
+    from study.trial import TrialResult
+
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    make_plan(data, "A", load_protocol("paper"), seed=2)
+    real_run = session._run
+    reasons = iter(["aborted by the experimenter"] + ["robot 1: no acknowledgement for 300 ms"] * 9)
+
+    def faulty(setup, log, seat, title, practice, identity):  # type: ignore[no-untyped-def]
+        if practice:
+            return real_run(setup, log, seat, title, practice, identity)
+        zero = TrialMetrics(*[0.0] * 8)
+        return TrialResult("abort", next(reasons), 0.0, None, zero, None, None, {})
+
+    monkeypatch.setattr(session, "_run", faulty)
+    said: list[str] = []
+    with pytest.raises(RigError, match=r"^\S+: 3 attempts in a row ended by the rig \(robot 1: "):
+        run_session(data, "A", load_protocol("paper"), on_event=said.append)
+    first = load_plan(data, "A").order[0].replace("/", "-")
+    kept = sorted((data / "A" / first).glob("attempt-*.json"))
+    assert len(kept) == 4  # the experimenter's abort, then three by the rig
+    assert any("(robot 1: no acknowledgement for 300 ms); it runs again" in s for s in said)
+    with pytest.raises(RigError, match="3 attempts in a row"):
+        run_session(data, "A", load_protocol("paper"))  # the rerun resumes: three more tries
+    assert len(list((data / "A" / first).glob("attempt-*.json"))) == 7
