@@ -15,12 +15,13 @@ import math
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from protocols import ROOT
 
 
 class CourseError(ValueError):
@@ -385,7 +386,7 @@ def load_course(path: str | Path) -> Course:
     return parse_course(text, str(p))
 
 
-COURSES = Path(str(resources.files("protocols"))) / "courses"
+COURSES = ROOT / "courses"
 
 
 def default_course() -> Course:

@@ -12,17 +12,17 @@ import hashlib
 import math
 import tomllib
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from controller.errors import ControllerConfigError
 from controller.gains import SymmetricGain
+from protocols import ROOT
 from study.course import Course, CourseError, load_course
 
 #: The built-in protocols, courses and rigs: the ``protocols`` package's data (package data in
 #: an installed wheel, the repository's ``protocols/`` in a checkout).
-PROTOCOLS = Path(str(resources.files("protocols")))
+PROTOCOLS = ROOT
 
 
 def find_file(ref: str | Path, folder: str = "") -> Path:

@@ -507,6 +507,10 @@ def _declared_analysis(name: str, planned: set[str]) -> tuple[Any, str]:
     return proto.analysis, ""
 
 
+def _verdict(p: float, alpha: float) -> str:
+    return "significant" if p < alpha else "not significant"
+
+
 def _primary_markdown(
     analysis: Any,
     why: str,
@@ -533,17 +537,17 @@ def _primary_markdown(
     rows: list[list[str]] = []
     if analysis.test == "anova_2x2":
         for r in (r for r in anova2 if r["measure"] == label):
-            verdict = "significant" if r["p"] < analysis.alpha else "not significant"
+            verdict = _verdict(r["p"], analysis.alpha)
             rows.append([r["effect"], f"F({r['df1']:g}, {r['df2']:g}) = {_g(r['F'], 3)}",
                          _p(r["p"]), verdict])  # fmt: skip
     elif analysis.test == "anova_oneway":
         for r in (r for r in oneway if r["measure"] == label):
-            verdict = "significant" if r["p_gg"] < analysis.alpha else "not significant"
+            verdict = _verdict(r["p_gg"], analysis.alpha)
             rows.append(["conditions", f"F({r['df1']:g}, {r['df2']:g}) = {_g(r['F'], 3)}, "
                          f"ε = {_g(r['gg_epsilon'], 3)}", _p(r["p_gg"]), verdict])  # fmt: skip
     else:
         for r in (r for r in mixed if r["measure"] == label and r["term"] != "Intercept"):
-            verdict = "significant" if r["p"] < analysis.alpha else "not significant"
+            verdict = _verdict(r["p"], analysis.alpha)
             if not r["converged"]:
                 verdict = "the fit did not converge: not interpretable"
             rows.append([r["term"], f"{_g(r['estimate'])} (SE {_g(r['se'])})", _p(r["p"]),
