@@ -69,10 +69,8 @@ def main() -> None:
         print(
             f"read_log (all channels):    {data.message_count / ours:12,.0f} msg/s   (goal >= 300,000)"
         )
-        unpack = {
-            topic: struct.Struct("<" + "d" * len(ch.fields)).unpack_from
-            for topic, ch in SIGNALS.items()
-        }
+        print(f"                            {result.time / ours:12,.0f} trial-seconds per second")
+        unpack = {topic: ch.packer().unpack_from for topic, ch in SIGNALS.items()}
         t0 = time.perf_counter()
         count = 0
         with path.open("rb") as f:

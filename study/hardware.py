@@ -25,6 +25,7 @@ from devices.serial_robots import LinkError, RobotLink, SerialRobots
 from devices.vicon import ViconError, ViconTracker
 from devices.webcam import CameraError, Webcam
 from study.lab import Lab
+from study.logformat import mocap_row
 from study.rig import HardwareSpec
 from study.scheduler import Rate
 
@@ -68,9 +69,15 @@ class TrackedMocap:
         self.q = [math.nan] * 6  # x1 y1 phi1 x2 y2 phi2 as last seen
         self.seen_ns = [-1, -1]  # the trial time each robot was last seen
         self.last_ns = -1  # the trial time of the latest frame
+        self._held: PoseFrame | None = None  # robot 1's sample, until robot 2's of its frame
+
+    def record_to(self, log: TrialLog | None) -> None:
+        """Log every frame into ``log`` from now on (None: stop logging)."""
+        self.log, self._held = log, None
 
     def restart(self) -> None:
         self.tracker.restart()
+        self._held = None
         self.seen_ns = [-1, -1]
         self.last_ns = -1
 
@@ -81,8 +88,23 @@ class TrackedMocap:
             self.q[k], self.q[k + 1], self.q[k + 2] = f.x, f.y, f.yaw
             self.seen_ns[f.robot - 1] = f.t_ns
         log = self.log
-        if log is not None:
-            log.signal("/mocap/frame", f.t_ns, (float(f.robot), f.x, f.y, f.yaw, float(f.valid)))
+        if log is None:
+            return
+        # One log message per frame, both robots: the tracker reports robot 1 then robot 2 of
+        # each frame; a robot missing from a frame is logged as not seen.
+        held = self._held
+        if f.robot == 1:
+            if held is not None:
+                log.signal("/mocap/frame", held.t_ns, mocap_row(held, None))
+            self._held = f
+        elif held is not None and held.t_ns == f.t_ns:
+            log.signal("/mocap/frame", f.t_ns, mocap_row(held, f))
+            self._held = None
+        else:
+            if held is not None:
+                log.signal("/mocap/frame", held.t_ns, mocap_row(held, None))
+            log.signal("/mocap/frame", f.t_ns, mocap_row(None, f))
+            self._held = None
 
     def drain_into(self, now_ns: int, sink: Callable[[PoseFrame], None]) -> None:
         take = self._take
@@ -224,7 +246,7 @@ class Devices:
         mocap, camera, spec = self.mocap, self.camera, self.spec
 
         def tasks(log: TrialLog | None) -> list[Rate]:
-            mocap.log = log
+            mocap.record_to(log)
             if log is None:
                 return []
             last = [0]

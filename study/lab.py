@@ -26,6 +26,7 @@ from devices.sim.mocap import SimMocap
 from devices.sim.participant import ParticipantParams, SyntheticParticipant
 from devices.sim.profiles import PROFILES, LabProfile
 from devices.sim.robots import SimRobots
+from study.logformat import THINNED_NS, mocap_row
 from study.scheduler import Rate, StopSchedule
 
 if TYPE_CHECKING:
@@ -212,13 +213,13 @@ def simulated_lab(
 
             def plant(now: int) -> None:
                 advance(now)
-                signal("/sim/truth", now + plant_dt_ns, pose())
+                after = now + plant_dt_ns
+                if after % THINNED_NS == 0:
+                    signal("/sim/truth", after, pose())
 
             def capture(now: int) -> None:
-                for f in mocap.capture(now):
-                    signal(
-                        "/mocap/frame", f.t_ns, (float(f.robot), f.x, f.y, f.yaw, float(f.valid))
-                    )
+                f1, f2 = mocap.capture(now)  # one frame: robot 1's sample and robot 2's
+                signal("/mocap/frame", f1.t_ns, mocap_row(f1, f2))
 
         return [
             Rate("plant", profile.plant_rate_hz, plant),

@@ -28,9 +28,11 @@ from study.logformat import (
     CLOCK_METADATA,
     EVENT_SCHEMA,
     EVENTS_TOPIC,
+    FORMAT_METADATA,
     IMAGE_SCHEMA,
     IMAGE_SCHEMA_NAME,
     IMAGE_TOPIC,
+    LOG_FORMAT,
     PROFILE,
     SCENE_SCHEMA,
     SCENE_TOPIC,
@@ -112,6 +114,7 @@ class TrialLog:
         for topic, ch in SIGNALS.items():
             self._packers[topic] = ch.packer().pack
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
+        w.add_metadata(FORMAT_METADATA, {"format": str(LOG_FORMAT)})
         w.add_metadata("trial", metadata)
         w.add_metadata(
             CLOCK_METADATA,

@@ -1,10 +1,10 @@
 """The trial log's channels: names, schemas and how their messages are encoded.
 
-High-rate signals are fixed-layout records of float64 in CDR (schema encoding ``ros2msg``): the
-Foxglove app decodes them natively and plots every field, and the project's reader decodes a
-whole channel at once with numpy, because every message of a channel has the same layout. Events
-and the 3D scene are JSON with the Foxglove schema names the app recognises. See
-docs/log-format.md.
+High-rate signals are fixed-layout records of primitives (float32 mostly) in CDR (schema encoding
+``ros2msg``): the Foxglove app decodes them natively and plots every field, and the project's
+reader decodes a whole channel at once with numpy, because every message of a channel has the
+same layout. Events and the 3D scene are JSON with the Foxglove schema names the app recognises.
+See docs/log-format.md (format 2; why float32 and these rates: its "Size" section).
 """
 
 from __future__ import annotations
@@ -26,30 +26,70 @@ PROFILE = "teleop-study"  #: MCAP header profile
 CLOCK_METADATA = "clock"
 
 
+#: The log format this version writes (the metadata record ``log``, key ``format``). Format 1
+#: (no such record) had one float64 per field, a separate ``/estimate``, the gains in every
+#: ``/controller`` message, ``/sim/truth`` and ``/master`` at 1 kHz and one ``/mocap/frame``
+#: message per robot; it still reads (the reader takes each channel's layout from the file).
+LOG_FORMAT = 2
+FORMAT_METADATA = "log"
+
+#: ros2msg primitive -> (struct code, size in bytes) for the types the signal channels use.
+PRIMITIVES = {"float64": ("d", 8), "float32": ("f", 4), "uint8": ("B", 1)}
+
+
 @dataclass(frozen=True)
 class SignalChannel:
-    """A channel of fixed-layout float64 records."""
+    """A channel of fixed-layout records of primitives.
+
+    ``types`` gives each field's ros2msg primitive, one letter per field: ``d`` float64, ``f``
+    float32, ``B`` uint8. Fields come widest first, so CDR (which aligns each primitive to its
+    size, counted from the end of the 4-byte header) needs no padding and every message of the
+    channel has the same size.
+    """
 
     topic: str
     schema: str  #: ros2msg type name
     fields: tuple[str, ...]
+    types: str
     rate: str  #: documentation: how often it is written
     doc: str
 
+    def __post_init__(self) -> None:
+        sizes = [struct.calcsize(c) for c in self.types]
+        if len(self.types) != len(self.fields) or sizes != sorted(sizes, reverse=True):
+            raise ValueError(f"{self.topic}: one type per field, widest first")
+
     @property
     def schema_text(self) -> bytes:
-        """The ros2msg definition: one float64 per field."""
-        return "".join(f"float64 {f}\n" for f in self.fields).encode()
+        """The ros2msg definition: one primitive per field."""
+        names = {code: name for name, (code, _) in PRIMITIVES.items()}
+        lines = (f"{names[c]} {f}\n" for c, f in zip(self.types, self.fields, strict=True))
+        return "".join(lines).encode()
 
     @property
     def size(self) -> int:
         """Payload size in bytes (header included)."""
-        return 4 + 8 * len(self.fields)
+        return 4 + struct.calcsize("<" + self.types)
 
     def packer(self) -> struct.Struct:
         """A struct that packs the fields after the CDR header."""
-        return struct.Struct("<" + "d" * len(self.fields))
+        return struct.Struct("<" + self.types)
 
+
+def _f32(n: int, tail: str = "") -> str:
+    return "f" * n + tail
+
+
+#: The controller's inputs in ``/controller``: the pose estimate it used and the master position.
+CONTROLLER_INPUTS = ("x1", "y1", "phi1", "x2", "y2", "phi2", "phi2_rate", "xh", "yh")
+#: The controller's main outputs, every step (with ``mode``).
+CONTROLLER_OUTPUTS = ("v1", "w1", "v2", "w2", "ev", "ew", "dx", "dy")
+#: The rest of its outputs, in ``/controller/detail`` at 100 Hz (``THINNED_NS``).
+CONTROLLER_DETAIL = ("u1_l", "u2_l", "u1_c", "u2_c", "efx", "efy", "tau_x", "tau_y")  # 100 Hz
+GAIN_FIELDS = ("lam11", "lam12", "lam22", "feedforward", "kh")
+#: Every ``THINNED_NS`` of trial time (100 Hz) the thinned channels take the sample of that instant:
+#: ``/controller/detail`` (of 500 Hz), ``/sim/truth`` (of the 1 kHz plant), ``/master`` (of 1 kHz).
+THINNED_NS = 10_000_000
 
 SIGNALS: dict[str, SignalChannel] = {
     c.topic: c
@@ -58,70 +98,55 @@ SIGNALS: dict[str, SignalChannel] = {
             "/sim/truth",
             "teleop_study/msg/TruePoses",
             ("x1", "y1", "phi1", "x2", "y2", "phi2"),
-            "plant rate (1 kHz), simulation only",
+            _f32(6),
+            "100 Hz: the plant step (1 kHz) at each 10 ms; simulation only",
             "true configuration of both robots (m, rad, unwrapped yaw)",
         ),
         SignalChannel(
             "/mocap/frame",
             "teleop_study/msg/MocapFrame",
-            ("robot", "x", "y", "yaw", "valid"),
-            "240 Hz per robot; log time = capture time",
-            "one motion-capture frame as delivered (valid 0 for a dropped frame)",
-        ),
-        SignalChannel(
-            "/estimate",
-            "teleop_study/msg/PoseEstimate",
-            ("x1", "y1", "phi1", "x2", "y2", "phi2", "phi2_rate"),
-            "controller rate (500 Hz)",
-            "the pose pipeline's estimate the controller used (m, rad, rad/s)",
+            ("x1", "y1", "yaw1", "x2", "y2", "yaw2", "valid1", "valid2"),
+            _f32(6, "BB"),
+            "240 Hz; log time = capture time",
+            "one motion-capture frame of both robots as delivered (valid 0: not seen)",
         ),
         SignalChannel(
             "/controller",
             "teleop_study/msg/ControllerStep",
-            (
-                "xh",
-                "yh",
-                "v1",
-                "w1",
-                "v2",
-                "w2",
-                "u1_l",
-                "u2_l",
-                "u1_c",
-                "u2_c",
-                "ev",
-                "ew",
-                "dx",
-                "dy",
-                "efx",
-                "efy",
-                "tau_x",
-                "tau_y",
-                "lam11",
-                "lam12",
-                "lam22",
-                "feedforward",
-                "kh",
-                "mode",
-                "next_u1_l",
-                "next_vd",
-                "next_wd",
-                "next_primed",
-            ),
+            (*CONTROLLER_INPUTS, *CONTROLLER_OUTPUTS, "mode"),
+            _f32(len(CONTROLLER_INPUTS) + len(CONTROLLER_OUTPUTS), "B"),
             "controller rate (500 Hz)",
-            "inputs read by and outputs of controller_step, the gains in force, its next state",
+            "one controller step: the estimate and master position it read, its command and errors",
+        ),
+        SignalChannel(
+            "/controller/detail",
+            "teleop_study/msg/ControllerDetail",
+            CONTROLLER_DETAIL,
+            _f32(len(CONTROLLER_DETAIL)),
+            "100 Hz: the controller step at each 10 ms",
+            "the rest of the step's outputs: locked and grasping commands, e_f, haptic force",
+        ),
+        SignalChannel(
+            "/controller/gains",
+            "teleop_study/msg/TrackingGains",
+            GAIN_FIELDS,
+            "ddddd",
+            "at the first step and whenever they change (each step of the 1.5 s ramp)",
+            "the gains in force from this step on",
         ),
         SignalChannel(
             "/master",
             "teleop_study/msg/MasterDevice",
             ("xh", "yh", "fx", "fy", "hand_fx", "hand_fy"),
-            "1 kHz",
+            _f32(6),
+            "100 Hz: the device instant (1 kHz) at each 10 ms",
             "handle position as read (m), device force applied (N), hand force (N, simulation)",
         ),
         SignalChannel(
             "/cue",
             "teleop_study/msg/VisualCue",
             ("efx", "efy", "xh", "yh", "shown"),
+            _f32(4, "B"),
             "10 Hz",
             "the visual cue: feasible direction and command point (shown 1 in V conditions)",
         ),
@@ -129,16 +154,38 @@ SIGNALS: dict[str, SignalChannel] = {
             "/timing",
             "teleop_study/msg/LoopTiming",
             ("instants", "late", "missed", "max_lateness_s", "p99_lateness_s", "virtual"),
+            "dddddd",
             "1 Hz",
             "scheduler instants in the last second, misses and lateness (0 on a virtual clock)",
         ),
     )
 }
 
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+def mocap_row(first: Any, second: Any) -> tuple[float | bool, ...]:
+    """The ``/mocap/frame`` fields of one frame from its two robots' samples (objects with
+    ``x y yaw valid``; None for a robot missing from the frame: not valid, nan)."""
+    a = (first.x, first.y, first.yaw) if first is not None else _NAN3
+    b = (second.x, second.y, second.yaw) if second is not None else _NAN3
+    return (*a, *b, first is not None and first.valid, second is not None and second.valid)
+
+
+#: Rounds values as a float32 field stores them (the controller's inputs are rounded before it
+#: runs, so the log holds exactly what it computed from).
+_F32_INPUTS = struct.Struct("<" + "f" * len(CONTROLLER_INPUTS))
+
+
+def as_float32(values: Sequence[float]) -> tuple[float, ...]:
+    """``values`` (the controller's inputs) rounded to float32, as Python floats."""
+    return _F32_INPUTS.unpack(_F32_INPUTS.pack(*values))
+
+
 EVENTS_TOPIC = "/events"
 SCENE_TOPIC = "/foxglove/scene"
 TF_TOPIC = "/tf"
-TF_RATE_HZ = 50
+TF_RATE_HZ = 25
 
 #: ROS 2 field names (the rule Foxglove's ros2msg parser enforces): lower case, digits and single
 #: underscores, starting with a letter.

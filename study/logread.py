@@ -22,7 +22,14 @@ import zstandard
 from numpy.typing import NDArray
 
 from study.log import LogError
-from study.logformat import CLOCK_METADATA, IMAGE_TOPIC, SIGNALS, decode_image
+from study.logformat import (
+    CLOCK_METADATA,
+    CONTROLLER_INPUTS,
+    FORMAT_METADATA,
+    IMAGE_TOPIC,
+    PRIMITIVES,
+    decode_image,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE = 0x01, 0x02, 0x03, 0x04, 0x05
@@ -37,11 +44,13 @@ _U8, _U16, _U32, _U64 = (
 
 @dataclass
 class SignalData:
-    """One signal channel: log times (int64 ns) and one float64 array per field."""
+    """One signal channel: log times (int64 ns) and one float64 array per field (``types``:
+    each field's type in the file, ``float32`` for most)."""
 
     topic: str
     t_ns: NDArray[np.int64]
     fields: dict[str, NDArray[np.float64]]
+    types: dict[str, str] = field(default_factory=dict)
 
     def __getitem__(self, name: str) -> NDArray[np.float64]:
         return self.fields[name]
@@ -64,6 +73,7 @@ class LogData:
     #: wall-clock ns of trial time 0 (every time above is trial time: log time minus this)
     start_ns: int = 0
     message_count: int = 0  #: messages decoded (of the chosen channels)
+    format: int = 1  #: the log format (docs/log-format.md; 1 for files without the record)
 
     def signal(self, topic: str) -> SignalData:
         """A signal channel, or :class:`LogError` naming what the file has."""
@@ -73,12 +83,51 @@ class LogData:
             )
         return self.signals[topic]
 
+    def estimate(self) -> SignalData:
+        """The pose estimate the controller used at each of its steps (``x1 y1 phi1 x2 y2 phi2
+        phi2_rate``): in ``/controller`` (format 2), or ``/estimate`` (format 1)."""
+        if self.format < 2:
+            return self.signal("/estimate")
+        ctl = self.signal("/controller")
+        names = CONTROLLER_INPUTS[:7]
+        return SignalData(
+            "/controller", ctl.t_ns, {f: ctl[f] for f in names}, {f: ctl.types[f] for f in names}
+        )
+
     def events(self) -> list[tuple[int, str, str]]:
         """(t_ns, event, detail) of the task events."""
         return [
             (t, m.get("event", ""), m.get("detail", ""))
             for t, m in self.messages.get("/events", [])
         ]
+
+
+#: numpy's type for each ros2msg primitive a signal channel may use.
+_NUMPY = {name: np.dtype("<" + code) for name, (code, _) in PRIMITIVES.items()}
+
+
+def _layout(encoding: str, data: bytes) -> np.dtype | None:
+    """The record type of a flat ros2msg schema (one primitive per line, no padding needed),
+    or None for any other schema. Logs say their own layout, so every format reads."""
+    if encoding != "ros2msg":
+        return None
+    try:
+        lines = [line.split() for line in data.decode().splitlines() if line.strip()]
+    except UnicodeDecodeError:
+        return None
+    if not lines or any(len(w) != 2 or w[0] not in _NUMPY for w in lines):
+        return None
+    offset, names, types = 0, [], []
+    for kind, name in lines:
+        t = _NUMPY[kind]
+        if offset % t.itemsize:
+            return None  # CDR would pad here: not a layout the project writes
+        names.append(name)
+        types.append(t)
+        offset += t.itemsize
+    if len(set(names)) != len(names):
+        return None
+    return np.dtype({"names": names, "formats": types})
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -132,7 +181,9 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
     chan_topic: dict[int, str] = {}
     chan_schema: dict[int, int] = {}
     schema_names: dict[int, str] = {}
-    parts: dict[str, list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {}
+    schema_layouts: dict[int, np.dtype | None] = {}
+    layouts: dict[int, np.dtype] = {}  # channel -> record type, for the signal channels
+    parts: dict[str, list[tuple[NDArray[np.int64], NDArray[Any]]]] = {}
     data_end: list[int] = []  # the DataEnd record's offset and CRC, once found
 
     def text(buf: bytes | memoryview, pos: int, end: int, base: int) -> tuple[str, int]:
@@ -187,15 +238,23 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
                 if length < 2:
                     raise _DamageError(base + pos, "a schema record too short")
                 sid = _U16.unpack_from(buf, body)[0]
-                schema_names[sid], _ = text(mv, body + 2, end, base)
+                schema_names[sid], q = text(mv, body + 2, end, base)
+                encoding, q = text(mv, q, end, base)
+                if q + 4 > end or q + 4 + _U32.unpack_from(buf, q)[0] > end:
+                    raise _DamageError(base + pos, "a schema's data runs past its record")
+                schema_layouts[sid] = _layout(encoding, bytes(mv[q + 4 : end]))
             elif op == _OP_CHANNEL:
                 if length < 4:
                     raise _DamageError(base + pos, "a channel record too short")
                 cid, sid = _U16.unpack_from(buf, body)[0], _U16.unpack_from(buf, body + 2)[0]
                 if sid not in schema_names:
                     raise _DamageError(base + pos, f"channel {cid} names unknown schema {sid}")
-                topic, _ = text(mv, body + 4, end, base)
+                topic, q = text(mv, body + 4, end, base)
+                message_encoding, _ = text(mv, q, end, base)
                 chan_topic[cid], chan_schema[cid] = topic, sid
+                layout = schema_layouts.get(sid)
+                if layout is not None and message_encoding == "cdr" and topic != IMAGE_TOPIC:
+                    layouts[cid] = layout
             elif op == _OP_METADATA:
                 name, q = text(mv, body, end, base)
                 out.metadata[name] = meta_map(mv, q, end, base)
@@ -256,18 +315,18 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
             topic = chan_topic[cid]
             if wanted is not None and topic not in wanted:
                 continue
-            spec = SIGNALS.get(topic)
+            layout = layouts.get(cid)
             out.message_count += len(offsets)
             o = np.asarray(offsets, dtype=np.int64)
             lengths = u8[(o - 8)[:, None] + np.arange(8)].copy().view("<u8").ravel()
-            if spec is not None:
-                wrong = np.flatnonzero(lengths != 22 + spec.size)
+            if layout is not None:
+                wrong = np.flatnonzero(lengths != 26 + layout.itemsize)
                 if wrong.size:
                     at = base + int(o[wrong[0]]) - 9
                     raise _DamageError(at, f"a {topic} message of the wrong size")
                 t = u8[o[:, None] + np.arange(6, 14)].copy().view("<i8").ravel()
-                k = len(spec.fields)
-                vals = u8[o[:, None] + np.arange(26, 26 + 8 * k)].copy().view("<f8").reshape(-1, k)
+                width = np.arange(26, 26 + layout.itemsize)
+                vals = u8[o[:, None] + width].copy().view(layout).ravel()
                 parts.setdefault(topic, []).append((t, vals))
             elif topic == IMAGE_TOPIC:
                 for b, length in zip(offsets, lengths.tolist(), strict=True):
@@ -306,20 +365,33 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
     if start:
         out.images = [(t - start, jpeg) for t, jpeg in out.images]
         out.messages = {k: [(t - start, m) for t, m in v] for k, v in out.messages.items()}
-    for topic, chunks in parts.items():
-        spec = SIGNALS[topic]
-        t = np.concatenate([c[0] for c in chunks]) - start
-        v = np.concatenate([c[1] for c in chunks])
+    out.format = _format(out.metadata.get(FORMAT_METADATA))
+    for cid, layout in layouts.items():
+        topic = chan_topic[cid]
+        if wanted is not None and topic not in wanted:
+            continue
+        chunks = parts.get(topic, [])
+        t = np.concatenate([c[0] for c in chunks]) - start if chunks else np.zeros(0, np.int64)
+        v = np.concatenate([c[1] for c in chunks]) if chunks else np.zeros(0, layout)
+        names = layout.names or ()
+        kinds = {f: _PRIMITIVE_OF[layout[f].char] for f in names}
         out.signals[topic] = SignalData(
-            topic, t, {f: v[:, i].copy() for i, f in enumerate(spec.fields)}
+            topic, t, {f: v[f].astype(np.float64) for f in names}, kinds
         )
-    for topic in SIGNALS:
-        if topic in out.topics and topic not in out.signals and (wanted is None or topic in wanted):
-            k = len(SIGNALS[topic].fields)
-            out.signals[topic] = SignalData(
-                topic, np.zeros(0, np.int64), {f: np.zeros(0) for f in SIGNALS[topic].fields[:k]}
-            )
     return out
+
+
+_PRIMITIVE_OF = {code: name for name, (code, _) in PRIMITIVES.items()}
+
+
+def _format(record: dict[str, str] | None) -> int:
+    """The log format a file says it has (1: written before the record existed)."""
+    if record is None:
+        return 1
+    text = record.get("format", "")
+    if not text.isdigit() or len(text) > 3:
+        raise _DamageError(0, f"the {FORMAT_METADATA} metadata has no format number")
+    return int(text)
 
 
 def _start_ns(clock: dict[str, str] | None) -> int | None:

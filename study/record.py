@@ -15,6 +15,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, DataEnd, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+from numpy.typing import NDArray
 
 from controller import (
     ControllerConfig,
@@ -26,8 +27,8 @@ from controller import (
 from study import __version__
 from study.course import parse_course
 from study.log import LogError, TrialLog
-from study.logformat import PROFILE
-from study.logread import LogData, read_log
+from study.logformat import GAIN_FIELDS, PROFILE
+from study.logread import LogData, SignalData, read_log
 from study.trial import TrialResult, TrialSetup, participant_params, run_trial
 
 
@@ -210,55 +211,75 @@ class Verification:
 #: trial is re-run whole (the participant too), so every channel is compared; a person's is
 #: re-run from the master positions the controller read, so the master device's and the cue's
 #: channels (the person's side) can only be checked for their CRCs, not re-derived.
-_COMPARED = ("/sim/truth", "/mocap/frame", "/estimate", "/controller")
+_COMPARED = ("/sim/truth", "/mocap/frame", "/controller", "/controller/detail", "/controller/gains")
 _COMPARED_JSON = ("/tf", "/foxglove/scene")
+
+
+def _step_outputs(out: Any) -> tuple[float, ...]:
+    """A ``ControllerOutput`` in the order of :data:`_OUT`."""
+    return (*out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d, *out.ef, *out.tau_h, *out.state[:3])
+
 
 _OUT = ("v1", "w1", "v2", "w2", "u1_l", "u2_l", "u1_c", "u2_c", "ev", "ew", "dx", "dy", "efx",
         "efy", "tau_x", "tau_y", "next_u1_l", "next_vd", "next_wd")  # fmt: skip
 
 
+def _gains_per_step(log: LogData, ctl: SignalData) -> NDArray[np.float64]:
+    """The gains in force at each controller step (n x 5): format 2 logs them when they change
+    (``/controller/gains``), format 1 in every ``/controller`` message."""
+    if log.format < 2:
+        return np.column_stack([ctl[f] for f in GAIN_FIELDS])
+    g = log.signal("/controller/gains")
+    at = np.searchsorted(g.t_ns, ctl.t_ns, side="right") - 1
+    if len(ctl) and (at < 0).any():
+        raise LogError(f"{log.path}: controller steps before the first /controller/gains message")
+    return np.column_stack([g[f] for f in GAIN_FIELDS])[at]
+
+
 def recheck_controller(log: LogData, config: ControllerConfig) -> tuple[int, float]:
-    """Re-run ``controller_step`` on the recorded measurements, inputs, gains and states and
-    return (steps, largest difference from the recorded outputs)."""
-    est = log.signal("/estimate")
+    """Re-run ``controller_step`` on the recorded measurements, inputs and gains (carrying its
+    state from step to step, from rest) and return (steps, largest difference from the recorded
+    outputs). A float32 field is compared with the re-run's value rounded to float32, as the
+    loop recorded it; a field logged at 100 Hz (``/controller/detail``) at its steps."""
+    est = log.estimate()
     ctl = log.signal("/controller")
     n = len(ctl)
-    if len(est) != n:
-        raise LogError(
-            f"{log.path}: /estimate and /controller differ in length ({len(est)} vs {n})"
-        )
+    if len(est) != n or not np.array_equal(est.t_ns, ctl.t_ns):
+        raise LogError(f"{log.path}: the estimate and /controller differ in length or times")
     e = np.column_stack(
         [est[f] for f in ("x1", "y1", "phi1", "x2", "y2", "phi2", "phi2_rate")]
     ).tolist()
-    c = {f: ctl[f].tolist() for f in ctl.fields}
+    xh, yh = ctl["xh"].tolist(), ctl["yh"].tolist()
+    g = _gains_per_step(log, ctl).tolist()
+    got = np.empty((n, len(_OUT)))
+    modes = np.empty(n)
     state = ControllerState()
-    worst = 0.0
     for k in range(n):
-        q = tuple(e[k][:6])
-        gains = TrackingGains(
-            SymmetricGain(c["lam11"][k], c["lam12"][k], c["lam22"][k]),
-            bool(c["feedforward"][k]),
-            c["kh"][k],
-        )
-        out = controller_step(q, e[k][6], c["xh"][k], c["yh"][k], gains, config, state)
-        got = (
-            *out.u,
-            *out.uL,
-            *out.uC,
-            out.ev,
-            out.ew,
-            *out.d,
-            *out.ef,
-            *out.tau_h,
-            *out.state[:3],
-        )
-        for name, value in zip(_OUT, got, strict=True):
-            diff = abs(value - c[name][k])
-            if diff > worst or diff != diff:
-                worst = diff if diff == diff else float("inf")
-        if int(out.mode) != int(c["mode"][k]):
-            worst = float("inf")
+        lam11, lam12, lam22, ff, kh = g[k]
+        gains = TrackingGains(SymmetricGain(lam11, lam12, lam22), bool(ff), kh)
+        out = controller_step(tuple(e[k][:6]), e[k][6], xh[k], yh[k], gains, config, state)
+        got[k] = _step_outputs(out)
+        modes[k] = int(out.mode)
         state = out.state
+    worst = 0.0 if np.array_equal(modes, ctl["mode"]) else float("inf")
+    recorded = [(ctl, np.arange(n))]
+    if log.format >= 2:
+        detail = log.signal("/controller/detail")
+        at = np.searchsorted(ctl.t_ns, detail.t_ns)
+        if (at >= n).any() or not np.array_equal(ctl.t_ns[np.minimum(at, n - 1)], detail.t_ns):
+            return n, float("inf")  # a detail message at no controller step
+        recorded.append((detail, at))
+    column = {name: i for i, name in enumerate(_OUT)}
+    for channel, steps in recorded:
+        for name in channel.fields:
+            if name not in column:
+                continue
+            value = got[steps, column[name]]
+            if channel.types.get(name) == "float32":
+                value = value.astype(np.float32).astype(np.float64)
+            diff = np.abs(value - channel[name])
+            if diff.size:
+                worst = max(worst, float("inf") if np.isnan(diff).any() else float(diff.max()))
     return n, worst
 
 
@@ -288,11 +309,17 @@ def verify(path: str | Path) -> Verification:
     whole = synthetic and log.complete and on_course
     if not whole:
         problems += _master_agrees(log)
-    if meta.get("kind") != "simulation":
+    rechecked = ("/estimate", "/controller") if log.format < 2 else _COMPARED[2:]
+    if meta.get("kind") != "simulation" or log.format < 2:
+        if log.format < 2 and meta.get("kind") == "simulation":
+            problems.append(
+                "log format 1 (written before float32 inputs): its controller steps are "
+                "re-checked, but a re-run writes format 2 and cannot be compared with it"
+            )
         steps, command_diff = recheck_controller(log, ControllerConfig(**_controller_dict(meta)))
         return Verification(
             meta.get("kind", "hardware"), steps, None, command_diff, log.complete, verified_s,
-            tuple(problems), ("/estimate", "/controller"),
+            tuple(problems), rechecked,
         )  # fmt: skip
     setup = setup_from_metadata(meta)
     steps, command_diff = recheck_controller(log, setup.controller)
@@ -344,18 +371,29 @@ def verify(path: str | Path) -> Verification:
 
 
 def _master_agrees(log: LogData) -> list[str]:
-    """A person's (or the real rig's) master channel cannot be re-derived: it must at least hold
-    a record at every controller step, with the position the controller read then (the input is
-    sampled once per instant of the loop)."""
+    """A person's (or the real rig's) master channel cannot be re-derived: each of its records
+    during the controller's steps must fall on a step and hold the position the controller read
+    then (the input is sampled once per instant of the loop, so every task of an instant sees
+    the same position). Format 1 logged the master at every device instant, so there every
+    controller step must have its record."""
     master, ctl = log.signals.get("/master"), log.signal("/controller")
     if master is None or not len(ctl):
         return []
-    at = np.searchsorted(master.t_ns, ctl.t_ns)
-    ok = at < len(master)
-    ok[ok] = master.t_ns[at[ok]] == ctl.t_ns[ok]
-    if not ok.all():
-        return [f"/master: no record at {int((~ok).sum())} of the controller's steps"]
-    bad = (master["xh"][at] != ctl["xh"]) | (master["yh"][at] != ctl["yh"])
+    if log.format < 2:
+        at = np.searchsorted(master.t_ns, ctl.t_ns)
+        ok = at < len(master)
+        ok[ok] = master.t_ns[at[ok]] == ctl.t_ns[ok]
+        if not ok.all():
+            return [f"/master: no record at {int((~ok).sum())} of the controller's steps"]
+        bad = (master["xh"][at] != ctl["xh"]) | (master["yh"][at] != ctl["yh"])
+    else:
+        inside = (master.t_ns >= ctl.t_ns[0]) & (master.t_ns <= ctl.t_ns[-1])
+        t = master.t_ns[inside]
+        step = np.minimum(np.searchsorted(ctl.t_ns, t), len(ctl) - 1)
+        off = ctl.t_ns[step] != t
+        if off.any():
+            return [f"/master: {int(off.sum())} records fall on no controller step"]
+        bad = (master["xh"][inside] != ctl["xh"][step]) | (master["yh"][inside] != ctl["yh"][step])
     if bad.any():
         return [
             f"/master: the handle differs from what the controller read at {int(bad.sum())} steps"

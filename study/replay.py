@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from study.console import status_line
 from study.course import Course, parse_course
 from study.log import LogError
-from study.logread import read_log
+from study.logread import SignalData, read_log
 
 
 @dataclass
@@ -51,9 +51,11 @@ def load_replay(path: str | Path) -> ReplayData:
     ctl = log.signal("/controller")
     if len(ctl) == 0:
         raise LogError(f"{path}: no controller steps to show")
-    source = log.signals.get("/sim/truth") or log.signal("/estimate")
-    idx = np.clip(np.searchsorted(source.t_ns, ctl.t_ns), 0, len(source) - 1)
-    q = np.column_stack([source[f][idx] for f in ("x1", "y1", "phi1", "x2", "y2", "phi2")])
+    source = log.signals.get("/sim/truth") or log.estimate()
+    q = np.column_stack(
+        [_held(source, f, ctl.t_ns) for f in ("x1", "y1", "phi1", "x2", "y2", "phi2")]
+    )
+    detail = ctl if log.format < 2 else log.signal("/controller/detail")
     line2 = next((t * 1e-9 for t, e, _ in log.events() if e == "line2"), None)
     end = [e for e in log.events() if e[1] not in ("start", "line2")]
     outcome = f", {end[-1][1]} at {end[-1][0] * 1e-9:.1f} s" if end else ""
@@ -62,8 +64,8 @@ def load_replay(path: str | Path) -> ReplayData:
         q=q,
         xh=ctl["xh"],
         yh=ctl["yh"],
-        efx=ctl["efx"],
-        efy=ctl["efy"],
+        efx=_held(detail, "efx", ctl.t_ns),
+        efy=_held(detail, "efy", ctl.t_ns),
         ev=ctl["ev"],
         ew=ctl["ew"],
         d=np.hypot(ctl["dx"], ctl["dy"]),
@@ -73,6 +75,15 @@ def load_replay(path: str | Path) -> ReplayData:
         line2=line2,
         robot_radius=0.13,
     )
+
+
+def _held(channel: SignalData, name: str, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Field ``name`` of ``channel`` at the times ``t_ns``: its latest sample then (its first
+    before it has one); nan if the channel is empty."""
+    if not len(channel):
+        return np.full(t_ns.shape, np.nan)
+    at = np.clip(np.searchsorted(channel.t_ns, t_ns, side="right") - 1, 0, len(channel) - 1)
+    return channel[name][at]
 
 
 def draw_course(

@@ -34,7 +34,15 @@ from devices.sim.participant import ParticipantParams
 from study.course import Course, default_course, footprint_points
 from study.lab import Lab, replay_operator, simulated_lab, synthetic_operator
 from study.log import TrialLog
-from study.logformat import SCENE_TOPIC, TF_RATE_HZ, TF_TOPIC, frame_transforms, scene_update
+from study.logformat import (
+    SCENE_TOPIC,
+    TF_RATE_HZ,
+    TF_TOPIC,
+    THINNED_NS,
+    as_float32,
+    frame_transforms,
+    scene_update,
+)
 from study.scheduler import Lateness, Rate, Schedule, StopSchedule, run_wall_clock
 
 CONDITIONS = {
@@ -201,6 +209,7 @@ def run_trial(
     gains_low = TrackingGains(low, False, kh)
     window_ns = int(window * 1e9)
     ready = [False]
+    logged_gains: list[Any] = [None, None]  # the gains object and row last logged
     send, update = drive.send, estimator.update
 
     def control(now: int) -> None:
@@ -211,9 +220,11 @@ def run_trial(
                 send(now, (0.0, 0.0, 0.0, 0.0))
                 return
             ready[0] = True
-        q = estimator.configuration(now)
-        rate2 = estimator.yaw_rate(2)
-        xh, yh = read(now)
+        # The inputs at float32 (sub-micrometre here, far below the sensors' resolution), so
+        # the log holds exactly what the controller computed from (docs/log-format.md, Size).
+        v = as_float32((*estimator.configuration(now), estimator.yaw_rate(2), *read(now)))
+        q = (v[0], v[1], v[2], v[3], v[4], v[5])
+        rate2, xh, yh = v[6], v[7], v[8]
         if not setup.degrade or line2_ns < 0:
             gains = gains_high
         elif now - line2_ns >= window_ns:
@@ -234,14 +245,18 @@ def run_trial(
              *lam, float(ff), float(out.mode))
         )  # fmt: skip
         if log is not None:
-            st = out.state
-            log.signal("/estimate", now, (*q, rate2))
+            if gains is not logged_gains[0]:
+                row = (*lam, float(ff), gains.kh)
+                if row != logged_gains[1]:
+                    log.signal("/controller/gains", now, row)
+                    logged_gains[1] = row
+                logged_gains[0] = gains
             log.signal(
                 "/controller", now,
-                (xh, yh, *out.u, *out.uL, *out.uC, out.ev, out.ew, *out.d, *out.ef, *out.tau_h,
-                 *lam, float(ff), gains.kh, float(out.mode), st.u1L, st.vd_prev, st.wd_prev,
-                 float(st.primed)),
+                (*q, rate2, xh, yh, *out.u, out.ev, out.ew, *out.d, int(out.mode)),
             )  # fmt: skip
+            if now % THINNED_NS == 0:
+                log.signal("/controller/detail", now, (*out.uL, *out.uC, *out.ef, *out.tau_h))
 
     frame, see = camera.frame, operator.see
 
@@ -300,13 +315,14 @@ def run_trial(
 
         def device_task(now: int) -> None:
             device(now)
-            x, y = read(now)
-            log.signal("/master", now, (x, y, *master_force(), *hand[0]))
+            if now % THINNED_NS == 0:
+                x, y = read(now)
+                log.signal("/master", now, (x, y, *master_force(), *hand[0]))
 
         def cue_task(now: int) -> None:
             cue(now)
             x, y = read(now)
-            log.signal("/cue", now, (ef[0], ef[1], x, y, 1.0 if visual else 0.0))
+            log.signal("/cue", now, (ef[0], ef[1], x, y, visual))
 
         wall = log.start_ns  # the Foxglove messages' own stamps are on the wall clock
 

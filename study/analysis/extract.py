@@ -1,10 +1,10 @@
 """One attempt's log, summarised: how it ended, the Table 1/2 metrics, and thinned signals.
 
 Everything comes from the MCAP file alone: the ``trial`` metadata record (subject, condition,
-attempt, protocol, gains, L, the course), the ``/events`` channel (line 2, the end), the
-``/estimate`` channel (the poses the controller used) and the ``/controller`` channel (ev, ew,
-the mismatch d, the master command). The metrics use the estimated poses, as the experimenter
-sees them on hardware, where no ground truth exists.
+attempt, protocol, gains, L, the course), the ``/events`` channel (line 2, the end) and the
+``/controller`` channel (the poses the controller used, ev, ew, the mismatch d, the master
+command; format-1 logs keep the poses in ``/estimate``). The metrics use the estimated poses,
+as the experimenter sees them on hardware, where no ground truth exists.
 
 The analysed segment follows the seed: for a protocol that degrades the gains at line 2 (the
 study, Section 4.3) it runs from robot 1 crossing line 2 to the end; otherwise (the performance
@@ -155,12 +155,12 @@ def summarize_log(path: Path) -> LogSummary:
         raise LogError("no end event (the trial's outcome is not in the log)")
     end_ns, outcome, reason = ends[-1]
     line2 = [t for t, e, _ in log.events() if e == "line2"]
-    est, ctl = log.signal("/estimate"), log.signal("/controller")
+    est, ctl = log.estimate(), log.signal("/controller")
     n = min(len(est), len(ctl))
     if n == 0:
         raise LogError("no controller samples")
     if not np.array_equal(est.t_ns[:n], ctl.t_ns[:n]):
-        raise LogError("/estimate and /controller samples are not aligned")
+        raise LogError("the estimate and /controller samples are not aligned")
     t = est.t_ns[:n] * 1e-9
     eL = grasp_distance_error(est["x1"][:n], est["y1"][:n], est["x2"][:n], est["y2"][:n], L)
     ev, ew = ctl["ev"][:n], ctl["ew"][:n]

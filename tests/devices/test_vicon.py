@@ -60,14 +60,14 @@ def test_the_byte_layout_is_trackers() -> None:
 
 
 def test_a_replayed_trial_through_loopback_with_losses(tmp_path: Path) -> None:
-    # the poses of a recorded trial: /sim/truth, 1 kHz, sampled at Tracker's 240 Hz
+    # the poses of a recorded trial: /sim/truth, 100 Hz, interpolated at Tracker's 240 Hz
     log = tmp_path / "trial.mcap"
     record_trial(TrialSetup(condition="H/V", seed=2, time_limit=4.0), log)
     truth = read_log(log, ["/sim/truth"]).signal("/sim/truth")
     t = truth.t_ns.astype(float) * 1e-9
     frames = np.arange(0, int(t[-1] * 240))
-    idx = np.searchsorted(t, frames / 240.0)
-    q = np.column_stack([truth[f] for f in ("x1", "y1", "phi1", "x2", "y2", "phi2")])[idx]
+    names = ("x1", "y1", "phi1", "x2", "y2", "phi2")  # (yaw unwrapped: interpolates)
+    q = np.column_stack([np.interp(frames / 240.0, t, truth[f]) for f in names])
     rng = np.random.default_rng(4)
     datagrams = []
     for k, row in zip(frames.tolist(), q.tolist(), strict=True):

@@ -40,7 +40,7 @@ def demo_study(tmp_path_factory: pytest.TempPathFactory) -> DemoStudy:
     root = tmp_path_factory.mktemp("demo")
     data, reports = root / "data", root / "reports"
     result = run_study(
-        "demo", "--subjects", "4", "--seed", "4", "--data", str(data), "--reports", str(reports)
+        "demo", "--subjects", "4", "--seed", "6", "--data", str(data), "--reports", str(reports)
     )
     assert result.returncode == 0, result.stderr
     return DemoStudy(data, reports, result)

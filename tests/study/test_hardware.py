@@ -177,9 +177,10 @@ def test_a_trial_closes_the_loop_through_every_stand_in(
 
     data = read_log(log)
     frames = data.signal("/mocap/frame")
-    per_robot = [int((frames["robot"] == k).sum()) for k in (1, 2)]
-    assert per_robot[0] == per_robot[1] > 0.8 * 240 * 4  # every frame logged as it arrived
-    assert np.all(frames["valid"] == 1.0)
+    assert len(frames) > 0.8 * 240 * 4  # every frame logged as it arrived, both robots in it
+    assert np.all(frames["valid1"] == 1.0)
+    assert np.all(frames["valid2"] == 1.0)
+    assert np.all(np.diff(frames.t_ns) > 0)  # one message per frame
     assert len(data.signal("/sim/truth")) == 0  # the world's poses are VICON's on the real rig
     stamps = [t for t, _ in data.images]
     assert 0.8 * 30 * 4 < len(stamps) <= 30 * 4 + 5
@@ -334,7 +335,7 @@ def test_a_whole_session_on_the_stand_ins_through_study_run(
         log = read_log(rec.with_suffix(".mcap"))
         assert log.metadata["trial"]["profile"] == "hardware"
         assert len(log.images) > 60  # 3 s of pictures
-        assert len(log.signal("/mocap/frame")) > 2 * 0.8 * 240 * 3
+        assert len(log.signal("/mocap/frame")) > 0.8 * 240 * 3
         check = verify(rec.with_suffix(".mcap"))  # re-checked: the controller re-run on its inputs
         assert (check.kind, check.max_trajectory_diff) == ("hardware", None)
         assert check.ok

@@ -73,10 +73,11 @@ def test_a_recorded_trial_reaches_a_foxglove_client_as_it_is_written(tmp_path: P
             # the channels are advertised once the log registers them; subscribe, then run
             with TrialLog(tmp_path / "first.mcap", {"k": "v"}, live=view):
                 pass
-            chans = _advertised(ws, {"/controller", "/tf", "/events"})
+            chans = _advertised(ws, {"/controller", "/controller/detail", "/tf", "/events"})
             assert chans["/controller"]["schemaName"] == "teleop_study/msg/ControllerStep"
             assert chans["/controller"]["encoding"] == "cdr"
-            assert "u1_l" in chans["/controller"]["schema"]
+            assert "float32 phi2_rate" in chans["/controller"]["schema"]
+            assert "float32 u1_l" in chans["/controller/detail"]["schema"]
             assert chans["/tf"]["schemaEncoding"] == "jsonschema"
             subs = {"/controller": 1, "/events": 2}
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [
@@ -97,10 +98,10 @@ def test_a_recorded_trial_reaches_a_foxglove_client_as_it_is_written(tmp_path: P
         by_sub.setdefault(sub, []).append((t, payload))
     live_ctl = by_sub[1]
     assert [t for t, _ in live_ctl] == (ctl.t_ns + data.start_ns).tolist()  # the log's times
-    fields = SIGNALS["/controller"].fields
+    spec = SIGNALS["/controller"]
     for k in (0, len(ctl) // 2, len(ctl) - 1):  # the bytes the file has, field by field
-        values = struct.unpack_from(f"<{len(fields)}d", live_ctl[k][1], 4)
-        assert values == tuple(float(ctl[f][k]) for f in fields)
+        values = struct.unpack_from("<" + spec.types, live_ctl[k][1], 4)
+        assert values == tuple(float(ctl[f][k]) for f in spec.fields)
     assert [json.loads(p)["event"] for _, p in by_sub[2]] == [e for _, e, _ in events]
 
 

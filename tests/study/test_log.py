@@ -61,23 +61,44 @@ def test_every_channel_round_trips(logged) -> None:  # type: ignore[no-untyped-d
         if not ref:
             continue
         assert (sig.t_ns + data.start_ns).tolist() == [t for t, _ in ref]
-        values = np.array([struct.unpack("<" + "d" * len(spec.fields), d[4:]) for _, d in ref])
+        assert all(len(d) == spec.size for _, d in ref), topic
+        values = np.array([struct.unpack("<" + spec.types, d[4:]) for _, d in ref])
         assert all(d[:4] == b"\x00\x01\x00\x00" for _, d in ref)  # CDR little-endian header
         for i, name in enumerate(spec.fields):
             assert np.array_equal(sig[name], values[:, i]), (topic, name)
-    # The controller channel holds exactly what the trial computed.
+    # The controller channel holds exactly what the trial computed: its inputs as they were
+    # (rounded to float32 before it ran), its outputs rounded to float32.
     ctl, s = data.signal("/controller"), result.signals
-    for name in ("xh", "yh", "v1", "w1", "v2", "w2", "ev", "ew", "dx", "dy", "lam11", "mode"):
+    for name in ("xh", "yh", "mode"):
         assert np.array_equal(ctl[name], s[name]), name
+    assert np.array_equal(ctl["x1"], s["x1_est"])
+    assert np.array_equal(ctl["phi2"], s["phi2_est"])
+    for name in ("v1", "w1", "v2", "w2", "ev", "ew", "dx", "dy"):
+        assert np.array_equal(ctl[name], s[name].astype(np.float32)), name
+        assert not np.array_equal(ctl[name], s[name]), name  # float32 indeed
     assert np.array_equal(ctl.t_ns, np.round(s["t"] * 1e9).astype(np.int64))
-    assert len(data.signal("/sim/truth")) == round(result.time * 1000) + 1
-    assert len(data.signal("/mocap/frame")) == 2 * (round(result.time * 240) + 1)
+    # /controller/detail at the steps on each 10 ms; the gains at the first step and on change
+    detail = data.signal("/controller/detail")
+    assert detail.t_ns.tolist() == [t for t in ctl.t_ns.tolist() if t % 10_000_000 == 0]
+    gains = data.signal("/controller/gains")
+    assert gains.t_ns[0] == ctl.t_ns[0]
+    at = np.searchsorted(gains.t_ns, ctl.t_ns, side="right") - 1
+    for name in ("lam11", "lam12", "lam22", "feedforward"):
+        assert np.array_equal(gains[name][at], s[name]), name
+        assert np.all(np.diff(gains[name]) != 0) or len(gains) == 1 or name != "lam11"
+    # The thinned channels: 100 Hz of the 1 kHz truth and master; one frame of both robots
+    truth = data.signal("/sim/truth")
+    assert truth.t_ns.tolist() == list(range(10_000_000, truth.t_ns[-1] + 1, 10_000_000))
+    assert abs(truth.t_ns[-1] - result.time * 1e9) <= 10_000_000
+    master = data.signal("/master")
+    assert master.t_ns.tolist() == list(range(0, master.t_ns[-1] + 1, 10_000_000))
+    assert len(data.signal("/mocap/frame")) == round(result.time * 240) + 1
     # Events, scene, transforms and metadata.
     assert [e[1] for e in data.events()] == ["start", "timeout"]
     scene = data.messages["/foxglove/scene"][0][1]
     assert {e["id"] for e in scene["entities"]} == {"course", "robot1", "robot2"}
     tf = data.messages["/tf"]
-    assert len(tf) == round(result.time * 50)  # the monitor ends the last instant before /tf
+    assert len(tf) == round(result.time * 25)  # the monitor ends the last instant before /tf
     assert tf[-1][1]["transforms"][1]["child_frame_id"] == "robot2"
     assert data.topics["/foxglove/scene"] == "foxglove.SceneUpdate"
     assert data.topics["/tf"] == "foxglove.FrameTransforms"
@@ -111,8 +132,8 @@ def test_chosen_channels_only(logged) -> None:  # type: ignore[no-untyped-def]
     path, _ = logged
     data = read_log(path, ["/controller"])
     assert set(data.signals) == {"/controller"}
-    with pytest.raises(LogError, match="no channel /estimate"):
-        data.signal("/estimate")
+    with pytest.raises(LogError, match="no channel /master"):
+        data.signal("/master")
 
 
 def test_writing_happens_off_the_callers_thread(
@@ -283,8 +304,10 @@ def _alter_one_command(
                     and topics[rec.channel_id] == topic
                     and rec.publish_time > after
                 ):
-                    xh = struct.unpack_from("<d", data, 4)[0]  # the first field
-                    data = data[:4] + struct.pack("<d", xh + 1e-6) + data[12:]
+                    first = "<" + SIGNALS[topic].types[0]  # the first field, as the file has it
+                    size = struct.calcsize(first)
+                    value = struct.unpack_from(first, data, 4)[0]
+                    data = data[:4] + struct.pack(first, value + 1e-6) + data[4 + size :]
                     done = True
                 w.add_message(channels[rec.channel_id], rec.log_time, data, rec.publish_time)
         w.finish()
@@ -367,10 +390,11 @@ def test_a_persons_master_channel_must_be_what_the_controller_read(
     assert bad.problems == ("/master: the handle differs from what the controller read at 1 steps",)
 
 
-def test_a_cut_off_log_is_never_identical(logged: tuple[Path, object], tmp_path: Path) -> None:
+def test_a_cut_off_log_is_never_identical(tmp_path: Path) -> None:
     """kill -9 during a trial leaves a file without its end: verify compares what there is, says
     how far, and exits 1."""
-    path, _ = logged
+    path = tmp_path / "chunks.mcap"
+    record_trial(SETUP, path, flush_s=0.0)  # a chunk per batch, as a slower (real-time) trial
     raw = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(raw[: len(raw) * 2 // 3])
@@ -439,3 +463,43 @@ def test_a_synthetic_trial_ended_by_the_experimenter_verifies(tmp_path: Path) ->
     v = verify(path)
     assert v.ok, v
     assert "/master" not in v.compared
+
+
+FORMAT1 = Path(__file__).parent.parent / "data" / "format1.mcap"
+
+
+def test_a_format_1_log_still_reads_rechecks_and_says_why_it_is_not_re_run() -> None:
+    """tests/data/format1.mcap was recorded by the code of 34e3e46 (the last to write format 1):
+    ``record_trial(TrialSetup(condition="H/V", seed=3, participant=2, time_limit=2.0), path)``.
+    It reads with the layouts its own schemas give, its controller steps re-check exactly, and
+    verify says why it cannot be re-run."""
+    from controller import ControllerConfig
+    from study.analysis.extract import summarize_log
+    from study.record import recheck_controller
+    from study.replay import load_replay
+
+    log = read_log(FORMAT1)
+    assert log.format == 1
+    assert {"/estimate", "/controller", "/sim/truth", "/master"} <= set(log.signals)
+    est, ctl = log.estimate(), log.signal("/controller")
+    assert est.topic == "/estimate"
+    assert len(est) == len(ctl) > 900
+    assert set(ctl.types.values()) == {"float64"}
+    assert len(log.signal("/sim/truth")) == 2001  # the 1 kHz of format 1
+    assert {"lam11", "next_u1_l"} <= set(ctl.fields)
+    cfg = json.loads(log.metadata["trial"]["controller"])
+    cfg["grasp_gain"] = __import__("controller").SymmetricGain(*cfg["grasp_gain"])
+    assert recheck_controller(log, ControllerConfig(**cfg)) == (len(ctl), 0.0)
+    v = verify(FORMAT1)
+    assert (v.max_command_diff, v.compared) == (0.0, ("/estimate", "/controller"))
+    assert not v.ok
+    assert len(v.problems) == 1
+    assert "log format 1" in v.problems[0]
+    s = summarize_log(FORMAT1)
+    assert s.outcome == "timeout"
+    assert s.time_s == pytest.approx(2.0)
+    assert len(s.track["x1"]) > 10
+    assert np.isin(s.track["x1"], est["x1"]).all()
+    replay = load_replay(FORMAT1)
+    assert replay.q.shape == (len(ctl), 6)
+    assert np.array_equal(replay.efx, ctl["efx"])  # format 1 had e_f at every step

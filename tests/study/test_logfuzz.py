@@ -6,6 +6,7 @@ thousands."""
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -105,7 +106,10 @@ def test_a_damaged_log_is_a_log_error_or_the_original(
 def test_damage_names_the_byte(original: tuple[bytes, LogData], tmp_path: Path) -> None:
     raw, _ = original
     bad = bytearray(raw)
-    at = len(raw) // 2  # inside a compressed chunk
+    pos = 8  # the middle of the first chunk's record: inside its compressed data
+    while raw[pos] != 0x06:
+        pos += 9 + struct.unpack_from("<Q", raw, pos + 1)[0]
+    at = pos + 9 + struct.unpack_from("<Q", raw, pos + 1)[0] // 2
     bad[at] ^= 0x10
     path = tmp_path / "flip.mcap"
     path.write_bytes(bytes(bad))

@@ -24,7 +24,6 @@ from tests.study.conftest import DemoStudy, run_study
 
 L = 0.575
 CONTROLLER_FIELDS = SIGNALS["/controller"].fields
-ESTIMATE_FIELDS = SIGNALS["/estimate"].fields
 
 
 def _write_log(
@@ -52,9 +51,9 @@ def _write_log(
             after = line2_s is None or t_ns * 1e-9 >= line2_s
             scale = 1.0 if after or not degrade else 10.0
             sign = 1.0 if k % 2 == 0 else -1.0
-            est = {f: 0.0 for f in ESTIMATE_FIELDS} | {"x1": L + sign * e * scale}
-            ctl = {f: 0.0 for f in CONTROLLER_FIELDS}
+            ctl: dict[str, float] = {f: 0.0 for f in CONTROLLER_FIELDS}
             ctl |= {
+                "x1": L + sign * e * scale,
                 "ev": ev * scale,
                 "ew": 2 * ev * scale,
                 "dx": 0.6 * d * scale,
@@ -62,8 +61,8 @@ def _write_log(
                 "xh": 0.01,
                 "yh": 0.03,
             }
-            log.signal("/estimate", t_ns, tuple(est[f] for f in ESTIMATE_FIELDS))
-            log.signal("/controller", t_ns, tuple(ctl[f] for f in CONTROLLER_FIELDS))
+            row = tuple(ctl[f] for f in CONTROLLER_FIELDS)
+            log.signal("/controller", t_ns, (*row[:-1], 0))  # mode (uint8) last
             if line2_s is not None and k == round(line2_s * 500):
                 log.event(t_ns, "line2", "robot 1 crossed line 2")
         log.event(n * 2_000_000, outcome, "constructed end")
@@ -78,8 +77,11 @@ def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> No
     assert s.line2_s == pytest.approx(1.0)
     m = s.metrics
     assert m["n"] == 1000  # samples from 1 s to 3 s at 500 Hz
-    assert m["eL_rms"] == pytest.approx(0.002, rel=1e-9)  # |eL| = e everywhere after line 2
-    assert m["eL_max"] == pytest.approx(0.002, rel=1e-9)
+    # |eL| = e after line 2, alternating in sign, as the log holds it (float32 positions)
+    e_plus, e_minus = float(np.float32(L + 0.002)) - L, float(np.float32(L - 0.002)) - L
+    assert m["eL_rms"] == pytest.approx(math.sqrt((e_plus**2 + e_minus**2) / 2), rel=1e-12)
+    assert m["eL_max"] == pytest.approx(max(abs(e_plus), abs(e_minus)), rel=1e-12)
+    assert m["eL_rms"] == pytest.approx(0.002, rel=1e-4)
     assert m["ev_rms"] == pytest.approx(0.01)
     assert m["ew_max"] == pytest.approx(0.02)
     assert m["d_rms"] == pytest.approx(0.005)
@@ -104,6 +106,13 @@ def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> No
     assert w.metrics["n"] == 1500
 
 
+def _logged(e: float) -> tuple[float, float]:
+    """(RMS, MAX) of |eL| for a constructed log's +-e: the grasp errors the log holds, with
+    robot 1's position stored as float32."""
+    a, b = float(np.float32(L + e)) - L, float(np.float32(L - e)) - L
+    return math.sqrt((a * a + b * b) / 2), max(abs(a), abs(b))
+
+
 def test_table_two_pools_rms_by_samples_and_averages_the_maxima(tmp_path: Path) -> None:
     rows = []
     spec = {
@@ -120,9 +129,10 @@ def test_table_two_pools_rms_by_samples_and_averages_the_maxima(tmp_path: Path) 
     frame = pd.DataFrame(rows)
     t2 = make_table(frame, 2, ["NH/NV", "H/V"])
     # NH/NV: A has 500 samples at 0.001 (1 s after line 2), B 1500 at 0.004
-    pooled = math.sqrt((500 * 0.001**2 + 1500 * 0.004**2) / 2000)
-    assert t2.value("|eL|RMS (m)", "NH/NV") == pytest.approx(pooled)
-    assert t2.value("|eL|AVE-MAX (m)", "NH/NV") == pytest.approx((0.001 + 0.004) / 2)
+    (r1, m1), (r4, m4) = _logged(0.001), _logged(0.004)
+    pooled = math.sqrt((500 * r1**2 + 1500 * r4**2) / 2000)
+    assert t2.value("|eL|RMS (m)", "NH/NV") == pytest.approx(pooled, rel=1e-12)
+    assert t2.value("|eL|AVE-MAX (m)", "NH/NV") == pytest.approx((m1 + m4) / 2, rel=1e-12)
     assert t2.value("||d||AVE-MAX (m)", "H/V") == pytest.approx(0.004)
     assert t2.value("TAVG (s)", "NH/NV") == pytest.approx(3.0)
     assert t2.value("TMIN (s)", "H/V") == pytest.approx(3.0)
@@ -130,7 +140,7 @@ def test_table_two_pools_rms_by_samples_and_averages_the_maxima(tmp_path: Path) 
     assert t2.value("TSTDV (s)", "NH/NV") == pytest.approx(math.sqrt(2.0))  # n - 1
     assert t2.n == (2, 2)
     t1 = make_table(frame, 1, ["NH/NV", "H/V"])
-    assert t1.value("|eL|MAX (m)", "NH/NV") == pytest.approx(0.004)  # the largest of the runs
+    assert t1.value("|eL|MAX (m)", "NH/NV") == pytest.approx(m4, rel=1e-12)  # the largest
     assert len(t1.rows) == 8
     assert len(t2.rows) == 12
     # every format carries the same numbers
@@ -140,7 +150,7 @@ def test_table_two_pools_rms_by_samples_and_averages_the_maxima(tmp_path: Path) 
     assert r"\bottomrule" in tex
     assert "0.002500" in tex
     back = pd.read_csv(__import__("io").StringIO(csv), index_col=0)
-    assert back.loc["|eL|RMS (m)", "NH/NV"] == pytest.approx(pooled, rel=1e-15)
+    assert back.loc["|eL|RMS (m)", "NH/NV"] == pytest.approx(pooled, rel=1e-12)
     assert back.loc["N (subjects)", "H/V"] == 2
 
 
@@ -187,7 +197,7 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
         assert table.loc["TAVG (s)", cond] == pytest.approx(np.mean(times), abs=1e-9)
         assert table.loc["TSTDV (s)", cond] == pytest.approx(np.std(times, ddof=1), abs=1e-9)
     assert "| N (subjects) | " + " | ".join(map(str, ns)) + " |" in md
-    # this study has an ultimate failure (S01, NH/NV: five collisions): performance index 100
+    # this study has an ultimate failure (S02, NH/NV: five collisions): performance index 100
     tlx = pd.read_csv(pdir / "tlx.csv")
     worst = tlx[tlx["performance_index"] == 100]
     assert len(worst) >= 1
@@ -297,8 +307,12 @@ def test_metrics_from_the_logs_equal_the_sessions_own(demo_study: DemoStudy) -> 
     )
     for row in a.itertuples():
         rec = json.loads((demo_study.data / str(row.log)).with_suffix(".json").read_text())
-        for key, value in rec["metrics_degraded"].items():  # computed in the trial's memory
-            assert getattr(row, key) == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        # computed in the trial's memory from float64 outputs; the log holds them as float32
+        # (the poses behind eL are the controller's float32 inputs in both: equal to the bit)
+        for key, value in rec["metrics_degraded"].items():
+            exact = key.startswith(("eL", "xh", "yh")) or key == "n"
+            rel, tol = (1e-12, 1e-15) if exact else (2e-7, 1e-12)
+            assert getattr(row, key) == pytest.approx(value, rel=rel, abs=tol), key
 
 
 def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
@@ -329,7 +343,7 @@ def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     assert f"logs: 0 read, {n_logs} from the cache" in again.stdout
     md = (reports / "report.md").read_text()
     assert "subject S04 excluded: did not follow the instructions" in md
-    assert "| N (subjects) | 2 | 3 | 3 | 3 |" in md  # S01 has no measured NH/NV
+    assert "| N (subjects) | 2 | 3 | 3 | 3 |" in md  # S02 has no measured NH/NV
     assert (reports / "paper" / "table2.csv").read_text() != first
 
 
@@ -496,7 +510,7 @@ def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: P
     from study.logread import read_log
 
     for row in m.itertuples():  # one run per condition: the table is that run's whole-run max
-        est = read_log(data / str(row.log), ["/estimate"]).signal("/estimate")
+        est = read_log(data / str(row.log), ["/controller"]).signal("/controller")
         e_l = np.hypot(est["x1"] - est["x2"], est["y1"] - est["y2"]) - L  # from the raw log
         value = table.loc["|eL|MAX (m)", str(row.condition)]
         assert value == pytest.approx(float(np.max(np.abs(e_l))), rel=1e-12)

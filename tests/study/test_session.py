@@ -185,7 +185,7 @@ def test_study_demo_runs_a_synthetic_study_writes_its_report_and_resumes(
         "--subjects",
         "4",
         "--seed",
-        "4",
+        "6",
         "--data",
         str(data),
         "--reports",

@@ -128,27 +128,29 @@ def test_cues_reduce_the_mismatch(study) -> None:  # type: ignore[no-untyped-def
     assert math.isfinite(mean["NH/V"])
 
 
-# Digests of every recorded signal (SIGNALS order, float64 bytes) and of the outcome, computed
-# with the loop as it was at f13f861, before it took its devices from the rig (the loop then
-# built the simulated devices inside itself): the rig-slot loop must reproduce them bit for bit.
+# Digests of every recorded signal (SIGNALS order, float64 bytes) and of the outcome. The first
+# of each pair was computed with the loop as it was at f13f861, before it took its devices from
+# the rig (the loop then built the simulated devices inside itself); the second with the loop of
+# log format 2, which rounds the controller's inputs to float32 before each step (the log then
+# holds exactly what it computed from). Without that rounding the loop must still give the
+# first digest bit for bit, so the rounding is the only change; with it, the second.
 # Computed by: for each setup, run_trial(TrialSetup(**kw)), sha256 over
 # r.signals[name].tobytes() for name in SIGNALS, then json.dumps([outcome, reason, time, line2]).
 BEFORE_THE_LAB = [
     (
         {"condition": "H/V", "seed": 4, "participant": 2, "time_limit": 20.0},
         "207349479d4f1856884db9247c896bc358399c1c5321f2db38fdc13ae6b7542d",
+        "cbd3184545510b0c37079a62cc3243fbf99287dd806871590784f75336d09c60",
     ),
     (
         {"condition": "NH/NV", "seed": 1, "participant": 1, "profile": "ideal", "time_limit": 12.0},
         "cbbaaaf6da49fbdc70717fe4893bc77d8c86b4bef975dd9f297c00bb986abf12",
+        "789bdcaf9708d6e63b07e9cc92d21756646839ab3a4f870566c94692bac46288",
     ),
 ]
 
 
-@pytest.mark.parametrize(("kw", "digest"), BEFORE_THE_LAB)
-def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
-    kw: dict[str, object], digest: str
-) -> None:
+def _digest(kw: dict[str, object]) -> str:
     import hashlib
     import json
 
@@ -159,7 +161,16 @@ def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
     for name in SIGNALS:
         h.update(r.signals[name].tobytes())
     h.update(json.dumps([r.outcome, r.reason, r.time, r.line2_time]).encode())
-    assert h.hexdigest() == digest
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize(("kw", "before", "now"), BEFORE_THE_LAB)
+def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
+    kw: dict[str, object], before: str, now: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    assert _digest(kw) == now
+    monkeypatch.setattr("study.trial.as_float32", tuple)  # the inputs as read, unrounded
+    assert _digest(kw) == before
 
 
 def test_a_driver_that_raises_mid_trial_still_stops_the_robots() -> None:
