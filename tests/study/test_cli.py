@@ -160,9 +160,11 @@ def test_help_offers_completion_and_shows_no_type_for_flags() -> None:
         out = study(command, "--help").stdout
         assert "<bool>" not in out, command
         assert "--help" in out
-    # from bash, as a user would: the completion detects the shell it is run from
+    # from bash, as a user would: the completion detects the shell it is run from. (A lone
+    # command in 'bash -c' is exec'd in bash's place, and its parent would be this test's
+    # process: the command substitution keeps a bash between them.)
     shown = subprocess.run(
-        ["bash", "-c", f"{sys.executable} -m study --show-completion"],
+        ["bash", "-c", f'out="$({sys.executable} -m study --show-completion)" && echo "$out"'],
         capture_output=True, text=True, timeout=60, check=False,
     )  # fmt: skip
     assert shown.returncode == 0, shown.stderr

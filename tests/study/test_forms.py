@@ -296,8 +296,8 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
 
     _planned(data)
     t = Pty("run", "--subject", "A", "--data", str(data))
-    _through_practice(t)  # the first measured attempt is running
-    time.sleep(0.4)
+    _through_practice(t)  # the first measured attempt is starting
+    t.expect("progress")  # its live status line is up: the trial runs (not between two steps)
     os.write(t.master, b"\x03")  # Ctrl-C on the terminal: SIGINT
     code, err = t.finish()
     assert code == 130, err

@@ -1,0 +1,179 @@
+"""How close a study's tables come to the seed's: cell by cell and by the orderings it states.
+
+The seed (Sections 4.2 and 4.3) prints Table 1 (one skilled user, the performance experiment)
+and Table 2 (seven subjects, the human-subject study); its text states orderings among the
+conditions. :func:`compare` puts a :class:`study.analysis.tables.Table` beside the seed's:
+the ratio of every cell, how many are within a tolerance (+-30 % by default), and whether each
+stated ordering holds. ``benchmarks/fidelity.py`` runs the synthetic studies and prints it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from study.analysis.tables import CONDITIONS, Table
+
+#: Table 1 of the seed, rows as in :data:`study.analysis.tables.TABLE1_ROWS`, columns
+#: NH/NV, H/NV, NH/V, H/V.
+SEED_TABLE1: dict[str, tuple[float, float, float, float]] = {
+    "|eL|RMS (m)": (0.002195, 0.002161, 0.002179, 0.002078),
+    "|eL|MAX (m)": (0.008198, 0.007985, 0.007551, 0.006855),
+    "|ev|RMS (m/s)": (0.006356, 0.005814, 0.005899, 0.005763),
+    "|ev|MAX (m/s)": (0.033519, 0.026255, 0.031364, 0.022857),
+    "|ew|RMS (rad/s)": (0.021435, 0.019833, 0.020651, 0.019568),
+    "|ew|MAX (rad/s)": (0.074306, 0.053766, 0.060287, 0.053194),
+    "||d||RMS (m)": (0.006548, 0.004647, 0.004693, 0.004570),
+    "||d||MAX (m)": (0.035118, 0.021458, 0.019595, 0.015293),
+}
+
+#: Table 2 of the seed (AVE-MAX: the mean over subjects of each subject's maximum).
+SEED_TABLE2: dict[str, tuple[float, float, float, float]] = {
+    "|eL|RMS (m)": (0.003162, 0.003011, 0.002774, 0.002682),
+    "|eL|AVE-MAX (m)": (0.010270, 0.010121, 0.009676, 0.008943),
+    "|ev|RMS (m/s)": (0.018598, 0.017591, 0.016786, 0.016511),
+    "|ev|AVE-MAX (m/s)": (0.063864, 0.060646, 0.050353, 0.045046),
+    "|ew|RMS (rad/s)": (0.062530, 0.057567, 0.058462, 0.051390),
+    "|ew|AVE-MAX (rad/s)": (0.162902, 0.149765, 0.163775, 0.143228),
+    "||d||RMS (m)": (0.049297, 0.041817, 0.046364, 0.037677),
+    "||d||AVE-MAX (m)": (0.134272, 0.107576, 0.126546, 0.105373),
+    "TAVG (s)": (75.47, 71.05, 79.37, 73.98),
+    "TMIN (s)": (59.54, 58.26, 63.09, 58.88),
+    "TMAX (s)": (98.21, 87.59, 89.35, 95.18),
+    "TSTDV (s)": (13.11, 8.12, 8.87, 12.45),
+}
+
+SEED_TABLES = {1: SEED_TABLE1, 2: SEED_TABLE2}
+
+
+@dataclass(frozen=True)
+class Ordering:
+    """An ordering the seed states, about one row (or the failures): ``largest`` above the
+    ``between`` conditions, which are above ``smallest``."""
+
+    row: str  #: a table row, or "failures" (attempts failed per condition)
+    largest: str
+    smallest: str
+    between: tuple[str, ...]
+    source: str  #: where the seed says it
+
+    def holds(self, values: Mapping[str, float]) -> bool:
+        top, low = values[self.largest], values[self.smallest]
+        mid = [values[c] for c in self.between]
+        if self.row == "failures":  # "the highest rate of failure": ties with it do not count
+            return all(top > v for c, v in values.items() if c != self.largest)
+        return all(top > v > low for v in mid) and top > low
+
+
+#: The orderings the seed states (Section 4.2 on Figure 14, Section 4.3 on Table 2 and the
+#: failures).
+SEED_ORDERINGS: dict[int, tuple[Ordering, ...]] = {
+    1: (
+        Ordering(
+            "||d||RMS (m)", "NH/NV", "H/V", ("H/NV", "NH/V"),
+            "4.2: ||d|| largest with no feedback, smallest with H/V, the others between",
+        ),
+        Ordering(
+            "||d||MAX (m)", "NH/NV", "H/V", ("H/NV", "NH/V"),
+            "4.2 (Table 1): the same for the maximum",
+        ),
+    ),
+    2: (
+        Ordering(
+            "||d||AVE-MAX (m)", "NH/NV", "H/V", ("H/NV", "NH/V"),
+            "4.3: ||d||AVE-MAX maximum for NH/NV, minimum for H/V, NH/V and H/NV in between",
+        ),
+        Ordering(
+            "failures", "NH/NV", "H/V", (),
+            "4.3: the case of NH/NV still exhibits the highest rate of failure",
+        ),
+    ),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Cell:
+    row: str
+    condition: str
+    value: float
+    seed: float
+
+    @property
+    def ratio(self) -> float:
+        return self.value / self.seed if self.seed else math.nan
+
+    def within(self, tolerance: float) -> bool:
+        return math.isfinite(self.ratio) and abs(self.ratio - 1.0) <= tolerance
+
+
+@dataclass(frozen=True)
+class Comparison:
+    which: int
+    cells: tuple[Cell, ...]
+    orderings: tuple[tuple[Ordering, bool | None], ...]  #: None: not checkable (no data)
+    tolerance: float
+
+    @property
+    def within(self) -> int:
+        return sum(c.within(self.tolerance) for c in self.cells)
+
+    def lines(self) -> list[str]:
+        """The comparison as text: each row with value, seed, ratio per condition."""
+        conds = list(dict.fromkeys(c.condition for c in self.cells))
+        head = f"{'Table ' + str(self.which):22s}" + "".join(f"{c:>28s}" for c in conds)
+        out = [head, f"{'':22s}" + f"{'ours / seed = ratio':>28s}" * len(conds)]
+        rows = list(dict.fromkeys(c.row for c in self.cells))
+        for row in rows:
+            text = f"{row:22s}"
+            for c in (x for x in self.cells if x.row == row):
+                mark = " " if c.within(self.tolerance) else "*"
+                text += f"{_g(c.value):>10s} /{_g(c.seed):>9s} ={c.ratio:6.2f}{mark}"
+            out.append(text)
+        out.append(
+            f"within +-{self.tolerance:.0%}: {self.within} of {len(self.cells)} cells (* outside)"
+        )
+        for o, ok in self.orderings:
+            verdict = "n/a" if ok is None else ("holds" if ok else "FAILS")
+            out.append(f"ordering {verdict:5s}  {o.source}")
+        return out
+
+
+def _g(v: float) -> str:
+    if not math.isfinite(v):
+        return "n/a"
+    return f"{v:.2f}" if abs(v) >= 1 else f"{v:.5f}"
+
+
+def compare(
+    table: Table,
+    which: int,
+    failures: Mapping[str, float] | None = None,
+    tolerance: float = 0.30,
+) -> Comparison:
+    """``table`` (Table 1 or 2 of a study) beside the seed's; ``failures``: failed attempts
+    per condition (for the failure ordering; None leaves it unchecked)."""
+    seed = SEED_TABLES[which]
+    cells = []
+    for row, values in zip(table.rows, table.values, strict=True):
+        if row not in seed:
+            continue
+        for cond, v in zip(table.columns, values, strict=True):
+            if cond in CONDITIONS:
+                cells.append(Cell(row, cond, float(v), seed[row][CONDITIONS.index(cond)]))
+    by_row = {
+        row: dict(zip(table.columns, values, strict=True))
+        for row, values in zip(table.rows, table.values, strict=True)
+    }
+    checks: list[tuple[Ordering, bool | None]] = []
+    for o in SEED_ORDERINGS[which]:
+        got = failures if o.row == "failures" else by_row.get(o.row)
+        if got is None or not _complete(got, (o.largest, o.smallest, *o.between)):
+            checks.append((o, None))
+        else:
+            checks.append((o, o.holds(got)))
+    return Comparison(which, tuple(cells), tuple(checks), tolerance)
+
+
+def _complete(values: Mapping[str, float], conds: Sequence[str]) -> bool:
+    return all(c in values and math.isfinite(values[c]) for c in conds)

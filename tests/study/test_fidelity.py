@@ -1,0 +1,69 @@
+"""Comparing a study's tables with the seed's (``study.analysis.fidelity``), on tables built by
+hand: the seed's own values, scaled copies at the tolerance's edge, and broken orderings."""
+
+from __future__ import annotations
+
+import pytest
+
+from study.analysis.fidelity import SEED_TABLE1, SEED_TABLE2, SEED_TABLES, compare
+from study.analysis.tables import CONDITIONS, TABLE1_ROWS, TABLE2_ROWS, Table
+
+
+def _table(which: int, scale: float = 1.0, swap: tuple[str, str] | None = None) -> Table:
+    seed = SEED_TABLES[which]
+    rows = tuple(label for label, _, _ in (TABLE1_ROWS if which == 1 else TABLE2_ROWS))
+    cols = list(CONDITIONS)
+    if swap is not None:
+        i, j = cols.index(swap[0]), cols.index(swap[1])
+        cols[i], cols[j] = cols[j], cols[i]  # the values of one condition under the other's name
+    values = tuple(tuple(v * scale for v in seed[r]) for r in rows)
+    return Table("t", rows, tuple(cols), values, (7,) * 4, "N", (6,) * len(rows))
+
+
+def test_the_seeds_tables_as_printed() -> None:
+    # spot checks against the seed's text (Tables 1 and 2)
+    assert SEED_TABLE1["||d||MAX (m)"] == (0.035118, 0.021458, 0.019595, 0.015293)
+    assert SEED_TABLE2["TAVG (s)"] == (75.47, 71.05, 79.37, 73.98)
+    assert len(SEED_TABLE1) * 4 == 32
+    assert len(SEED_TABLE2) * 4 == 48
+    assert set(SEED_TABLE2) == {label for label, _, _ in TABLE2_ROWS}
+    assert set(SEED_TABLE1) == {label for label, _, _ in TABLE1_ROWS}
+
+
+@pytest.mark.parametrize("which", [1, 2])
+def test_the_seed_matches_itself_and_every_stated_ordering_holds(which: int) -> None:
+    failures = {"NH/NV": 9.0, "H/NV": 3.0, "NH/V": 4.0, "H/V": 1.0}
+    c = compare(_table(which), which, failures)
+    assert c.within == len(c.cells) == (32 if which == 1 else 48)
+    assert all(c.ratio == 1.0 for c in c.cells)
+    assert [ok for _, ok in c.orderings] == [True] * len(c.orderings)
+    text = "\n".join(c.lines())
+    assert f"within +-30%: {c.within} of {len(c.cells)} cells" in text
+    assert "FAILS" not in text
+
+
+@pytest.mark.parametrize(("scale", "within"), [(1.29, 48), (1.31, 0), (0.71, 48), (0.69, 0)])
+def test_the_tolerance_is_relative_and_inclusive_of_30_percent(scale: float, within: int) -> None:
+    assert compare(_table(2, scale), 2).within == within
+
+
+def test_a_swapped_pair_of_conditions_breaks_the_ordering() -> None:
+    c = compare(_table(2, swap=("NH/NV", "H/NV")), 2, None)
+    d_order, failures = c.orderings
+    assert d_order[1] is False  # ||d|| AVE-MAX no longer largest in NH/NV
+    assert failures[1] is None  # no failures given: not checked
+    assert "ordering FAILS" in "\n".join(c.lines())
+    assert c.within < 48
+
+
+@pytest.mark.parametrize(
+    ("failures", "holds"),
+    [
+        ({"NH/NV": 5.0, "H/NV": 5.0, "NH/V": 1.0, "H/V": 0.0}, False),  # a tie is not "highest"
+        ({"NH/NV": 6.0, "H/NV": 5.0, "NH/V": 1.0, "H/V": 0.0}, True),
+        ({"NH/NV": 0.0, "H/NV": 0.0, "NH/V": 0.0, "H/V": 0.0}, False),
+    ],
+)
+def test_the_failure_ordering(failures: dict[str, float], holds: bool) -> None:
+    (_, ok) = compare(_table(2), 2, failures).orderings[1]
+    assert ok is holds
