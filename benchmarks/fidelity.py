@@ -11,7 +11,6 @@ per condition, and the largest true |eL| of every attempt (the simulated lab's g
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
@@ -20,13 +19,10 @@ from pathlib import Path
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
-import numpy as np
-
 from study.analysis.collect import collect
 from study.analysis.fidelity import compare
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
-from study.logread import read_log
 from study.protocol import load_protocol
 
 FAILED = ("collision", "timeout", "failure")
@@ -61,29 +57,14 @@ def main() -> None:
             print("failures per condition: " + ", ".join(f"{c} {failures[c]:.0f}" for c in conds))
             ultimate = a.groupby(["subject", "condition"])["measured"].any()
             print(f"ultimate failures: {int((~ultimate).sum())}")
-            worst = _true_el(data)
-            if worst:
+            worst = a["eL_true_max_run"].dropna()
+            if len(worst):
                 print(
-                    f"true |eL| MAX over every attempt (ground truth, /sim/truth): "
-                    f"{max(worst) * 1000:.1f} mm; attempts over 1 cm: "
-                    f"{sum(w > 0.01 for w in worst)} of {len(worst)}"
+                    f"true |eL| MAX over every attempt's whole run (ground truth, /sim/truth): "
+                    f"{worst.max() * 1000:.1f} mm; attempts over 1 cm: "
+                    f"{int((worst > 0.01).sum())} of {len(worst)}"
                 )
             print()
-
-
-def _true_el(data: Path) -> list[float]:
-    """The largest true grasp error of each attempt's log (m)."""
-    out = []
-    for path in sorted(data.glob("*/*/*.mcap")):
-        log = read_log(path, ["/sim/truth"])
-        truth = log.signals.get("/sim/truth")
-        meta = log.metadata.get("trial", {})
-        if truth is None or not len(truth) or "controller" not in meta:
-            continue
-        L = float(json.loads(meta["controller"])["L"])
-        e = np.hypot(truth["x1"] - truth["x2"], truth["y1"] - truth["y2"]) - L
-        out.append(float(np.max(np.abs(e))))
-    return out
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ from study.store import StoreError, read, sha256_file, unlisted
 
 ATTEMPT_FILE = re.compile(r"attempt-(\d+)\.json")
 #: Cached summaries are only reused by the same extraction code.
-CACHE_VERSION = f"1-{__version__}"
+CACHE_VERSION = f"2-{__version__}"  # 2: the true-eL metrics
 HAPTIC = {"NH/NV": False, "H/NV": True, "NH/V": False, "H/V": True}
 VISUAL = {"NH/NV": False, "H/NV": False, "NH/V": True, "H/V": True}
 

@@ -46,7 +46,15 @@ METRICS = (
     "xh_rms",
     "yh_rms",
     "n",
+    "eL_true_rms",
+    "eL_true_max",
+    "eL_true_max_run",
 )
+#: The true grasp error (the simulated lab's ground truth, ``/sim/truth``; nan on the real rig,
+#: where none exists): RMS and MAX over the analysed segment, and MAX over the whole run. The
+#: tables' eL comes from the pose estimate, as on hardware; these say how far that is from the
+#: truth (the estimate follows motion capture, which drops frames).
+TRUE_METRICS = ("eL_true_rms", "eL_true_max", "eL_true_max_run")
 
 
 @dataclass
@@ -116,6 +124,21 @@ def segment_metrics(
     return {**table, "xh_rms": rms(xh), "yh_rms": rms(yh), "n": float(eL.size)}
 
 
+def _true_grasp_error(truth: Any, L: float, segment_start_s: float | None) -> dict[str, float]:
+    """:data:`TRUE_METRICS` from the ground truth (all nan without one; the segment's nan when
+    it is empty, as when line 2 was never reached)."""
+    nan = {k: math.nan for k in TRUE_METRICS}
+    if truth is None or not len(truth):
+        return nan
+    e = np.abs(grasp_distance_error(truth["x1"], truth["y1"], truth["x2"], truth["y2"], L))
+    out = nan | {"eL_true_max_run": float(np.max(e))}
+    if segment_start_s is not None:
+        seg = e[truth.t_ns * 1e-9 >= segment_start_s]
+        if seg.size:
+            out |= {"eL_true_rms": rms(seg), "eL_true_max": float(np.max(seg))}
+    return out
+
+
 def _thin(t: NDArray[np.floating[Any]], rate_hz: float) -> NDArray[np.intp]:
     if t.size < 2:
         return np.arange(t.size)
@@ -127,7 +150,7 @@ def _thin(t: NDArray[np.floating[Any]], rate_hz: float) -> NDArray[np.intp]:
 def summarize_log(path: Path) -> LogSummary:
     """Summarise one attempt's log; :class:`LogError` (with the reason) for a log that cannot
     be used: unreadable, cut off, without trial metadata, channels or an end."""
-    log = read_log(path, ["/estimate", "/controller", "/events"])
+    log = read_log(path, ["/estimate", "/controller", "/events", "/sim/truth"])
     if not log.complete:
         raise LogError("cut off (the file was not finished); 'study recover' can salvage it")
     meta = log.metadata.get("trial")
@@ -173,6 +196,7 @@ def summarize_log(path: Path) -> LogSummary:
     else:
         segment, mask = "whole", np.ones(n, dtype=bool)
     metrics = segment_metrics(eL[mask], ev[mask], ew[mask], d[mask], xh[mask], yh[mask])
+    metrics |= _true_grasp_error(log.signals.get("/sim/truth"), L, line2_s if degrade else 0.0)
     k = _thin(t, SERIES_HZ)
     series = dict(zip(SERIES, (t[k], eL[k], ev[k], ew[k], d[k], xh[k], yh[k]), strict=True))
     j = _thin(t, TRACK_HZ)

@@ -223,7 +223,7 @@ def write_report(
             _write(stem.with_suffix(".tex"), to_latex(table)),
             _write(stem.with_suffix(".csv"), to_csv(table)),
         ]
-        md += [to_markdown(table), ""]
+        md += [to_markdown(table), "", _grasp_note(measured), ""]
         console.append(
             f"{protocol}: Table {which} ("
             + ", ".join(f"{c} N={n}" for c, n in zip(table.columns, table.n, strict=True))
@@ -486,6 +486,27 @@ def _forms_table(frame: pd.DataFrame, items: Any, conds: list[str]) -> str:
     ns = [str(frame[frame["condition"] == c]["subject"].nunique()) for c in conds]
     rows.append(["N (subjects)", *ns])
     return _md_table(["item", *conds], rows)
+
+
+def _grasp_note(measured: pd.DataFrame) -> str:
+    """Where the table's eL comes from, and the ground truth beside it when the logs have one
+    (the simulated lab's ``/sim/truth``)."""
+    text = (
+        "eL in this table is computed from the pose estimate the controller used (motion "
+        "capture, as the experimenter has it on hardware)."
+    )
+    true_run = measured.get("eL_true_max_run", pd.Series(dtype=float)).dropna()
+    if true_run.empty:
+        return text + " These logs hold no ground truth."
+    est = measured.loc[true_run.index, "eL_max"].abs()
+    over = int((true_run > 0.01).sum())
+    return (
+        text + " The simulated lab's ground truth (`/sim/truth`): the largest true |eL| of a "
+        f"measured attempt is {1000 * true_run.max():.1f} mm over its whole run "
+        f"(the estimate's largest in the analysed segments: {1000 * est.max():.1f} mm); "
+        f"{over} of {len(true_run)} measured attempts exceed 1 cm at some time. Per attempt: "
+        "`eL_true_rms`, `eL_true_max` (segment) and `eL_true_max_run` in `study export`."
+    )
 
 
 def _declared_analysis(name: str, planned: set[str]) -> tuple[Any, str]:

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from study.analysis.collect import collect
-from study.analysis.extract import summarize_log
+from study.analysis.extract import TRUE_METRICS, summarize_log
 from study.analysis.tables import make_table, to_csv, to_latex, to_markdown
 from study.log import LogError, TrialLog
 from study.logformat import SIGNALS
@@ -38,9 +38,12 @@ def _write_log(
     line2_s: float | None = 1.0,
     degrade: bool = True,
     outcome: str = "success",
+    true_e: tuple[float, float] | None = None,
 ) -> None:
     """A constructed attempt at 500 Hz: before line 2 the errors are 10x larger, after it the
-    grasp error is +-e (alternating), ev = ev, ew = 2 ev, ||d|| = d; xh = 0.01, yh = 0.03."""
+    grasp error is +-e (alternating), ev = ev, ew = 2 ev, ||d|| = d; xh = 0.01, yh = 0.03.
+    ``true_e``: a ground truth (/sim/truth, 100 Hz) whose grasp error is the first value before
+    line 2 and the second after it."""
     setup = TrialSetup(condition=condition, degrade=degrade)
     meta = trial_metadata(setup, subject=subject, attempt=1, protocol="paper")
     n = round(end_s * 500)
@@ -63,9 +66,27 @@ def _write_log(
             }
             row = tuple(ctl[f] for f in CONTROLLER_FIELDS)
             log.signal("/controller", t_ns, (*row[:-1], 0))  # mode (uint8) last
+            if true_e is not None and t_ns % 10_000_000 == 0:
+                e_true = true_e[1] if after else true_e[0]
+                log.signal("/sim/truth", t_ns, (L + e_true, 0.0, 0.0, 0.0, 0.0, 0.0))
             if line2_s is not None and k == round(line2_s * 500):
                 log.event(t_ns, "line2", "robot 1 crossed line 2")
         log.event(n * 2_000_000, outcome, "constructed end")
+
+
+def test_the_true_grasp_error_is_summarised_beside_the_estimated_one(tmp_path: Path) -> None:
+    path = tmp_path / "truth.mcap"
+    _write_log(path, subject="A", condition="H/V", e=0.002, ev=0.01, d=0.005, end_s=3.0,
+               true_e=(0.012, -0.003))  # fmt: skip
+    m = summarize_log(path).metrics
+    e32 = abs(float(np.float32(L - 0.003)) - L)  # robot 1's position as the log holds it
+    assert m["eL_true_rms"] == pytest.approx(e32, rel=1e-12)  # the segment: after line 2
+    assert m["eL_true_max"] == pytest.approx(e32, rel=1e-12)
+    assert m["eL_true_max_run"] == pytest.approx(0.012, rel=1e-4)  # before line 2 too
+    assert m["eL_max"] == pytest.approx(0.002, rel=1e-4)  # the estimate's, unchanged
+    none = tmp_path / "no-truth.mcap"  # the real rig: no ground truth
+    _write_log(none, subject="A", condition="H/V", e=0.002, ev=0.01, d=0.005, end_s=3.0)
+    assert all(math.isnan(summarize_log(none).metrics[k]) for k in TRUE_METRICS)
 
 
 def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> None:
@@ -178,6 +199,8 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
     assert "Table 2: human-subject study (paper)" in md
     assert "smallest attainable p" in md
     assert "Greenhouse-Geisser" in md
+    assert "eL in this table is computed from the pose estimate" in md
+    assert "The simulated lab's ground truth (`/sim/truth`): the largest true |eL|" in md
     assert "no pairwise difference can reach significance" in md  # N <= 4, 6 pairs
     pdir = reports / "paper"
     for ext in ("md", "tex", "csv"):
