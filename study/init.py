@@ -1,9 +1,9 @@
 """``study init DIR``: a study folder of its own, with the built-in files to edit.
 
-The folder holds copies of the built-in protocols, courses and rigs in ``protocols/`` (the same
-layout as the repository's), ``data/`` for the sessions, ``reports/`` for the report and a short
-README. Run from inside it, every command finds these copies first: a name such as ``paper`` or
-``sim-lab`` is looked up in ``./protocols`` before the built-in files
+The folder holds copies of the built-in protocols, courses, rigs and populations in
+``protocols/`` (the same layout as the repository's), ``data/`` for the sessions, ``reports/``
+for the report and a short README. Run from inside it, every command finds these copies first: a
+name such as ``paper`` or ``sim-lab`` is looked up in ``./protocols`` before the built-in files
 (:func:`study.protocol.find_file`), and ``--data``/``--reports`` default to ``data``/``reports``.
 """
 
@@ -20,8 +20,9 @@ README = """\
 A study folder made by `study init` (teleop-study {version}). Run every command from here.
 
 - `protocols/`: this study's protocols (`paper.toml`, `performance.toml`), its course
-  (`courses/`) and its rigs (`rigs/`), copied from the built-in files: edit them here. A name such
-  as `--protocol paper` or `--rig sim-lab` means the file in this folder; a path works too.
+  (`courses/`), its rigs (`rigs/`) and its synthetic participants' pool (`populations/`), copied
+  from the built-in files: edit them here. A name such as `--protocol paper` or `--rig sim-lab`
+  means the file in this folder; a path works too.
 - `data/`: the sessions (`study run`, `study demo`), one folder per participant, by
   pseudonymous ID only. Keep it backed up; nothing in it is ever overwritten.
 - `reports/`: what `study report` writes (`report.md` with its figures, tables, CSV).

@@ -19,6 +19,7 @@ from controller.errors import ControllerConfigError
 from controller.gains import SymmetricGain
 from protocols import ROOT
 from study.course import Course, CourseError, load_course
+from study.population import Population, PopulationError, default_population, load_population
 
 #: The built-in protocols, courses and rigs: the ``protocols`` package's data (package data in
 #: an installed wheel, the repository's ``protocols/`` in a checkout).
@@ -113,6 +114,8 @@ class Protocol:
     haptic_substitute: str | None = None
     #: the declared primary analysis (``[analysis]``): None when the protocol declares none
     analysis: Analysis | None = None
+    #: the synthetic participants' pool (``[participants] population``; the built-in default)
+    population: Population = dataclasses.field(default_factory=default_population)
 
     def condition(self, name: str) -> Condition:
         """The condition called ``name``."""
@@ -214,7 +217,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
     _known(data, "", {"name", "description", "course", "order", "practice", "haptic", "gains",
-                      "trial", "forms", "conditions", "analysis"})  # fmt: skip
+                      "trial", "forms", "conditions", "analysis", "participants"})  # fmt: skip
     name = _get(data, "name", "")
     if not isinstance(name, str) or not name:
         raise ProtocolError("name: must be a non-empty string")
@@ -227,6 +230,18 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         course = load_course(course_path)
     except CourseError as exc:
         raise ProtocolError(f"course: {exc}") from None
+
+    participants = _table(data, "participants") if "participants" in data else {}
+    _known(participants, "participants", {"population"})
+    population = default_population()
+    if "population" in participants:
+        ref = participants["population"]
+        if not isinstance(ref, str) or not ref:
+            raise ProtocolError("participants.population: must be a path to a population file")
+        try:
+            population = load_population((base or PROTOCOLS) / ref)
+        except PopulationError as exc:
+            raise ProtocolError(f"participants.population: {exc}") from None
 
     order_table = _table(data, "order")
     _known(order_table, "order", {"policy"})
@@ -357,6 +372,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         sha256=hashlib.sha256(text.encode()).hexdigest(),
         path=None,
         analysis=analysis,
+        population=population,
     )
 
 

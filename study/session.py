@@ -40,6 +40,7 @@ from study.forms import (
 )
 from study.log import LogError
 from study.logread import read_log
+from study.population import Population
 from study.protocol import Protocol
 from study.record import record_trial, recover
 from study.rig import Rig, RigError, check_rig_protocol, load_rig
@@ -59,9 +60,10 @@ def _slug(condition: str) -> str:
     return condition.replace("/", "-")
 
 
-def synthetic_params(plan: Plan) -> ParticipantParams:
-    """The synthetic participant standing in for this subject (the same in every condition)."""
-    return ParticipantParams.draw(np.random.default_rng([plan.trial_seeds[0], 99]))
+def synthetic_params(plan: Plan, population: Population) -> ParticipantParams:
+    """The synthetic participant standing in for this subject (the same in every condition),
+    drawn from the protocol's population."""
+    return population.draw(np.random.default_rng([plan.trial_seeds[0], 99]))
 
 
 def synthetic_tlx(
@@ -138,7 +140,7 @@ def run_session(
         seat.open()  # a window that cannot open is refused before anything is written
         plan = make_plan(data, subject, protocol)  # written first, or the existing one
         _sweep_manifest(sdir)
-        seat.params = synthetic_params(plan)
+        seat.params = synthetic_params(plan, protocol.population)
         return _conditions(data, subject, protocol, plan, seat)
     finally:
         seat.close()

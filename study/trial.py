@@ -43,6 +43,7 @@ from study.logformat import (
     frame_transforms,
     scene_update,
 )
+from study.population import default_population
 from study.scheduler import Lateness, Rate, Schedule, StopSchedule, run_wall_clock
 
 CONDITIONS = {
@@ -120,7 +121,7 @@ class TrialResult:
 
 def participant_params(seed: int, participant: int) -> ParticipantParams:
     """The parameters of synthetic participant ``participant`` in the study seeded ``seed``."""
-    return ParticipantParams.draw(np.random.default_rng([seed, participant, 0]))
+    return default_population().draw(np.random.default_rng([seed, participant, 0]))
 
 
 def start_pose(course: Course, L: float) -> tuple[float, float, float, float, float, float]:

@@ -17,8 +17,8 @@ handle through an impedance (stiffness, damping), so the device's haptic force m
 haptic conditions the driver also yields to the force by a personal degree, and in visual
 conditions it moves its command toward the feasible line it sees (10 Hz cue) by another.
 
-Parameters are drawn per participant (:meth:`ParticipantParams.draw`) from ranges documented in
-docs/simulated-lab.md.
+Parameters are drawn per participant from a population file (:mod:`study.population`; the
+built-in ``protocols/populations/default.toml``), documented in docs/simulated-lab.md.
 """
 
 from __future__ import annotations
@@ -36,10 +36,6 @@ from devices.sim.master import SimMaster
 
 #: Logitech C170: 58 degrees diagonal, 4:3 picture, so 2 atan(tan(29 deg) * 4/5) = 47.8 degrees.
 C170_HORIZONTAL_FOV = 2.0 * math.atan(math.tan(math.radians(29.0)) * 0.8)
-#: Population ranges of the lapses of attention (per minute, s): a lapse at a bend is what makes
-#: a synthetic driver collide, so these set how often attempts fail and are re-done.
-LAPSE_RATE = (0.7, 2.5)
-LAPSE_DURATION = (1.5, 3.0)
 
 
 @dataclass(frozen=True)
@@ -61,28 +57,6 @@ class ParticipantParams:
     visual_compliance: float  #: 1/s, how fast it moves its command onto the feasible line it sees
     lapse_rate: float = 0.0  #: lapses of attention per minute (0 in logs from before lapses)
     lapse_duration: float = 0.0  #: s a lapse lasts: the driver makes no new decision meanwhile
-
-    @classmethod
-    def draw(cls, rng: np.random.Generator) -> ParticipantParams:
-        """A participant drawn from the population ranges."""
-        skill = float(np.exp(rng.normal(0.0, 0.15)))
-        return cls(
-            reaction_delay=float(np.clip(rng.normal(0.20, 0.03), 0.12, 0.30)),
-            preferred_speed=float(rng.uniform(0.13, 0.20)),
-            near_distance=float(rng.uniform(0.30, 0.45)),
-            far_distance=float(rng.uniform(1.2, 1.8)),
-            k_far=1.2 * skill,
-            k_near=2.0 * skill,
-            k_int=1.5 * skill,
-            bend_slowdown=float(rng.uniform(0.2, 0.5)),
-            motor_noise=float(rng.uniform(0.0005, 0.002)),
-            hand_stiffness=float(rng.uniform(150.0, 400.0)),
-            hand_damping=float(rng.uniform(4.0, 10.0)),
-            haptic_yield=float(rng.uniform(0.2, 0.8)),
-            visual_compliance=float(rng.uniform(1.0, 4.0)),
-            lapse_rate=float(rng.uniform(LAPSE_RATE[0], LAPSE_RATE[1])),
-            lapse_duration=float(rng.uniform(LAPSE_DURATION[0], LAPSE_DURATION[1])),
-        )
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""

@@ -218,7 +218,9 @@ def test_vicon_lost_mid_trial_ends_the_attempt_with_the_reason(
         devices.end()
     assert result.outcome == "abort"
     assert result.reason.startswith("vicon: no frame for")
-    assert 1.2 <= result.time <= 1.6  # 250 ms after the last frame (and a monitor step)
+    # 250 ms after the last frame (and a monitor step); the last frame came at 1.0 s of wall time,
+    # less however long the trial took to start (up to 0.2 s on a loaded machine)
+    assert 1.0 <= result.time <= 1.6
     assert bench.standing()
 
 

@@ -113,7 +113,8 @@ def test_a_study_folder_from_init_is_found_from_inside(installed: Path, tmp_path
     r = _study(installed, tmp_path, "init", "lab")
     assert r.returncode == 0, r.stderr
     folder = tmp_path / "lab"
-    for name in ("paper.toml", "performance.toml", "courses/s-corridor.toml", "rigs/sim-lab.toml"):
+    for name in ("paper.toml", "performance.toml", "courses/s-corridor.toml", "rigs/sim-lab.toml",
+                 "populations/default.toml"):  # fmt: skip
         assert (folder / "protocols" / name).is_file(), name
     assert (folder / "data").is_dir()
     assert (folder / "reports").is_dir()

@@ -1,0 +1,184 @@
+"""The synthetic participant pool: each parameter's distribution, in a file a protocol names.
+
+A population file (TOML; the built-in ``protocols/populations/default.toml``) gives a ``[skill]``
+factor and, under ``[parameters]``, one entry per field of
+:class:`devices.sim.participant.ParticipantParams`::
+
+    reaction_delay = { distribution = "normal", mean = 0.20, sd = 0.03, min = 0.12, max = 0.30 }
+    preferred_speed = { distribution = "uniform", low = 0.13, high = 0.20 }
+    k_far = { distribution = "skill", scale = 1.2 }      # scale x the participant's skill factor
+    lapse_rate = { distribution = "fixed", value = 0.0 }
+
+``normal`` may be clipped (``min``, ``max``); ``lognormal`` is ``exp(normal(mu, sigma))``; each
+entry may also carry ``unit`` and ``source`` (documentation). Drawing is deterministic: the skill
+factor first, then the parameters in the dataclass's field order, one random number each (none
+for ``skill`` and ``fixed``), so a lab's file with the default values draws exactly the default
+participants. See docs/simulated-lab.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from devices.sim.participant import ParticipantParams
+
+#: What each distribution needs (and may have).
+_REQUIRED = {
+    "normal": ("mean", "sd"),
+    "uniform": ("low", "high"),
+    "lognormal": ("mu", "sigma"),
+    "skill": ("scale",),
+    "fixed": ("value",),
+}
+_OPTIONAL = {"normal": ("min", "max")}
+_DOC = ("unit", "source")
+FIELDS = tuple(f.name for f in dataclasses.fields(ParticipantParams))
+
+
+class PopulationError(ValueError):
+    """A population file that cannot be used (the message names the entry)."""
+
+
+@dataclass(frozen=True)
+class Distribution:
+    kind: str
+    args: dict[str, float]
+    unit: str = ""
+    source: str = ""
+
+    def draw(self, rng: np.random.Generator, skill: float) -> float:
+        a = self.args
+        if self.kind == "normal":
+            x = float(rng.normal(a["mean"], a["sd"]))
+            if "min" in a or "max" in a:
+                x = float(np.clip(x, a.get("min", -math.inf), a.get("max", math.inf)))
+            return x
+        if self.kind == "uniform":
+            return float(rng.uniform(a["low"], a["high"]))
+        if self.kind == "lognormal":
+            return float(np.exp(rng.normal(a["mu"], a["sigma"])))
+        if self.kind == "skill":
+            return a["scale"] * skill
+        return a["value"]  # fixed
+
+
+@dataclass(frozen=True)
+class Population:
+    """A loaded population file."""
+
+    name: str
+    description: str
+    skill: Distribution
+    parameters: dict[str, Distribution]
+    text: str
+    sha256: str
+    path: Path | None = None
+
+    def draw(self, rng: np.random.Generator) -> ParticipantParams:
+        """One participant of this pool."""
+        skill = self.skill.draw(rng, 1.0)
+        return ParticipantParams(**{f: self.parameters[f].draw(rng, skill) for f in FIELDS})
+
+
+def _distribution(entry: Any, where: str, allow_skill: bool = True) -> Distribution:
+    if not isinstance(entry, dict):
+        raise PopulationError(f"{where}: must be a table with a distribution")
+    kind = entry.get("distribution")
+    kinds = [k for k in _REQUIRED if allow_skill or k != "skill"]
+    if kind not in kinds:
+        raise PopulationError(f"{where}.distribution: must be one of {', '.join(kinds)}")
+    allowed = {"distribution", *_REQUIRED[kind], *_OPTIONAL.get(kind, ()), *_DOC}
+    unknown = sorted(set(entry) - allowed)
+    if unknown:
+        raise PopulationError(f"{where}: unknown key {unknown[0]!r} for a {kind} distribution")
+    args: dict[str, float] = {}
+    for key in (*_REQUIRED[kind], *_OPTIONAL.get(kind, ())):
+        if key not in entry:
+            if key in _REQUIRED[kind]:
+                raise PopulationError(f"{where}.{key}: missing")
+            continue
+        value = entry[key]
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if not number or not math.isfinite(value):
+            raise PopulationError(f"{where}.{key}: must be a finite number, got {value!r}")
+        args[key] = float(value)
+    if kind == "normal" and args["sd"] < 0:
+        raise PopulationError(f"{where}.sd: must be >= 0")
+    if kind == "lognormal" and args["sigma"] < 0:
+        raise PopulationError(f"{where}.sigma: must be >= 0")
+    if kind == "uniform" and args["low"] > args["high"]:
+        raise PopulationError(f"{where}: low must not exceed high")
+    if kind == "normal" and args.get("min", -math.inf) > args.get("max", math.inf):
+        raise PopulationError(f"{where}: min must not exceed max")
+    return Distribution(kind, args, str(entry.get("unit", "")), str(entry.get("source", "")))
+
+
+def parse_population(text: str, source: str = "population", path: Path | None = None) -> Population:
+    """A population from TOML text; :class:`PopulationError` names what is wrong."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise PopulationError(f"{source}: not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - {"name", "description", "skill", "parameters"})
+    if unknown:
+        raise PopulationError(f"{source}: unknown key {unknown[0]!r}")
+    name = data.get("name", "")
+    if not isinstance(name, str) or not name:
+        raise PopulationError(f"{source}: name: must be a non-empty string")
+    skill = _distribution(
+        data.get("skill", {"distribution": "fixed", "value": 1.0}), "skill", allow_skill=False
+    )
+    params = data.get("parameters")
+    if not isinstance(params, dict):
+        raise PopulationError(f"{source}: [parameters]: missing")
+    extra = sorted(set(params) - set(FIELDS))
+    if extra:
+        raise PopulationError(
+            f"parameters.{extra[0]}: not a parameter of the synthetic participant"
+        )
+    missing = [f for f in FIELDS if f not in params]
+    if missing:
+        raise PopulationError(f"parameters.{missing[0]}: missing (every parameter needs an entry)")
+    dists = {f: _distribution(params[f], f"parameters.{f}") for f in FIELDS}
+    return Population(
+        name,
+        str(data.get("description", "")),
+        skill,
+        dists,
+        text,
+        hashlib.sha256(text.encode()).hexdigest(),
+        path,
+    )
+
+
+def load_population(path: str | Path) -> Population:
+    """Read a population file (one line naming the file on any error)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise PopulationError(f"{p}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise PopulationError(f"{p}: not UTF-8 text") from None
+    try:
+        return parse_population(text, str(p), p)
+    except PopulationError as exc:
+        msg = str(exc)
+        raise PopulationError(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
+
+
+@functools.cache
+def default_population() -> Population:
+    """The built-in pool (``protocols/populations/default.toml``)."""
+    from protocols import ROOT
+
+    return load_population(Path(str(ROOT)) / "populations" / "default.toml")
