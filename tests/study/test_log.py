@@ -85,7 +85,6 @@ def test_every_channel_round_trips(logged) -> None:  # type: ignore[no-untyped-d
     at = np.searchsorted(gains.t_ns, ctl.t_ns, side="right") - 1
     for name in ("lam11", "lam12", "lam22", "feedforward"):
         assert np.array_equal(gains[name][at], s[name]), name
-        assert np.all(np.diff(gains[name]) != 0) or len(gains) == 1 or name != "lam11"
     # The thinned channels: 100 Hz of the 1 kHz truth and master; one frame of both robots
     truth = data.signal("/sim/truth")
     assert truth.t_ns.tolist() == list(range(10_000_000, truth.t_ns[-1] + 1, 10_000_000))
@@ -503,3 +502,24 @@ def test_a_format_1_log_still_reads_rechecks_and_says_why_it_is_not_re_run() -> 
     replay = load_replay(FORMAT1)
     assert replay.q.shape == (len(ctl), 6)
     assert np.array_equal(replay.efx, ctl["efx"])  # format 1 had e_f at every step
+
+
+def test_the_gains_channel_follows_the_ramp_after_line_2(tmp_path: Path) -> None:
+    """Across line 2 the gains change at every step of the 1.5 s ramp and once more when the
+    feedforward goes off: /controller/gains holds a message exactly where they change, and held
+    from step to step it gives the gains the trial used (its in-memory record); verify agrees."""
+    path = tmp_path / "ramp.mcap"
+    result = record_trial(TrialSetup(condition="H/V", seed=2, participant=1, time_limit=13.0), path)
+    assert result.line2_time is not None
+    assert result.line2_time < 11.0
+    data = read_log(path)
+    gains, ctl, s = data.signal("/controller/gains"), data.signal("/controller"), result.signals
+    names = ("lam11", "lam12", "lam22", "feedforward")
+    used = np.column_stack([s[f] for f in names])  # the gains of each step, from memory
+    changes = np.flatnonzero(np.any(np.diff(used, axis=0) != 0, axis=1)) + 1
+    assert gains.t_ns.tolist() == [int(ctl.t_ns[0]), *ctl.t_ns[changes].tolist()]
+    assert 700 <= len(gains) <= 800  # about 1.5 s at 500 Hz
+    at = np.searchsorted(gains.t_ns, ctl.t_ns, side="right") - 1
+    assert np.array_equal(np.column_stack([gains[f] for f in names])[at], used)
+    assert set(gains["kh"]) == {52.0}
+    assert verify(path).ok
