@@ -28,8 +28,8 @@ from typing import Protocol as Protocol_
 import numpy as np
 
 from devices.sim.participant import ParticipantParams
+from study.experience import from_record, respondent_bias, synthetic_survey, synthetic_tlx
 from study.forms import (
-    TLX_ITEMS,
     FormAborted,
     Terminal,
     TlxAnswers,
@@ -64,20 +64,6 @@ def synthetic_params(plan: Plan, population: Population) -> ParticipantParams:
     """The synthetic participant standing in for this subject (the same in every condition),
     drawn from the protocol's population."""
     return population.draw(np.random.default_rng([plan.trial_seeds[0], 99]))
-
-
-def synthetic_tlx(
-    rng: np.random.Generator, d_rms: float, failures: int, haptic: bool, visual: bool
-) -> TlxAnswers:
-    """Synthetic TLX ratings: workload grows with the mismatch felt and the failures, and each cue
-    lowers it (the seed's Figure 23 trend); rounded to the form's steps of 5."""
-    base = 55.0 + 2000.0 * d_rms + 8.0 * failures - 8.0 * haptic - 8.0 * visual
-    ratings = {}
-    for key, *_ in TLX_ITEMS:
-        offset = {"physical": -20.0, "performance": -5.0}.get(key, 0.0)
-        value = base + offset + rng.normal(0.0, 8.0)
-        ratings[key] = int(5 * round(min(100.0, max(0.0, value)) / 5))
-    return TlxAnswers(ratings)
 
 
 class Console(Protocol_):
@@ -361,6 +347,8 @@ def _conditions(
                 "metrics_degraded": (result.metrics_degraded or result.metrics)._asdict(),
                 **seat.describe(),
             }
+            if seat.synthetic and result.experience is not None:
+                rec["experience"] = result.experience  # what its forms are answered from
             write_new(cdir / f"attempt-{n:02d}.json", rec)
             append_manifest(sdir, log)
             append_manifest(sdir, cdir / f"attempt-{n:02d}.json")
@@ -372,13 +360,13 @@ def _conditions(
             failures = sum(1 for r in records if r["outcome"] in _failures(protocol))
             ultimate = _ultimate(records, protocol)
             if seat.synthetic:
-                last = records[-1]["metrics_degraded"]
-                answers = synthetic_tlx(
-                    np.random.default_rng([plan.trial_seeds[ci], 5]),
-                    last["d_rms"],
-                    failures,
-                    cond.haptic,
-                    cond.visual,
+                answers = TlxAnswers(
+                    synthetic_tlx(
+                        np.random.default_rng([plan.trial_seeds[ci], 5]),
+                        from_record(records[-1]),
+                        failures,
+                        _bias(plan),
+                    )
                 )
             else:
                 title = f"subject {subject}, condition {name}"
@@ -402,7 +390,7 @@ def _conditions(
     survey = sdir / "survey.json"
     if protocol.survey and not survey.exists():
         answers_s = (
-            _synthetic_survey(protocol, plan)
+            _synthetic_survey(sdir, protocol, plan)
             if seat.synthetic
             else _person_form(seat, _survey, subject, plan)
         )
@@ -420,18 +408,24 @@ def _conditions(
     return SessionProgress(done)
 
 
-def _synthetic_survey(protocol: Protocol, plan: Plan) -> dict[str, dict[str, int | str]]:
-    """A synthetic participant's closing survey (smaller is better)."""
-    rng = np.random.default_rng([plan.trial_seeds[0], 6])
-    answers: dict[str, dict[str, int | str]] = {}
+def _bias(plan: Plan) -> float:
+    """The synthetic participant's own offset on the forms' scales (the same in every form)."""
+    return respondent_bias(np.random.default_rng([plan.trial_seeds[0], 7]))
+
+
+def _synthetic_survey(
+    sdir: Path, protocol: Protocol, plan: Plan
+) -> dict[str, dict[str, int | str]]:
+    """A synthetic participant's closing survey (smaller is better), from what it lived in each
+    condition's last attempt and its failures there."""
+    lived = {}
     for name in plan.order:
-        c = protocol.condition(name)
-        base = 60.0 - 15.0 * c.haptic - 15.0 * c.visual
-        answers[name] = {
-            k: int(5 * round(min(100.0, max(0.0, base + rng.normal(0, 8))) / 5))
-            for k in ("satisfaction", "helpfulness")
-        }
-    return answers
+        records = [read(f) for f in sorted((sdir / _slug(name)).glob("attempt-*.json"))]
+        if records:
+            failures = sum(1 for r in records if r["outcome"] in _failures(protocol))
+            lived[name] = (from_record(records[-1]), failures)
+    rng = np.random.default_rng([plan.trial_seeds[0], 6])
+    return {c: dict(a) for c, a in synthetic_survey(rng, lived, _bias(plan)).items()}
 
 
 def _survey(term: Terminal, subject: str, plan: Plan) -> dict[str, dict[str, int | str]]:

@@ -32,6 +32,7 @@ from devices.interfaces import CueState
 from devices.pose import PoseEstimator
 from devices.sim.participant import ParticipantParams
 from study.course import Course, default_course, footprint_points
+from study.experience import experience_of
 from study.lab import Lab, replay_operator, simulated_lab, synthetic_operator
 from study.log import TrialLog
 from study.logformat import (
@@ -101,6 +102,8 @@ class TrialResult:
     metrics_degraded: TrialMetrics | None  #: from line 2 on
     participant: ParticipantParams | None  #: the synthetic participant (None: a person)
     signals: dict[str, NDArray[np.float64]]  #: controller-rate samples
+    #: what the participant lived from line 2 on (:func:`study.experience.experience_of`)
+    experience: dict[str, float] | None = None
 
     def summary(self) -> dict[str, Any]:
         """Plain, deterministic summary (JSON-ready)."""
@@ -368,7 +371,7 @@ def run_trial(
         end.append(("abort", gone, int(rows[-len(SIGNALS)] * 1e9) if rows else 0))
     if log is not None:
         log.event(end[0][2], end[0][0], end[0][1])
-    return _result(setup, rows, end[0], line2_ns, lab.participant)
+    return _result(setup, rows, end[0], line2_ns, lab.participant, operator)
 
 
 def _run_schedule(
@@ -408,8 +411,10 @@ def _result(
     end: tuple[str, str, int],
     line2_ns: int,
     participant: ParticipantParams | None,
+    operator: object = None,
 ) -> TrialResult:
-    """The trial's outcome and its metrics (whole run, and from line 2 on)."""
+    """The trial's outcome, its metrics (whole run, and from line 2 on) and what its
+    participant lived (with what a synthetic ``operator`` knows of its own hand)."""
     outcome, reason, end_ns = end
     data = np.frombuffer(rows, dtype=np.float64).reshape(-1, len(SIGNALS)).copy()
     signals = {name: data[:, i] for i, name in enumerate(SIGNALS)}
@@ -427,6 +432,12 @@ def _result(
     if line2_time is not None:
         mask = signals["t"] >= line2_time
         degraded = trial_metrics(eL[mask], signals["ev"][mask], signals["ew"][mask], dn[mask])
+    since = line2_time if line2_time is not None else 0.0
+    own = getattr(operator, "experience", None)
+    felt = own(round(since * 1e9)) if callable(own) else None
+    lived = None
+    if len(data):
+        lived = experience_of(signals, since, end_ns * 1e-9, setup.time_limit, felt)
     return TrialResult(
-        outcome, reason, end_ns * 1e-9, line2_time, metrics, degraded, participant, signals
+        outcome, reason, end_ns * 1e-9, line2_time, metrics, degraded, participant, signals, lived
     )

@@ -107,6 +107,11 @@ class SyntheticParticipant:
         self._lapse_p = params.lapse_rate / 60.0  # per second of driving
         self._lapse_ns = round(params.lapse_duration * 1e9)
         self.lapses: list[int] = []  #: start times of the lapses so far, ns
+        # What the hand lived: sums of squared forces (the device's on it, its own on the
+        # handle) and their count, and snapshots of them at each look (for the forms' segment).
+        self._felt_sq = self._hand_sq = 0.0
+        self._acts = 0
+        self._marks: list[tuple[int, float, float, int]] = []
 
     # Vision
     def _ahead(self, x: float, y: float) -> int:
@@ -130,6 +135,7 @@ class SyntheticParticipant:
     def see(self, now_ns: int, view: object) -> None:
         """Look through the camera (a :class:`CameraView`: the camera robot's pose) and decide."""
         p = self.p
+        self._marks.append((now_ns, self._felt_sq, self._hand_sq, self._acts))
         if now_ns < self._lapse_until:
             return  # attention elsewhere: the hand keeps its last target
         chance = self._lapse_p * (now_ns - self._last_ns) * 1e-9
@@ -186,7 +192,7 @@ class SyntheticParticipant:
             _, tx, ty = queue.popleft()
             self.target = (tx, ty)
         m = self._master
-        self._felt = (m.fx, m.fy)
+        fx, fy = self._felt = (m.fx, m.fy)
         p = self.p
         tx, ty = self.target
         force = (
@@ -194,8 +200,23 @@ class SyntheticParticipant:
             p.hand_stiffness * (ty - m.y) - p.hand_damping * m.vy,
         )
         self.hand_force_last = force
+        self._felt_sq += fx * fx + fy * fy
+        self._hand_sq += force[0] * force[0] + force[1] * force[1]
+        self._acts += 1
         m.advance(*force)
         return force
+
+    def experience(self, since_ns: int) -> dict[str, float]:
+        """What only the participant knows of the trial from ``since_ns`` on: the RMS of the
+        device's force on its hand and of its hand's force on the handle (N), and its lapses."""
+        now = (0, self._felt_sq, self._hand_sq, self._acts)
+        _, felt0, hand0, n0 = next((m for m in self._marks if m[0] >= since_ns), now)
+        n = max(self._acts - n0, 1)
+        return {
+            "felt_force_rms": math.sqrt((self._felt_sq - felt0) / n),
+            "hand_force_rms": math.sqrt((self._hand_sq - hand0) / n),
+            "lapses": float(sum(1 for t in self.lapses if t >= since_ns)),
+        }
 
     def absent(self) -> str | None:
         """A synthetic participant never leaves."""
