@@ -43,6 +43,10 @@ class ControllerConfig:
     force_limit : largest force the master device gives, N (Omega 3: 12 N continuous)
     bootstrap_eps : |u1L| below this (m/s) counts as ``u1L = 0`` for the bootstrapping of
         eq 22 and the stop rule (chosen: 1 mm/s)
+    command_scale : the command of eq 15 is ``(xh, yh) = command_scale x`` the handle's position
+        (chosen, default 1: the handle's metres). The controller, the cues and the logs work in
+        this command space; the seed's ||d|| of up to 13 cm, beyond the Omega 3's 8 cm reach,
+        says its command space was scaled (docs/controller.md)
     max_turn_rate : limit on ``u2L``, the fore-running robot's turning rate, rad/s. Eq 20 sets
         ``u2L ~ 1/u1L``; at 500 Hz a small ``u1L`` turns that into an angle step of more than a
         radian and the robot spins (see docs/controller.md). Chosen default 4 rad/s, about what
@@ -58,8 +62,10 @@ class ControllerConfig:
     force_limit: float = 12.0
     bootstrap_eps: float = 1e-3
     max_turn_rate: float = 4.0
+    command_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        _positive("command_scale", self.command_scale, "command metres per handle metre")
         _positive("L", self.L, "m")
         _positive("eta1", self.eta1, "(m/s)/m")
         _positive("eta2", self.eta2, "(rad/s)/m")

@@ -74,6 +74,21 @@ class MasterDevice(Protocol):
         ...
 
 
+class ScaledMaster:
+    """A master device read in a command space ``scale`` times its handle's metres (eq 15's
+    ``(xh, yh)`` when the controller's ``command_scale`` is not 1); forces pass through."""
+
+    def __init__(self, master: MasterDevice, scale: float) -> None:
+        self.master, self.scale = master, scale
+        self.force_limit = master.force_limit
+        self.apply_force = master.apply_force
+        self.force = master.force
+
+    def read(self, now_ns: int) -> tuple[float, float]:
+        x, y = self.master.read(now_ns)
+        return self.scale * x, self.scale * y
+
+
 @runtime_checkable
 class Camera(Protocol):
     """The first-person-view camera on the over-seeing robot (30 Hz)."""

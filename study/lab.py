@@ -164,9 +164,11 @@ def synthetic_operator(setup: TrialSetup, rng: np.random.Generator, profile: Lab
     params = setup.participant_params or participant_params(setup.seed, setup.participant)
     cfg = setup.controller
     master = SimMaster(profile.master, 1000)
+    s = cfg.command_scale  # its hand is in the handle's metres
     person = SyntheticParticipant(
-        params, setup.course.route(), cfg.eta1, cfg.eta2, cfg.L, haptic, visual, rng, master=master
-    )
+        params, setup.course.route(), cfg.eta1 * s, cfg.eta2 * s, cfg.L, haptic, visual, rng,
+        master=master,
+    )  # fmt: skip
     return Seat(person, master, params)
 
 

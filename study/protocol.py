@@ -17,6 +17,7 @@ from typing import Any
 
 from controller.errors import ControllerConfigError
 from controller.gains import SymmetricGain
+from controller.step import ControllerConfig
 from protocols import ROOT
 from study.course import Course, CourseError, load_course
 from study.population import Population, PopulationError, default_population, load_population
@@ -116,6 +117,8 @@ class Protocol:
     analysis: Analysis | None = None
     #: the synthetic participants' pool (``[participants] population``; the built-in default)
     population: Population = dataclasses.field(default_factory=default_population)
+    #: the controller's settings: the master-to-command scaling of eq 15 (``[command]``)
+    controller: ControllerConfig = dataclasses.field(default_factory=ControllerConfig)
 
     def condition(self, name: str) -> Condition:
         """The condition called ``name``."""
@@ -217,7 +220,8 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
     _known(data, "", {"name", "description", "course", "order", "practice", "haptic", "gains",
-                      "trial", "forms", "conditions", "analysis", "participants"})  # fmt: skip
+                      "trial", "forms", "conditions", "analysis", "participants",
+                      "command"})  # fmt: skip
     name = _get(data, "name", "")
     if not isinstance(name, str) or not name:
         raise ProtocolError("name: must be a non-empty string")
@@ -283,6 +287,24 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     low = _gain(gains, "low", "gains")
     degrade = _bool(gains, "degrade_at_line2", "gains")
     window = _num(gains, "window_s", "gains", above=0.0, maximum=MAX_WINDOW, unit="s")
+
+    command = data.get("command", {})
+    if not isinstance(command, dict):
+        raise ProtocolError("command: must be a table (eta1, eta2, scale)")
+    _known(command, "command", {"eta1", "eta2", "scale"})
+    default = ControllerConfig()
+
+    def scale(key: str, unit: str) -> float:
+        if key not in command:
+            return float(getattr(default, "command_scale" if key == "scale" else key))
+        return _num(command, key, "command", above=0.0, maximum=1000.0, unit=unit)
+
+    controller = dataclasses.replace(
+        default,
+        eta1=scale("eta1", "(m/s)/m"),
+        eta2=scale("eta2", "(rad/s)/m"),
+        command_scale=scale("scale", "command metres per handle metre"),
+    )
 
     trial = _table(data, "trial")
     _known(trial, "trial", {"time_limit_s", "failure", "redo_failures", "ultimate_failure_after"})
@@ -373,6 +395,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         path=None,
         analysis=analysis,
         population=population,
+        controller=controller,
     )
 
 

@@ -470,6 +470,7 @@ def _setup(
         participant=1,
         profile=profile,
         course=protocol.course,
+        controller=protocol.controller,
         high_gain=protocol.high_gain,
         low_gain=protocol.low_gain,
         degrade=degrade,

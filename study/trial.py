@@ -28,7 +28,7 @@ from controller import (
 from controller.feedback import haptic_cue, mismatch
 from controller.gains import gain_schedule
 from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
-from devices.interfaces import CueState
+from devices.interfaces import CueState, ScaledMaster
 from devices.pose import PoseEstimator
 from devices.sim.participant import ParticipantParams
 from study.course import Course, default_course, footprint_points
@@ -180,6 +180,9 @@ def run_trial(
     mocap, drive, master, camera, operator = (
         lab.mocap, lab.drive, lab.master, lab.camera, lab.operator
     )  # fmt: skip
+    if setup.controller.command_scale != 1.0 and replay_master is None:
+        # the command space of eq 15 (a replay serves the recorded commands, already in it)
+        master = ScaledMaster(master, setup.controller.command_scale)
     world = lab.pose
     estimator = PoseEstimator()
 
@@ -214,7 +217,7 @@ def run_trial(
     window_ns = int(window * 1e9)
     ready = [False]
     logged_gains: list[Any] = [None, None]  # the gains object and row last logged
-    send, update = drive.send, estimator.update
+    send, update, told = drive.send, estimator.update, estimator.command
 
     def control(now: int) -> None:
         nonlocal state, a_est
@@ -240,6 +243,7 @@ def run_trial(
         out = controller_step(q, rate2, xh, yh, gains, cfg, state)
         state = out.state
         send(now, out.u)
+        told(now, out.u)
         a_est = q[2] - q[5]
         ef[0], ef[1] = out.ef
         last_d[0], last_d[1] = out.d
@@ -267,9 +271,13 @@ def run_trial(
     def vision(now: int) -> None:
         see(now, frame(now))
 
+    per_handle = 1.0 / cfg.command_scale  # the picture is the handle's plane (scale-free)
+
     def cue(now: int) -> None:
         x, y = read(now)
-        operator.cue(now, CueState(now, a_est, ef[0], ef[1], x, y, visual))
+        operator.cue(
+            now, CueState(now, a_est, ef[0], ef[1], x * per_handle, y * per_handle, visual)
+        )
 
     hint = [course.piece_index(course.start_station)] * 2  # pieces of robots 1 and 2
     rig_fault = lab.fault or (lambda now: None)

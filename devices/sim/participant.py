@@ -57,6 +57,25 @@ class ParticipantParams:
     visual_compliance: float  #: 1/s, how fast it moves its command onto the feasible line it sees
     lapse_rate: float = 0.0  #: lapses of attention per minute (0 in logs from before lapses)
     lapse_duration: float = 0.0  #: s a lapse lasts: the driver makes no new decision meanwhile
+    #: m: the mismatch it lets stand: it corrects toward the cue only beyond it (0: always; the
+    #: seed's "aggressive" subjects correct "only when too far from the feasible set")
+    cue_threshold: float = 0.0
+    #: N: the force it lets stand: it yields to the haptic cue on purpose only beyond it
+    force_threshold: float = 0.0
+    #: how much it slows down for the difficulty it perceives (0: not at all)
+    caution: float = 0.0
+    #: s, how long its sense of the difficulty lasts (a first-order memory)
+    difficulty_memory: float = 3.0
+    #: 1: it answers the visual cue by steering only, at the speed it drives; 0: by moving the
+    #: handle straight toward the line (forward speed too, as before)
+    steer_to_cue: float = 0.0
+    #: m, std of the slow drift of its hand on the handle it cannot see (0: none); it corrects
+    #: the drift it sees as the command's sphere of the visual cue
+    hand_drift: float = 0.0
+    drift_time: float = 1.0  #: s, the drift's correlation time
+    #: 1/s, how fast it lets go of the turn it commands beyond what it sees the view do (an
+    #: internal model of the robots: 0, none, it keeps pushing; the seed's expert, a high one)
+    restraint: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -103,6 +122,10 @@ class SyntheticParticipant:
         self._felt = (0.0, 0.0)
         self.hand_force_last = (0.0, 0.0)  #: the force of the last :meth:`act`, N
         self._master = master  # the handle it holds: :meth:`act` moves it
+        self._reach = 0.95 * master.profile.workspace_radius  # it feels the workspace's edge
+        self._drift = (0.0, 0.0)  # the hand's drift from where it means to be, m
+        self._difficulty = 0.0  # perceived: how far the robots are from doing what it commands
+        self._last_heading = math.nan
         self._lapse_until = 0
         self._lapse_p = params.lapse_rate / 60.0  # per second of driving
         self._lapse_ns = round(params.lapse_duration * 1e9)
@@ -158,24 +181,62 @@ class SyntheticParticipant:
         self._theta_near, self._theta_far = near, far
         self._primed = True
         self._last_ns = now_ns
+        xh_now = self._master.x  # where its hand is, as it feels it
+        turned = (heading - self._last_heading + math.pi) % (2.0 * math.pi) - math.pi
+        seen_rate = turned / dt if dt > 0 else 0.0
+        self._last_heading = heading
+        if p.restraint > 0.0 and math.isfinite(seen_rate):
+            # It knows the robots lag: the turn it commands beyond the view's it lets go of
+            # (the operator's adaptation to the controlled element, McRuer and Jex 1967).
+            excess = self._wd - seen_rate
+            if excess * self._wd > 0.0:
+                self._wd -= min(1.0, p.restraint * dt) * excess
         speed = p.preferred_speed * (1.0 - p.bend_slowdown * abs(far) / hf)
+        if p.caution > 0.0:
+            # Speed adapts to the difficulty perceived (Fuller 2005: drivers keep task demand
+            # below their capability): the view turning other than the handle says.
+            surprise = abs(self.eta2 * xh_now - seen_rate) if math.isfinite(seen_rate) else 0.0
+            k = min(1.0, dt / p.difficulty_memory) if dt > 0 else 0.0
+            self._difficulty += k * (surprise - self._difficulty)
+            speed /= 1.0 + p.caution * self._difficulty
         if i >= len(self._route) - 2:
             speed = 0.0
         xh = self._wd / self.eta2
         yh = speed / self.eta1
         if self.visual and self._cue is not None:
             dx, dy = mismatch(xh, yh, *self._cue)
-            c = min(1.0, p.visual_compliance * dt)
-            xh, yh = xh - c * dx, yh - c * dy
+            if dx * dx + dy * dy > p.cue_threshold * p.cue_threshold:
+                c = min(1.0, p.visual_compliance * dt)
+                if p.steer_to_cue:
+                    # It steers the sphere onto the line at the speed it drives: the handle's
+                    # sideways position toward the line's at this yh (never reversing for it).
+                    fx, fy = self._cue
+                    if abs(fy) > 1e-6:
+                        xh += c * (yh * fx / fy - xh)
+                else:
+                    xh, yh = xh - c * dx, yh - c * dy
         if self.haptic:
             fx, fy = self._felt
-            k = p.haptic_yield / p.hand_stiffness
-            xh, yh = xh + k * fx, yh + k * fy
+            if fx * fx + fy * fy > p.force_threshold * p.force_threshold:
+                k = p.haptic_yield / p.hand_stiffness
+                xh, yh = xh + k * fx, yh + k * fy
+        r = math.hypot(xh, yh)
+        if r > self._reach:  # a hand stops at the edge it feels
+            xh, yh = xh * self._reach / r, yh * self._reach / r
         # The compromise becomes the driver's intention: knowing the robots cannot follow the
-        # infeasible part yet, it does not keep pushing it (no wind-up of the turning command).
+        # part of its command the cue showed infeasible, it does not keep pushing it.
         self._wd = xh * self.eta2
         noise = self._rng.normal(0.0, p.motor_noise, size=2)
-        self._queue.append((now_ns + self._delay_ns, xh + float(noise[0]), yh + float(noise[1])))
+        tx, ty = xh + float(noise[0]), yh + float(noise[1])
+        if p.hand_drift > 0.0 and dt > 0.0:
+            # Proprioception drifts without sight of the hand (Wann and Ibrahim 1992): a slow
+            # random offset (Ornstein-Uhlenbeck), seen and corrected when the cue shows it.
+            a = min(1.0, dt / p.drift_time)
+            kick = self._rng.normal(0.0, p.hand_drift * math.sqrt(2.0 * a), size=2)
+            keep = 1.0 - a - (min(1.0, p.visual_compliance * dt) if self.visual else 0.0)
+            self._drift = (self._drift[0] * keep + kick[0], self._drift[1] * keep + kick[1])
+            tx, ty = tx + self._drift[0], ty + self._drift[1]
+        self._queue.append((now_ns + self._delay_ns, tx, ty))
 
     def cue(self, now_ns: int, cue: CueState) -> None:
         """See the visual cue (the feasible line for the relative heading ``cue.a``), when shown."""

@@ -23,6 +23,10 @@ class RobotProfile:
     radio_latency: float  #: s from the controller to the wheels
     slip_std: float  #: relative std of wheel slip per millisecond (0: none)
     footprint_radius: float  #: m, disc that covers the robot (for collisions)
+    #: relative std of each wheel's slowly varying traction (floor, tyre load, the sponge's pull
+    #: on the robot): a first-order random process (0: none)
+    traction_std: float = 0.0
+    traction_time: float = 1.0  #: s, its correlation time
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,8 @@ LAB = LabProfile(
         # High floor friction (the seed neglects slip): 0.5 % per millisecond, random.
         slip_std=0.005,
         footprint_radius=0.13,
+        traction_std=0.06,
+        traction_time=1.0,
     ),
     mocap=MocapProfile(
         rate_hz=240,

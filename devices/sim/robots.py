@@ -13,6 +13,18 @@ from devices.sim.profiles import RobotProfile
 Pose6 = tuple[float, float, float, float, float, float]
 
 
+def traction(rng: np.random.Generator, n: int, dt: float, std: float, tau: float) -> np.ndarray:
+    """``n`` steps of four wheels' traction variation: Ornstein-Uhlenbeck processes of
+    stationary std ``std`` and correlation time ``tau`` s, started from their stationary law."""
+    from scipy.signal import lfilter
+
+    a = math.exp(-dt / tau)
+    noise = rng.normal(0.0, std * math.sqrt(1.0 - a * a), size=(n, 4))
+    noise[0] = rng.normal(0.0, std, size=4)
+    out = lfilter([1.0], [1.0, -a], noise, axis=0)
+    return np.asarray(out)
+
+
 class SimRobots:
     """Both robots, integrated at the plant rate.
 
@@ -43,11 +55,14 @@ class SimRobots:
         self._latency_ns = round(profile.radio_latency * 1e9)
         self._pending: deque[tuple[int, list[float]]] = deque()
         n = int(duration_s * rate_hz) + 2
-        self._slip = (
-            (1.0 - np.abs(rng.normal(0.0, profile.slip_std, size=(n, 4)))).tolist()
-            if profile.slip_std > 0
-            else None
-        )
+        slip = None
+        if profile.slip_std > 0:
+            slip = 1.0 - np.abs(rng.normal(0.0, profile.slip_std, size=(n, 4)))
+        if profile.traction_std > 0:  # drawn after the fast slip, so that stream is unchanged
+            slip = (np.ones((n, 4)) if slip is None else slip) * (
+                1.0 + traction(rng, n, self.dt, profile.traction_std, profile.traction_time)
+            )
+        self._slip = slip.tolist() if slip is not None else None
         self._k = 0
         self._wheel = (profile.wheel_radius, 0.5 * profile.track, profile.wheel_speed_limit)
         levels = profile.pwm_levels

@@ -44,7 +44,7 @@ def test_reversals_within_the_gap_do_not_count(values: list[float]) -> None:
     assert reversals(np.array(values)) <= len(values) - 2  # at most one per inner sample
 
 
-def _signals(seconds: float = 20.0, rate: float = 500.0, d: float = 0.01) -> dict:
+def _signals(seconds: float = 20.0, rate: float = 500.0, d: float = 0.01) -> dict[str, np.ndarray]:
     t = np.arange(0.0, seconds, 1.0 / rate)
     zero = np.zeros_like(t)
     xh = 0.01 * np.sin(2 * math.pi * 0.2 * t)  # 0.2 Hz: 24 reversals a minute

@@ -46,14 +46,20 @@ def _draw_as_before(rng: np.random.Generator) -> ParticipantParams:
     )
 
 
-def test_the_default_file_draws_exactly_the_participants_of_before() -> None:
-    pop = default_population()
-    assert pop.name == "default"
+#: The first pool (the default file as it was written, with the parameters added since fixed at
+#: their defaults): tests/data/population-first.toml.
+FIRST = Path(__file__).parents[1] / "data" / "population-first.toml"
+
+
+def test_the_first_pool_draws_exactly_the_participants_of_before() -> None:
+    """The pool machinery reproduces the participants the code drew before the file existed."""
+    pop = load_population(FIRST)
+    assert pop.name == "first"
     for seed in range(300):
         assert pop.draw(np.random.default_rng([seed, 2, 0])) == _draw_as_before(
             np.random.default_rng([seed, 2, 0])
         )
-    assert load_protocol("paper").population.sha256 == pop.sha256  # the default pool
+    assert load_protocol("paper").population.sha256 == default_population().sha256
 
 
 def _pool_text(**changes: str) -> str:
@@ -189,6 +195,7 @@ def test_draws_keep_to_their_distributions(
     assert low <= p.preferred_speed <= high
     assert low <= p.reaction_delay <= high
     assert p.lapse_rate == 0.5
-    # the skill factor is shared: k_far / k_near is scale / 2.0 for every participant
-    assert math.isclose(p.k_far * 2.0, scale * p.k_near, rel_tol=1e-12, abs_tol=1e-300)
+    # the skill factor is shared: k_far / k_near is scale / k_near's scale for every participant
+    near = default_population().parameters["k_near"].args["scale"]
+    assert math.isclose(p.k_far * near, scale * p.k_near, rel_tol=1e-12, abs_tol=1e-300)
     assert set(FIELDS) == set(p.as_dict())

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from controller.step import ControllerConfig
 from study.protocol import (
     PROTOCOLS,
     ProtocolError,
@@ -46,6 +47,19 @@ def test_performance_is_section_4_2() -> None:
     assert (p.haptic_policy, p.haptic_gain) == ("fixed", 52.0)
     assert not p.degrade_at_line2
     assert p.order_policy == "latin-square"
+
+
+def test_a_protocol_sets_the_command_scaling() -> None:
+    """[command] eta1, eta2 (eq 15) reach the controller of every trial; without it, the
+    defaults."""
+    from study.session import _setup
+
+    assert parse_protocol(PAPER, PROTOCOLS).controller == ControllerConfig()
+    text = PAPER.replace("[trial]", "[command]\neta1 = 3.5\neta2 = 2.5\n\n[trial]", 1)
+    p = parse_protocol(text, PROTOCOLS)
+    assert (p.controller.eta1, p.controller.eta2) == (3.5, 2.5)
+    setup = _setup(p, "H/V", 1, "lab", None, 52.0, True, 100.0)
+    assert setup.controller == p.controller
 
 
 @pytest.mark.parametrize(
@@ -90,7 +104,11 @@ def test_performance_is_section_4_2() -> None:
             'course = "courses/none.toml"',
             r"course: .*cannot read",
         ),
-        ("[trial]", "[trail]", r"trail: unknown key \(known: analysis, conditions, course"),
+        (
+            "[trial]",
+            "[trail]",
+            r"trail: unknown key \(known: analysis, command, conditions, course",
+        ),
         ("window_s = 1.5", "window_secs = 1.5", r"gains.window_secs: unknown key"),
         ("tlx = true", "tlx = true\ntxl = true", r"forms.txl: unknown key"),
         ('name = "NH/V"', 'name = "NH/V"\nhaptc = false', r"conditions\[2\].haptc: unknown key"),
@@ -105,6 +123,9 @@ def test_performance_is_section_4_2() -> None:
         ("time_limit_s = 100.0", "time_limit_s = 1e12", r"trial.time_limit_s: must be <= 3600 s"),
         ("default_gain = 52.0", "default_gain = 1e6", r"haptic.default_gain: must be <= 1000"),
         ("synthetic_s = 20.0", "synthetic_s = true", r"practice.synthetic_s: must be a number"),
+        ("[trial]", "[command]\neta2 = 0\n\n[trial]", r"command.eta2: must be > 0 \(rad/s\)/m"),
+        ("[trial]", "[command]\neta3 = 1\n\n[trial]", r"command.eta3: unknown key"),
+        ('name = "paper"', 'command = 3\nname = "paper"', r"command: must be a table"),
     ],
 )
 def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:

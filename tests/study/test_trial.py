@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from multiprocessing import get_context
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -154,9 +155,14 @@ def _digest(kw: dict[str, object]) -> str:
     import hashlib
     import json
 
+    from study.population import load_population
     from study.trial import SIGNALS
 
-    r = run_trial(TrialSetup(**kw))  # type: ignore[arg-type]
+    # The participant of then: drawn from the first pool (its parameters added since at their
+    # defaults, which keep its behaviour of then: cues always followed, no drift, no slowing).
+    first = load_population(Path(__file__).parents[1] / "data" / "population-first.toml")
+    then = first.draw(np.random.default_rng([int(kw["seed"]), int(kw["participant"]), 0]))  # type: ignore[call-overload]
+    r = run_trial(TrialSetup(**kw, participant_params=then))  # type: ignore[arg-type]
     h = hashlib.sha256()
     for name in SIGNALS:
         h.update(r.signals[name].tobytes())
@@ -168,6 +174,12 @@ def _digest(kw: dict[str, object]) -> str:
 def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
     kw: dict[str, object], before: str, now: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    from devices.sim.profiles import PROFILES
+
+    # The lab of then: without the slow traction variation added to the lab profile since.
+    lab = PROFILES["lab"]
+    then = dataclasses.replace(lab, robot=dataclasses.replace(lab.robot, traction_std=0.0))
+    monkeypatch.setitem(PROFILES, "lab", then)
     assert _digest(kw) == now
     monkeypatch.setattr("study.trial.as_float32", tuple)  # the inputs as read, unrounded
     assert _digest(kw) == before
