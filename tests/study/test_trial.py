@@ -180,6 +180,11 @@ def test_the_loop_on_the_simulated_lab_gives_the_trials_of_the_loop_before_it(
     lab = PROFILES["lab"]
     then = dataclasses.replace(lab, robot=dataclasses.replace(lab.robot, traction_std=0.0))
     monkeypatch.setitem(PROFILES, "lab", then)
+    # The estimator of then: coasting on the last velocity through missing frames.
+    from devices.pose import PoseEstimator, PoseFilterConfig
+
+    coasting = PoseFilterConfig(dead_reckoning=False)
+    monkeypatch.setattr("study.trial.PoseEstimator", lambda: PoseEstimator(coasting))
     assert _digest(kw) == now
     monkeypatch.setattr("study.trial.as_float32", tuple)  # the inputs as read, unrounded
     assert _digest(kw) == before
