@@ -1,7 +1,7 @@
 """How much the synthetic participants behave like the seed's subjects (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/fidelity.py [--subjects 7] [--seed 1] [--jobs 2] [--keep DIR]
-[--paper PROTOCOL] [--performance PROTOCOL]`` (the built-in protocols by default; a file to try
+[--paper PROTOCOL] [--performance PROTOCOL] [--tables 2,1]`` (the built-in protocols by default; a file to try
 other gains, command scaling or participant pool).
 Runs the paper protocol's synthetic study (as ``study demo`` does: sessions with practice, redo
 on failure, ultimate failures) and the performance protocol's single synthetic user, then prints
@@ -38,10 +38,13 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, help="write the studies here (default: a temporary dir)")
     ap.add_argument("--paper", default="paper", help="the Table 2 study's protocol")
     ap.add_argument("--performance", default="performance", help="the Table 1 user's protocol")
+    ap.add_argument("--tables", default="2,1", help="which tables to run (default: 2,1)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
-        for name, subjects, which in ((args.paper, args.subjects, 2), (args.performance, 1, 1)):
+        runs = {2: (args.paper, args.subjects), 1: (args.performance, 1)}
+        for which in (int(t) for t in args.tables.split(",")):
+            name, subjects = runs[which]
             data = root / f"table{which}" / "data"
             t0 = time.perf_counter()
             run_synthetic_study(data, load_protocol(name), subjects, args.seed, args.jobs)

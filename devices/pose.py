@@ -36,7 +36,7 @@ class PoseFilterConfig:
 
 
 class _Track:
-    __slots__ = ("cmd", "dr", "dr_t", "missing_since", "t", "v", "vf", "x")
+    __slots__ = ("cmd", "cmd_t", "dr", "dr_t", "missing_since", "prev", "t", "v", "vf", "x")
 
     def __init__(self) -> None:
         self.t = -1  # ns of the last frame, -1 before the first valid frame
@@ -45,6 +45,8 @@ class _Track:
         self.vf = [0.0, 0.0, 0.0]
         self.missing_since = -1
         self.cmd: tuple[float, float] | None = None  # the last (v, w) sent, once known
+        self.cmd_t = -1  # ns it was sent
+        self.prev: tuple[float, float] | None = None  # the one before it
         self.dr = [0.0, 0.0, 0.0]  # dead-reckoned pose through missing frames, at dr_t
         self.dr_t = -1  # ns; -1: not dead-reckoning
 
@@ -83,7 +85,7 @@ class PoseEstimator:
             if tr.dr_t >= 0 and tr.cmd is not None and now_ns > tr.dr_t:
                 _arc(tr.dr, tr.cmd[0], tr.cmd[1], (now_ns - tr.dr_t) * 1e-9)
                 tr.dr_t = now_ns
-            tr.cmd = (v, w)
+            tr.prev, tr.cmd, tr.cmd_t = tr.cmd, (v, w), now_ns
 
     def update(self, frame: PoseFrame) -> None:
         """Take one frame (valid or dropped)."""
@@ -96,6 +98,9 @@ class PoseEstimator:
                 tr.missing_since = t_ns
                 if self._reckon and tr.cmd is not None:  # from the last frame's estimate on
                     tr.dr, tr.dr_t = list(tr.x), tr.t
+                    if tr.prev is not None and tr.cmd_t > tr.t:  # sent before the latest one
+                        _arc(tr.dr, tr.prev[0], tr.prev[1], (tr.cmd_t - tr.t) * 1e-9)
+                        tr.dr_t = tr.cmd_t
             return
         if tr.dr_t >= 0:  # seen again after dead reckoning: restart from the commands
             near = self._reckoned(tr, t_ns)[2]  # the yaw, unwrapped next to the reckoned one

@@ -221,7 +221,7 @@ class SyntheticParticipant:
                 k = p.haptic_yield / p.hand_stiffness
                 xh, yh = xh + k * fx, yh + k * fy
         r = math.hypot(xh, yh)
-        if r > self._reach:  # a hand stops at the edge it feels
+        if r > self._reach:  # it does not mean to go past the edge it feels
             xh, yh = xh * self._reach / r, yh * self._reach / r
         # The compromise becomes the driver's intention: knowing the robots cannot follow the
         # part of its command the cue showed infeasible, it does not keep pushing it.
@@ -236,6 +236,9 @@ class SyntheticParticipant:
             keep = 1.0 - a - (min(1.0, p.visual_compliance * dt) if self.visual else 0.0)
             self._drift = (self._drift[0] * keep + kick[0], self._drift[1] * keep + kick[1])
             tx, ty = tx + self._drift[0], ty + self._drift[1]
+        r = math.hypot(tx, ty)
+        if r > self._reach:  # nor does its hand, drifting or not: it stops at the edge
+            tx, ty = tx * self._reach / r, ty * self._reach / r
         self._queue.append((now_ns + self._delay_ns, tx, ty))
 
     def cue(self, now_ns: int, cue: CueState) -> None:

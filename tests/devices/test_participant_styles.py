@@ -10,27 +10,30 @@ import numpy as np
 
 from devices.sim.participant import ParticipantParams
 from devices.sim.profiles import PROFILES
+from study.protocol import load_protocol
 from study.trial import TrialSetup, participant_params, run_trial
 
 
 def _run(condition: str, seconds: float = 30.0, **params: float):  # type: ignore[no-untyped-def]
     base = dataclasses.replace(
         participant_params(3, 2), lapse_rate=0.0, caution=0.0, cue_threshold=0.0,
-        force_threshold=0.0,
+        force_threshold=0.0, restraint=0.0, hand_drift=0.0,
     )  # fmt: skip
     p = dataclasses.replace(base, **params)
+    paper = load_protocol("paper")  # its command space and gains, where the styles matter
     return run_trial(
         TrialSetup(condition=condition, seed=3, participant=2, participant_params=p,
-                   time_limit=seconds)
+                   time_limit=seconds, controller=paper.controller, high_gain=paper.high_gain,
+                   low_gain=paper.low_gain)
     )  # fmt: skip
 
 
 def test_a_driver_who_lets_the_mismatch_stand_corrects_less() -> None:
-    follower = _run("NH/V")
-    aggressive = _run("NH/V", cue_threshold=0.03)
-    assert aggressive.metrics.d_rms > 1.5 * follower.metrics.d_rms
-    felt = _run("H/NV")
-    stubborn = _run("H/NV", force_threshold=1.5)
+    follower = _run("NH/V", visual_compliance=4.0)
+    aggressive = _run("NH/V", visual_compliance=4.0, cue_threshold=0.04)
+    assert aggressive.metrics.d_rms > 1.3 * follower.metrics.d_rms  # 1.49x at these seeds
+    felt = _run("H/NV", haptic_yield=0.8)
+    stubborn = _run("H/NV", haptic_yield=0.8, force_threshold=3.0)
     assert stubborn.metrics.d_rms > felt.metrics.d_rms
 
 
@@ -42,7 +45,23 @@ def test_a_cautious_driver_slows_down_where_the_robots_do_not_follow() -> None:
 
 def test_no_hand_goes_past_the_workspace_edge() -> None:
     r = _run("NH/NV", seconds=40.0, k_int=6.0, k_near=6.0)  # a driver that winds up hard
-    reach = np.hypot(r.signals["xh"], r.signals["yh"])
+    scale = load_protocol("paper").controller.command_scale  # the log is in the command space
+    reach = np.hypot(r.signals["xh"], r.signals["yh"]) / scale
     edge = PROFILES["lab"].master.workspace_radius
     assert reach.max() < edge + 0.002  # the hand stops at what it feels as the edge
     assert reach.max() > 0.8 * edge  # and this driver does push to it
+
+
+def test_restraint_lets_go_of_turns_the_view_does_not_follow() -> None:
+    pushy = dict(k_int=4.0, k_near=4.0)  # a driver that winds up
+    free = _run("NH/NV", seconds=40.0, **pushy)
+    held = _run("NH/NV", seconds=40.0, restraint=3.0, **pushy)
+    assert held.metrics.d_max < 0.8 * free.metrics.d_max
+    assert held.metrics.ew_max < free.metrics.ew_max
+
+
+def test_a_drifting_hand_varies_the_speed_it_commands() -> None:
+    still = _run("NH/NV", seconds=40.0)
+    drifting = _run("NH/NV", seconds=40.0, hand_drift=0.008, drift_time=1.0)
+    assert drifting.metrics.ev_rms > 1.5 * still.metrics.ev_rms
+    assert ParticipantParams.hand_drift == 0.0

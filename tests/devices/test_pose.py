@@ -74,3 +74,44 @@ def test_stale_after_a_long_gap() -> None:
     assert est.ready()
     assert not est.stale(100_000_000)
     assert est.stale(300_000_000)
+
+
+def _swerve(steps: int, burst: range, reckon: bool, start_yaw: float = 0.0) -> list[float]:
+    """A robot at 0.3 m/s that swerves from +1.5 to -1.5 rad/s as a 150 ms burst of dropouts
+    starts, told its commands at 500 Hz: the estimate's error over the burst and after it."""
+    from devices.pose import PoseFilterConfig
+
+    est = PoseEstimator(PoseFilterConfig(dead_reckoning=reckon))
+    pose, v, errors = [0.0, 0.0, start_yaw], 0.3, []
+    dt_ns = 2_000_000  # 500 Hz: the controller's rate; a frame every other step (250 Hz)
+    for k in range(steps):
+        t_ns = k * dt_ns
+        w = 1.5 if k < burst.start else -1.5
+        est.command(t_ns, (v, w, v, w))
+        if k % 2 == 0:
+            wrapped = (pose[2] + math.pi) % (2 * math.pi) - math.pi
+            for robot in (1, 2):
+                est.update(PoseFrame(robot, t_ns, pose[0], pose[1], wrapped, k not in burst))
+        px, py, pyaw = est.pose(1, t_ns)
+        if k >= burst.start:
+            errors.append(max(math.hypot(px - pose[0], py - pose[1]), abs(pyaw - pose[2])))
+        pose[0] += v * math.cos(pose[2]) * dt_ns * 1e-9
+        pose[1] += v * math.sin(pose[2]) * dt_ns * 1e-9
+        pose[2] += w * dt_ns * 1e-9
+    return errors
+
+
+def test_dead_reckoning_rides_out_a_burst_in_which_the_robot_swerves() -> None:
+    burst = range(300, 375)  # 150 ms
+    reckoned = _swerve(500, burst, True)
+    coasted = _swerve(500, burst, False)
+    # coasting keeps turning the old way: 3 rad/s x 0.15 s = 0.45 rad wrong by the end
+    assert max(coasted) > 0.2
+    assert max(reckoned) < 0.01  # m and rad: the commands say where it went
+    assert max(reckoned[-100:]) < 1e-3  # and it is back on the frames afterwards
+
+
+def test_dead_reckoning_keeps_the_yaw_unwrapped_across_the_wrap() -> None:
+    # yaw passes +pi during the burst: the frame after it is wrapped, the estimate must not jump
+    errors = _swerve(500, range(300, 375), True, start_yaw=math.pi - 0.55)
+    assert max(errors) < 0.01

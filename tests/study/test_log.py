@@ -523,3 +523,31 @@ def test_the_gains_channel_follows_the_ramp_after_line_2(tmp_path: Path) -> None
     assert np.array_equal(np.column_stack([gains[f] for f in names])[at], used)
     assert set(gains["kh"]) == {52.0}
     assert verify(path).ok
+
+
+def test_a_trial_in_a_scaled_command_space_logs_and_verifies(tmp_path: Path) -> None:
+    """With the paper protocol's command space (2.5 x the handle), the log holds the commands
+    the controller read, its settings reproduce them, and the re-run from the recorded commands
+    (which serves them as they are, unscaled) is identical."""
+    import dataclasses
+
+    from controller.step import ControllerConfig
+    from study.logread import read_log
+    from study.protocol import load_protocol
+
+    cfg = load_protocol("paper").controller
+    assert cfg.command_scale == 2.5
+    setup = dataclasses.replace(SETUP, controller=cfg, time_limit=12.0)
+    path = tmp_path / "scaled.mcap"
+    record_trial(setup, path)
+    log = read_log(path)
+    meta = json.loads(log.metadata["trial"]["controller"])
+    assert ControllerConfig(**{**meta, "grasp_gain": cfg.grasp_gain}) == cfg
+    ctl, master = log.signals["/controller"], log.signals["/master"]
+    # the command reaches past the handle's 8 cm reach, as only a scaled space can
+    assert np.max(np.hypot(ctl["xh"], ctl["yh"])) > 0.08
+    assert np.max(np.hypot(master["xh"], master["yh"])) <= 2.5 * 0.08 + 0.01
+    result = verify(path)
+    assert result.ok, result.problems
+    assert result.max_trajectory_diff == 0.0
+    assert result.max_command_diff == 0.0
