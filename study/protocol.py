@@ -292,7 +292,9 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     if not isinstance(command, dict):
         raise ProtocolError("command: must be a table (eta1, eta2, scale)")
     _known(command, "command", {"eta1", "eta2", "scale"})
-    default = ControllerConfig()
+    from study.trial import CALIBRATED  # what the synthetic participants are made for
+
+    default = CALIBRATED
 
     def scale(key: str, unit: str) -> float:
         if key not in command:

@@ -67,12 +67,18 @@ def parse_condition(text: str) -> tuple[bool, bool]:
     return CONDITIONS[key]
 
 
+#: The controller's settings the synthetic participants are calibrated for (docs/calibration.md):
+#: eq 15's command space 2.5 x the handle, 1.6 (m/s)/m and 1.2 (rad/s)/m of command. The paper
+#: protocol states them; a protocol without ``[command]`` gets them.
+CALIBRATED = ControllerConfig(eta1=1.6, eta2=1.2, command_scale=2.5)
+
+
 @dataclass(frozen=True)
 class TrialSetup:
     """Everything a simulated trial depends on (and nothing else).
 
-    The tracking gains are chosen (the seed gives none): the high gain tracks to a few mm/s, the
-    low one leaves a visible lag, as in the seed's Tables 1 and 2.
+    The tracking gains and the command space are chosen (the seed gives none): those the paper
+    protocol states, calibrated on the seed's Tables 1 and 2 (docs/calibration.md).
     """
 
     condition: str = "H/V"
@@ -80,9 +86,9 @@ class TrialSetup:
     participant: int = 1
     profile: str = "lab"
     course: Course = field(default_factory=default_course)
-    controller: ControllerConfig = field(default_factory=ControllerConfig)
-    high_gain: SymmetricGain = SymmetricGain(10.0, 0.0, 10.0)
-    low_gain: SymmetricGain = SymmetricGain(4.0, 0.0, 4.0)
+    controller: ControllerConfig = field(default_factory=lambda: CALIBRATED)
+    high_gain: SymmetricGain = SymmetricGain(4.5, 0.0, 4.5)
+    low_gain: SymmetricGain = SymmetricGain(1.5, 0.0, 1.5)
     degrade: bool = True
     window: float = 1.5
     kh: float = 52.0

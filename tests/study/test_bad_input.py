@@ -80,12 +80,12 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], int, str]] = {
     ),
     "misspelt protocol key": (_edit("window_s = 1.5", "windows = 1.5"), 1, r"gains.windows"),
     "booleans as gains": (
-        _edit("high = [10.0, 0.0, 10.0]", "high = [true, false, true]"),
+        _edit("high = [4.5, 0.0, 4.5]", "high = [true, false, true]"),
         1,
         r"gains.high: must be \[l11, l12, l22\]",
     ),
     "gains of 1e300": (
-        _edit("high = [10.0, 0.0, 10.0]", "high = [1e300, 0.0, 1e300]"),
+        _edit("high = [4.5, 0.0, 4.5]", "high = [1e300, 0.0, 1e300]"),
         1,
         r"gains.high: entries must be within \+-100 1/s",
     ),

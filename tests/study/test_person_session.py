@@ -122,9 +122,13 @@ def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> No
     meta = read_log(log, ["/events"]).metadata["trial"]
     assert (meta["operator"], meta["input"], meta["haptic_display"]) == ("person", "mouse", "pull")
     cmd = read_log(log, ["/controller"]).signal("/controller")
-    # the scripted pointer, 40 px = 22 mm forward after 1 s (the pull substitute moves the
-    # command by tau_h / 300 N/m, under 1.5 mm here, in H/V)
-    assert abs(float(cmd["yh"][len(cmd) // 2]) - 40 / 1800) < 0.0015
+    # the scripted pointer, 40 px = 22 mm of the handle forward after 1 s, in the protocol's
+    # command space (the pull substitute moves the handle by tau_h / 300 N/m, under 1.5 mm here,
+    # in H/V)
+    from study.protocol import load_protocol
+
+    scale = load_protocol("paper").controller.command_scale
+    assert abs(float(cmd["yh"][len(cmd) // 2]) - scale * 40 / 1800) < scale * 0.0015
 
 
 def test_a_window_that_cannot_open_is_refused_before_anything_is_written(

@@ -49,17 +49,28 @@ def test_performance_is_section_4_2() -> None:
     assert p.order_policy == "latin-square"
 
 
-def test_a_protocol_sets_the_command_scaling() -> None:
-    """[command] eta1, eta2 (eq 15) reach the controller of every trial; without it, the
-    defaults."""
+def test_a_protocol_sets_the_command_space() -> None:
+    """[command] scale, eta1, eta2 (eq 15) reach the controller of every trial; without the
+    table (or a key), the values the synthetic participants are calibrated for."""
+    import re
+
     from study.session import _setup
 
-    assert parse_protocol(PAPER, PROTOCOLS).controller == ControllerConfig()
-    text = PAPER.replace("[trial]", "[command]\neta1 = 3.5\neta2 = 2.5\n\n[trial]", 1)
+    paper = parse_protocol(PAPER, PROTOCOLS).controller
+    assert (paper.command_scale, paper.eta1, paper.eta2) == (2.5, 1.6, 1.2)
+    bare = re.sub(r"\[command\].*?\n\n(?=\[trial\])", "", PAPER, flags=re.S)
+    assert "[command]" not in bare
+    from study.trial import CALIBRATED
+
+    assert parse_protocol(bare, PROTOCOLS).controller == CALIBRATED == paper
+    assert ControllerConfig() != CALIBRATED  # the controller's own defaults are its own
+    text = bare.replace("[trial]", "[command]\neta1 = 3.5\neta2 = 2.5\n\n[trial]", 1)
     p = parse_protocol(text, PROTOCOLS)
-    assert (p.controller.eta1, p.controller.eta2) == (3.5, 2.5)
+    assert (p.controller.eta1, p.controller.eta2, p.controller.command_scale) == (3.5, 2.5, 2.5)
     setup = _setup(p, "H/V", 1, "lab", None, 52.0, True, 100.0)
     assert setup.controller == p.controller
+    with pytest.raises(ProtocolError, match="command: must be a table"):
+        parse_protocol("command = 3\n" + bare, PROTOCOLS)
 
 
 @pytest.mark.parametrize(
@@ -94,7 +105,7 @@ def test_a_protocol_sets_the_command_scaling() -> None:
             r"trial.ultimate_failure_after: must be a whole number",
         ),
         (
-            "high = [10.0, 0.0, 10.0]",
+            "high = [4.5, 0.0, 4.5]",
             "high = [1.0, 5.0, 1.0]",
             r"gains.high: must be symmetric positive definite",
         ),
@@ -113,19 +124,19 @@ def test_a_protocol_sets_the_command_scaling() -> None:
         ("tlx = true", "tlx = true\ntxl = true", r"forms.txl: unknown key"),
         ('name = "NH/V"', 'name = "NH/V"\nhaptc = false', r"conditions\[2\].haptc: unknown key"),
         (
-            "high = [10.0, 0.0, 10.0]",
+            "high = [4.5, 0.0, 4.5]",
             "high = [true, false, true]",
             r"gains.high: must be \[l11, l12, l22\] in 1/s, got \[True, False, True\]",
         ),
-        ("high = [10.0, 0.0, 10.0]", "high = [1e300, 0.0, 1e300]", r"gains.high: entries must"),
+        ("high = [4.5, 0.0, 4.5]", "high = [1e300, 0.0, 1e300]", r"gains.high: entries must"),
         ("window_s = 1.5", "window_s = 0.0", r"gains.window_s: must be > 0 s, got 0"),
         ("window_s = 1.5", "window_s = 1e9", r"gains.window_s: must be <= 60 s"),
         ("time_limit_s = 100.0", "time_limit_s = 1e12", r"trial.time_limit_s: must be <= 3600 s"),
         ("default_gain = 52.0", "default_gain = 1e6", r"haptic.default_gain: must be <= 1000"),
         ("synthetic_s = 20.0", "synthetic_s = true", r"practice.synthetic_s: must be a number"),
-        ("[trial]", "[command]\neta2 = 0\n\n[trial]", r"command.eta2: must be > 0 \(rad/s\)/m"),
-        ("[trial]", "[command]\neta3 = 1\n\n[trial]", r"command.eta3: unknown key"),
-        ('name = "paper"', 'command = 3\nname = "paper"', r"command: must be a table"),
+        ("eta2 = 1.2", "eta2 = 0", r"command.eta2: must be > 0 \(rad/s\)/m"),
+        ("eta2 = 1.2", "eta3 = 1", r"command.eta3: unknown key"),
+        ("scale = 2.5", "scale = -2", r"command.scale: must be > 0 command metres"),
     ],
 )
 def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:

@@ -366,7 +366,17 @@ def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     assert f"logs: 0 read, {n_logs} from the cache" in again.stdout
     md = (reports / "report.md").read_text()
     assert "subject S04 excluded: did not follow the instructions" in md
-    assert "| N (subjects) | 2 | 3 | 3 | 3 |" in md  # S02 has no measured NH/NV
+    ns = [
+        sum(
+            any(
+                json.loads(r.read_text())["counts"] == "measured"
+                for r in (data / sid / c.replace("/", "-")).glob("attempt-*.json")
+            )
+            for sid in ("S01", "S02", "S03")  # S04 excluded
+        )
+        for c in ("NH/NV", "H/NV", "NH/V", "H/V")
+    ]
+    assert "| N (subjects) | " + " | ".join(map(str, ns)) + " |" in md
     assert (reports / "paper" / "table2.csv").read_text() != first
 
 

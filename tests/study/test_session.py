@@ -245,9 +245,22 @@ def test_the_experimenter_runs_practice_picks_the_gain_aborts_and_marks_a_failur
 ) -> None:
     data = tmp_path / "data"
     add_subject(data, "E", consent_given=True, form_version="v1")
+    import re
+
+    from protocols import ROOT
+    from study.population import parse_population
+
+    # H/V, with a synthetic driver whose attention never lapses: it does not fail on its own
+    text = (Path(str(ROOT)) / "populations" / "default.toml").read_text()
+    attentive = parse_population(
+        re.sub(
+            r"(?m)^lapse_rate = .*$", 'lapse_rate = { distribution = "fixed", value = 0.0 }', text
+        )
+    )
     proto = dataclasses.replace(
-        load_protocol("paper"), conditions=load_protocol("paper").conditions[3:]
-    )  # H/V, where the synthetic driver rarely fails on its own
+        load_protocol("paper"), conditions=load_protocol("paper").conditions[3:],
+        population=attentive,
+    )  # fmt: skip
     # gain to try: "30" (below 42: asked again), "45"; another run: Enter; gain to try: "60";
     # (the experimenter ends practice with "e" during run 2); gain chosen: Enter (the last tried)
     console = ScriptedConsole(["30", "45", "", "60", ""])
