@@ -17,6 +17,14 @@ handle through an impedance (stiffness, damping), so the device's haptic force m
 haptic conditions the driver also yields to the force by a personal degree, and in visual
 conditions it moves its command toward the feasible line it sees (10 Hz cue) by another.
 
+Styles (docs/calibration.md gives the sources): it corrects toward a cue only beyond a personal
+threshold of mismatch seen or force felt (the seed's aggressive subjects), and answers the visual
+cue by steering at the speed it drives; it slows for the difficulty it perceives (the view
+turning other than it commands; Fuller 2005); it lets go of turns the view does not follow
+(restraint, an internal model of the robots); its hand drifts where it cannot see it (Wann and
+Ibrahim 1992) and stops at the workspace's edge. Every style's parameter defaults to the driver
+of before (0), so logs of then re-run as they were. It works in the handle's metres.
+
 Parameters are drawn per participant from a population file (:mod:`study.population`; the
 built-in ``protocols/populations/default.toml``), documented in docs/simulated-lab.md.
 """
@@ -233,7 +241,7 @@ class SyntheticParticipant:
             # random offset (Ornstein-Uhlenbeck), seen and corrected when the cue shows it.
             a = min(1.0, dt / p.drift_time)
             kick = self._rng.normal(0.0, p.hand_drift * math.sqrt(2.0 * a), size=2)
-            keep = 1.0 - a - (min(1.0, p.visual_compliance * dt) if self.visual else 0.0)
+            keep = max(0.0, 1.0 - a - (min(1.0, p.visual_compliance * dt) if self.visual else 0.0))
             self._drift = (self._drift[0] * keep + kick[0], self._drift[1] * keep + kick[1])
             tx, ty = tx + self._drift[0], ty + self._drift[1]
         r = math.hypot(tx, ty)
