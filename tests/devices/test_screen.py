@@ -191,10 +191,12 @@ def test_a_mouse_path_drives_the_robots_and_the_view_holds_30_hz() -> None:
     result, frames = _scripted(FORWARD, "NH/V", seconds=4.0)
     assert result.outcome == "timeout"
     s = result.signals
-    # the command is the pointer's position in the pad: 20 mm forward, then 22 mm and 2.8 mm left
-    assert np.isclose(s["yh"][len(s["yh"]) // 4], 0.02, atol=1e-3)
-    assert np.isclose(s["yh"][-1], 40 / 1800, atol=1e-3)
-    assert np.isclose(s["xh"][-1], 5 / 1800, atol=1e-3)
+    # the command is the pointer's position in the pad (20 mm forward, then 22 mm and 2.8 mm
+    # left) in the command space, command_scale x the handle's metres
+    k = TrialSetup().controller.command_scale
+    assert np.isclose(s["yh"][len(s["yh"]) // 4], k * 0.02, atol=k * 1e-3)
+    assert np.isclose(s["yh"][-1], k * 40 / 1800, atol=k * 1e-3)
+    assert np.isclose(s["xh"][-1], k * 5 / 1800, atol=k * 1e-3)
     assert s["x1"][-1] - s["x1"][0] > 0.1  # the robots drove forward
     assert 27 <= frames / result.time <= 31  # the window drew at 30 Hz while the loop ran
 
@@ -346,8 +348,10 @@ def test_a_scripted_keyboard_drives_through_the_window() -> None:
         r = run_trial(setup, lab=lab)
     finally:
         screen.close()
-    # after ~2.9 s of "up" the command is close to 3/4 of the radius forward, nothing sideways
-    assert 0.055 < r.signals["yh"][-1] <= 0.06
+    # after ~2.9 s of "up" the handle is close to 3/4 of the radius forward, nothing sideways
+    # (the command is command_scale times that)
+    k = setup.controller.command_scale
+    assert 0.055 * k < r.signals["yh"][-1] <= 0.06 * k
     assert r.signals["xh"][-1] == 0.0
 
 
