@@ -63,14 +63,35 @@ def reversals(x: NDArray[np.float64], gap: float = REVERSAL_GAP) -> int:
 
 
 def _lowpass(x: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``x`` low-passed at :data:`REVERSAL_CUTOFF_HZ` without phase lag (too short: as it is)."""
+    """``x`` low-passed at :data:`REVERSAL_CUTOFF_HZ` without phase lag: block means down to
+    about 10 Hz, then a 2nd-order Butterworth (bilinear transform) forward and backward, each
+    pass started at rest on its first sample. Too short a signal is returned as it is."""
     if len(x) < 30:
         return x
-    from scipy.signal import butter, sosfiltfilt
-
     rate = (len(t) - 1) / max(float(t[-1] - t[0]), 1e-9)
-    sos = butter(2, REVERSAL_CUTOFF_HZ, fs=rate, output="sos")
-    return np.asarray(sosfiltfilt(sos, x), dtype=float)
+    every = max(1, int(rate // 10.0))
+    k = len(x) // every
+    if k < 8:
+        return x
+    xs = np.asarray(x[: k * every], dtype=float).reshape(k, every).mean(axis=1)
+    fs = rate / every
+    w = math.tan(math.pi * REVERSAL_CUTOFF_HZ / fs)
+    norm = 1.0 / (1.0 + math.sqrt(2.0) * w + w * w)
+    b0 = w * w * norm
+    b1, b2 = 2.0 * b0, b0
+    a1 = 2.0 * (w * w - 1.0) * norm
+    a2 = (1.0 - math.sqrt(2.0) * w + w * w) * norm
+
+    def one_pass(v: list[float]) -> list[float]:
+        x1 = x2 = y1 = y2 = v[0]
+        out = []
+        for x0 in v:
+            y0 = b0 * x0 + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2
+            x2, x1, y2, y1 = x1, x0, y1, y0
+            out.append(y0)
+        return out
+
+    return np.array(one_pass(one_pass(xs.tolist())[::-1])[::-1])
 
 
 def experience_of(

@@ -15,14 +15,22 @@ Pose6 = tuple[float, float, float, float, float, float]
 
 def traction(rng: np.random.Generator, n: int, dt: float, std: float, tau: float) -> np.ndarray:
     """``n`` steps of four wheels' traction variation: Ornstein-Uhlenbeck processes of
-    stationary std ``std`` and correlation time ``tau`` s, started from their stationary law."""
-    from scipy.signal import lfilter
-
-    a = math.exp(-dt / tau)
-    noise = rng.normal(0.0, std * math.sqrt(1.0 - a * a), size=(n, 4))
-    noise[0] = rng.normal(0.0, std, size=4)
-    out = lfilter([1.0], [1.0, -a], noise, axis=0)
-    return np.asarray(out)
+    stationary std ``std`` and correlation time ``tau`` s, started from their stationary law,
+    drawn exactly every 10 ms and interpolated linearly between (numpy only: importing
+    scipy.signal here would cost a trial seconds of start-up)."""
+    every = max(1, round(0.01 / dt))
+    m = n // every + 2
+    a = math.exp(-dt * every / tau)
+    kicks = rng.normal(0.0, std * math.sqrt(1.0 - a * a), size=(m, 4)).tolist()
+    x = rng.normal(0.0, std, size=4).tolist()
+    coarse = [x]
+    for k in kicks[1:]:
+        x = [a * x[0] + k[0], a * x[1] + k[1], a * x[2] + k[2], a * x[3] + k[3]]
+        coarse.append(x)
+    c = np.array(coarse)
+    at = np.arange(n) / every
+    grid = np.arange(m, dtype=float)
+    return np.column_stack([np.interp(at, grid, c[:, i]) for i in range(4)])
 
 
 class SimRobots:

@@ -132,3 +132,21 @@ def test_master_device_mass_damping_wall_and_force_limit() -> None:
     assert LAB.master.workspace_radius < m.x < LAB.master.workspace_radius + 0.005
     x, _ = m.read(0)
     assert x == pytest.approx(m.x, abs=LAB.master.resolution)
+
+
+def test_the_traction_variation_has_its_std_and_correlation_time() -> None:
+    """The slow traction process is Ornstein-Uhlenbeck: its std as asked, its autocorrelation
+    exp(-lag / tau) (checked over 2,000 correlation times), continuous between its 10 ms draws."""
+    import math
+
+    from devices.sim.robots import traction
+
+    tau, std, dt = 1.0, 0.06, 0.001
+    x = traction(np.random.default_rng(5), 2_000_000, dt, std, tau)
+    assert x.shape == (2_000_000, 4)
+    assert np.allclose(x.std(axis=0), std, rtol=0.1)
+    for lag_s in (0.5, 1.0, 2.0):
+        lag = round(lag_s / dt)
+        r = np.mean([np.corrcoef(x[:-lag, i], x[lag:, i])[0, 1] for i in range(4)])
+        assert abs(r - math.exp(-lag_s / tau)) < 0.06, (lag_s, r)
+    assert np.max(np.abs(np.diff(x, axis=0))) < 0.01 * std * 10  # no jumps at the 10 ms draws
