@@ -48,7 +48,9 @@ def test_no_hand_goes_past_the_workspace_edge() -> None:
     scale = load_protocol("paper").controller.command_scale  # the log is in the command space
     reach = np.hypot(r.signals["xh"], r.signals["yh"]) / scale
     edge = PROFILES["lab"].master.workspace_radius
-    assert reach.max() < edge + 0.002  # the hand stops at what it feels as the edge
+    # the hand means to stop 5 % inside the edge; the handle's mass carries it a few mm into the
+    # stop (3000 N/m) now and then, never the centimetres an unbounded wind-up would push it
+    assert reach.max() < edge + 0.005
     assert reach.max() > 0.8 * edge  # and this driver does push to it
 
 
