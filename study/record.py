@@ -121,14 +121,21 @@ def record_trial(
     ``trial_options`` go to :func:`run_trial` (``abort``, ``on_status``, ...); ``identity``
     (subject, attempt, protocol, protocol_sha256) to :func:`trial_metadata`."""
     meta = trial_metadata(setup, **(identity or {}), devices=devices)
-    lab = (trial_options or {}).get("lab")
+    options = dict(trial_options or {})
+    lab = options.get("lab")
+    if lab is None and options.get("replay_master") is None:
+        # The simulated lab is built before the file exists (drawing its noise takes a few
+        # tenths of a second), so the file's appearance means the trial is about to run.
+        from study.lab import simulated_lab
+
+        lab = options["lab"] = simulated_lab(setup, wall_clock=bool(options.get("wall_clock")))
     if lab is not None:
         meta["kind"] = lab.kind  # a real rig's log is re-checked, not re-simulated
         if lab.pictures:
             log_options.setdefault("images", True)  # the real camera's pictures go in the log
     with TrialLog(path, meta, **log_options) as log:
         try:
-            return run_trial(setup, log=log, **(trial_options or {}))
+            return run_trial(setup, log=log, **options)
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)
             log.event(0, "abort", "interrupted before the trial started")
             raise
