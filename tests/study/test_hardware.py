@@ -191,7 +191,8 @@ def test_a_trial_closes_the_loop_through_every_stand_in(
     assert picture is not None
     assert abs(float(picture[:100].mean()) - GREY) < 3
     master = data.signal("/master")
-    assert np.median(master["yh"]) == pytest.approx(0.02, abs=1e-4)  # the stand-in's handle
+    k = setup.controller.command_scale  # /master is in the command space
+    assert np.median(master["yh"]) == pytest.approx(k * 0.02, abs=k * 1e-4)  # the stand-in's handle
     assert np.abs(master["fx"]).max() > 0.0  # the haptic cue went to the device
     # the window showed the camera's picture with the visual cue over it
     img = pygame.image.load(str(shot))
@@ -399,6 +400,7 @@ def test_a_person_with_the_omega_drives_the_simulated_lab(
         screen.close()
     assert result.outcome == "timeout"
     master = read_log(log).signal("/master")
-    assert np.median(master["yh"]) == pytest.approx(0.02, abs=1e-4)
+    k = setup.controller.command_scale  # /master is in the command space
+    assert np.median(master["yh"]) == pytest.approx(k * 0.02, abs=k * 1e-4)
     assert np.abs(master["fx"]).max() > 0.0
     assert result.signals["x2_est"][-1] - result.signals["x2_est"][0] > 0.05

@@ -220,11 +220,12 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
         assert table.loc["TAVG (s)", cond] == pytest.approx(np.mean(times), abs=1e-9)
         assert table.loc["TSTDV (s)", cond] == pytest.approx(np.std(times, ddof=1), abs=1e-9)
     assert "| N (subjects) | " + " | ".join(map(str, ns)) + " |" in md
-    # this study has an ultimate failure (S02, NH/NV: five collisions): performance index 100
+    # the performance index: 20 per failure, 100 for an ultimate failure (Section 4.3)
     tlx = pd.read_csv(pdir / "tlx.csv")
-    worst = tlx[tlx["performance_index"] == 100]
-    assert len(worst) >= 1
-    assert bool(worst["ultimate_failure"].all())
+    assert len(tlx) > 0
+    for row in tlx.to_dict("records"):
+        want = 100 if row["ultimate_failure"] else 20 * row["failures"]
+        assert row["performance_index"] == want, row
     for name in ("anova_2x2", "anova_oneway", "friedman", "wilcoxon_holm", "mixed_model"):
         frame = pd.read_csv(pdir / "stats" / f"{name}.csv")
         assert len(frame) > 0
