@@ -294,18 +294,19 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     _known(command, "command", {"eta1", "eta2", "scale"})
     from study.trial import CALIBRATED  # what the synthetic participants are made for
 
-    default = CALIBRATED
-
-    def scale(key: str, unit: str) -> float:
-        if key not in command:
-            return float(getattr(default, "command_scale" if key == "scale" else key))
-        return _num(command, key, "command", above=0.0, maximum=1000.0, unit=unit)
-
+    # protocol key -> (ControllerConfig field, unit); a key left out keeps the calibrated value
+    keys = {"eta1": ("eta1", "(m/s)/m"), "eta2": ("eta2", "(rad/s)/m"),
+            "scale": ("command_scale", "command metres per handle metre")}  # fmt: skip
+    given = {
+        field: _num(command, key, "command", above=0.0, maximum=1000.0, unit=unit)
+        for key, (field, unit) in keys.items()
+        if key in command
+    }
     controller = dataclasses.replace(
-        default,
-        eta1=scale("eta1", "(m/s)/m"),
-        eta2=scale("eta2", "(rad/s)/m"),
-        command_scale=scale("scale", "command metres per handle metre"),
+        CALIBRATED,
+        eta1=given.get("eta1", CALIBRATED.eta1),
+        eta2=given.get("eta2", CALIBRATED.eta2),
+        command_scale=given.get("command_scale", CALIBRATED.command_scale),
     )
 
     trial = _table(data, "trial")
