@@ -39,6 +39,7 @@ class RobotLink:
         baud: int = 57600,
         ack_timeout_s: float = 0.1,
         write_timeout_s: float = 0.02,
+        max_in_flight: int = 4,
         clock: Callable[[], float] = time.monotonic,
         opener: Callable[..., Any] | None = None,
     ) -> None:
@@ -61,6 +62,8 @@ class RobotLink:
             self.port.write if fd is None else lambda data: os.write(fd, data)
         )
         self.write_timeout_s = write_timeout_s
+        self.max_in_flight = max_in_flight
+        self.held = 0  #: commands not sent because ``max_in_flight`` frames were unanswered
         self._full_since: float | None = None  # when the port last started refusing data
         self._serial = serial
         self._acks = AckReader()
@@ -74,10 +77,27 @@ class RobotLink:
         self._last_send_t = -float("inf")
         self.round_trips: deque[float] = deque(maxlen=2000)  #: s, frame out to its ack back
 
+    def in_flight(self) -> int:
+        """Frames sent whose acknowledgement (or a later frame's) has not come back."""
+        if self.last_ack_seq is None:
+            return min(self.sent, 255)
+        return (self.seq - 1 - self.last_ack_seq) & 0xFF
+
     def send_levels(self, left: int, right: int) -> None:
-        """Send one command frame (levels, per mille of full wheel speed)."""
+        """Send one command frame (levels, per mille of full wheel speed); held back while
+        ``max_in_flight`` frames are unanswered and the oldest of them went out less than a
+        quarter of the acknowledgement timeout ago. The next command then goes out when the
+        robot has caught up: a robot (or a radio) that takes the frames slower than they are sent
+        gets the newest command late by at most that many frames, rather than a queue of old
+        ones it works through seconds behind."""
         if self._fault is not None:
             return
+        self.poll()
+        if self.in_flight() >= self.max_in_flight:
+            oldest = self._sent_t[(self.seq - self.in_flight()) & 0xFF]
+            if self._clock() - oldest < 0.25 * self.ack_timeout_s:
+                self.held += 1
+                return
         frame = encode(self.seq, left, right)
         try:
             n = self._write(frame)

@@ -153,7 +153,13 @@ class Devices:
         try:
             links = []
             for port in r.ports:
-                link = RobotLink(port, r.geometry, baud=r.baud, ack_timeout_s=r.ack_timeout_s)
+                link = RobotLink(
+                    port,
+                    r.geometry,
+                    baud=r.baud,
+                    ack_timeout_s=r.ack_timeout_s,
+                    max_in_flight=r.max_in_flight,
+                )
                 self._closers.append(link.close)
                 links.append(link)
             self.robots = SerialRobots(links[0], links[1])

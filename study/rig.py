@@ -47,6 +47,7 @@ class RobotsSpec:
     geometry: DriveGeometry
     ack_timeout_s: float  #: a link with no acknowledgement for this long is dead
     footprint_radius: float  #: m, disc that covers one robot (the course monitor's)
+    max_in_flight: int = 4  #: unanswered frames after which a command waits (bounds the lag)
 
 
 @dataclass(frozen=True)
@@ -200,6 +201,7 @@ def _pair(p: Path, name: str, sec: dict[str, Any], key: str) -> tuple[str, str]:
 def _hardware(p: Path, data: dict[str, Any]) -> HardwareSpec:
     """The devices of a ``kind = "hardware"`` rig, every key checked."""
     rkeys = {"ports", "baud", "wheel_radius", "track", "wheel_speed_limit", "ack_timeout_ms"}
+    rkeys |= {"max_in_flight"}
     r = _section(p, data, "robots", rkeys | {"footprint_radius"})
     geometry = DriveGeometry(
         _get(p, "robots", r, "wheel_radius", float, positive=True),
@@ -212,6 +214,7 @@ def _hardware(p: Path, data: dict[str, Any]) -> HardwareSpec:
         geometry,
         _get(p, "robots", r, "ack_timeout_ms", float, 100.0, positive=True) / 1000.0,
         _get(p, "robots", r, "footprint_radius", float, positive=True),
+        _get(p, "robots", r, "max_in_flight", int, 4, positive=True),
     )
     m = _section(p, data, "mocap", {"host", "port", "objects", "rate_hz", "lost_after_ms"})
     port = _get(p, "mocap", m, "port", int, 51001)

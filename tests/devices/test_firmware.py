@@ -311,3 +311,94 @@ def test_a_port_that_takes_no_data_is_a_dead_link() -> None:
         "robot link full: the port took no data for 25 ms (the radio is not taking data)"
     )
     assert link.sent == 1  # the refused frames were not counted as sent
+
+
+class _SlowRobotPort:
+    """A serial port whose robot takes one frame every ``per_frame_s`` of ``clock`` (slower than
+    the loop sends them: an emulator or a radio that falls behind), acknowledging each as it takes
+    it; ``taken`` is what it has taken, with when."""
+
+    def __init__(self, clock: Callable[[], float], per_frame_s: float) -> None:
+        self.clock = clock
+        self.per_frame_s = per_frame_s
+        self.queue: list[tuple[int, int, int]] = []
+        self.taken: list[tuple[float, int]] = []  #: (when, left level)
+        self._free_at = 0.0
+        self._back = b""
+
+    def _work(self) -> None:
+        now = self.clock()
+        while self.queue and max(self._free_at, 0.0) + self.per_frame_s <= now:
+            self._free_at = max(self._free_at, 0.0) + self.per_frame_s
+            seq, left, _ = self.queue.pop(0)
+            self.taken.append((self._free_at, left))
+            self._back += ack(seq)
+        if not self.queue:
+            self._free_at = max(self._free_at, now)
+
+    def write(self, frame: bytes) -> int:
+        self._work()
+        got = decode(frame)
+        assert got is not None
+        self.queue.append(got)
+        return len(frame)
+
+    @property
+    def in_waiting(self) -> int:
+        self._work()
+        return len(self._back)
+
+    def read(self, n: int) -> bytes:
+        out, self._back = self._back[:n], self._back[n:]
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("max_in_flight", [1, 4, 8])
+def test_a_robot_slower_than_the_loop_gets_the_newest_command_a_few_frames_late(
+    max_in_flight: int,
+) -> None:
+    """The loop sends at 500 Hz, the robot takes a frame every 3 ms: unbounded, the port's buffer
+    would grow by a frame every 6 ms (1.7 s behind after 10 s). With the bound, what the robot
+    takes is never older than ``max_in_flight`` + 1 of its frames, and every command it takes was
+    the newest one when sent."""
+    now = [0.0]
+    port = _SlowRobotPort(lambda: now[0], 0.003)
+    link = RobotLink(
+        "slow",
+        GEOMETRY,
+        clock=lambda: now[0],
+        opener=lambda *a, **k: port,
+        max_in_flight=max_in_flight,
+    )
+    commanded: dict[int, float] = {}  # level -> when it was the loop's command
+    for k in range(2000):  # 4 s at 500 Hz, each cycle a new command (its level is its number)
+        commanded[k - 1000] = now[0]
+        link.send_levels(k - 1000, 0)
+        now[0] += 0.002
+    assert link.fault() is None
+    lags = [when - commanded[left] for when, left in port.taken]
+    assert max(lags) <= (max_in_flight + 1) * 0.003 + 1e-9
+    if max_in_flight > 1:  # one in flight idles the robot while its acknowledgement comes back
+        assert len(port.taken) >= 0.95 * 4.0 / 0.003  # the robot was kept busy
+    assert link.held == 2000 - link.sent > 0
+    lefts = [left for _, left in port.taken]
+    assert lefts == sorted(set(lefts))  # taken in the order sent, none twice
+
+
+def test_unbounded_the_slow_robot_falls_seconds_behind() -> None:
+    """The same robot and loop with a bound larger than the run: the queue the bound prevents."""
+    now = [0.0]
+    port = _SlowRobotPort(lambda: now[0], 0.003)
+    link = RobotLink(
+        "slow", GEOMETRY, clock=lambda: now[0], opener=lambda *a, **k: port, max_in_flight=255
+    )
+    sent_at: dict[int, float] = {}
+    for k in range(2000):  # 4 s
+        sent_at[k - 1000] = now[0]
+        link.send_levels(k - 1000, 0)
+        now[0] += 0.002
+    lags = [when - sent_at[left] for when, left in port.taken]
+    assert max(lags) > 0.5

@@ -59,7 +59,12 @@ def test_the_hardware_rig_loads_with_its_defaults(tmp_path: Path) -> None:
     hw = rig.hardware
     assert hw is not None
     assert hw.robots.ports == ("/dev/ttyUSB0", "/dev/ttyUSB1")
-    assert (hw.robots.baud, hw.robots.ack_timeout_s) == (57600, 0.1)
+    assert (hw.robots.baud, hw.robots.ack_timeout_s, hw.robots.max_in_flight) == (57600, 0.1, 4)
+    path.write_text(HARDWARE.replace("[mocap]", "max_in_flight = 12\n[mocap]"))
+    hw12 = load_rig(path).hardware
+    assert hw12 is not None
+    assert hw12.robots.max_in_flight == 12
+    path.write_text(HARDWARE)
     assert hw.robots.geometry.wheel_speed_limit == 14.0
     assert (hw.mocap.port, hw.mocap.rate_hz, hw.mocap.lost_after_s) == (51001, 240, 0.25)
     assert hw.camera.source == str(tmp_path / "fpv.avi")  # a file, relative to the rig file
@@ -83,6 +88,7 @@ def test_the_hardware_rig_loads_with_its_defaults(tmp_path: Path) -> None:
         (("wheel_radius = 0.035", "wheel_radius = -1"), "robots.wheel_radius: must be positive"),
         (("wheel_radius = 0.035", 'wheel_radius = "big"'), "robots.wheel_radius: must be float"),
         (("track = 0.22\n", ""), "robots.track: missing"),
+        (("track = 0.22\n", "track = 0.22\nmax_in_flight = 0\n"), "max_in_flight: must be pos"),
         (("[object]\nhalf_length = 0.15\nhalf_width = 0.1\n", ""), r"\[object\]: the section"),
         (("[camera]\n", "[camera]\njpeg_quality = 101\n"), "camera.jpeg_quality: must be 1-100"),
         (("[camera]\n", "[camera]\nloop = 1\n"), "camera.loop: must be bool"),
