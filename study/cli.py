@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import sys
 from collections.abc import Iterator
@@ -144,6 +145,82 @@ def _report(data: Path, reports: Path, jobs: int, cache: bool = True, figures: b
     except OSError as exc:
         raise _fail(f"{exc.filename or reports}: {exc.strerror}") from None
     typer.echo("\n".join(result.lines))
+
+
+_CPUS = os.cpu_count() or 1
+
+
+@app.command()
+def power(
+    *,
+    protocol: ProtocolOption = "paper",
+    subjects: Annotated[
+        str, typer.Option(help="Sample sizes: first:last:step (4:20:2), first:last or 4,6,8.")
+    ] = "4:20:2",
+    studies: Annotated[int, typer.Option(help="Simulated studies per sample size.")] = 200,
+    seed: Annotated[int, typer.Option(help="Seed of the power run.")] = 1,
+    population: Annotated[
+        Path | None,
+        typer.Option(
+            help="Participant pool file (e.g. fitted to pilot data) instead of the protocol's."
+        ),
+    ] = None,
+    jobs: Annotated[int, typer.Option(help="Sessions run at once (workers).")] = os.cpu_count()
+    or 1,
+    scheduler: Annotated[
+        str,
+        typer.Option(
+            help="Where the sessions run: processes (a local pool), local (Dask's "
+            "LocalCluster) or tcp://HOST:8786 (an existing Dask scheduler)."
+        ),
+    ] = "processes",
+    data: DataOption = Path("data"),
+    reports: ReportsOption = Path("reports"),
+) -> None:
+    """How many participants the study needs: simulate --studies whole synthetic studies per
+    sample size, run the protocol's primary analysis on each and report the power of each
+    effect (--reports/power/PROTOCOL: power.md, power.csv, studies.csv, power.png). Every
+    session is kept under --data/power, so an interrupted run resumes."""
+    from study.population import PopulationError
+    from study.power import (
+        PowerError,
+        SessionCache,
+        cache_path,
+        check_scheduler,
+        make_spec,
+        power_table,
+        run_sessions,
+        summary_lines,
+        write_outputs,
+    )
+    from study.protocol import ProtocolError
+
+    try:
+        if jobs < 1:
+            raise PowerError(f"jobs: must be >= 1, got {jobs}")
+        check_scheduler(scheduler)
+        spec = make_spec(
+            protocol, subjects, studies, seed, None if population is None else str(population)
+        )
+        cache = SessionCache(cache_path(data / "power", spec))
+        with _terminate_as_interrupt():
+            ran = run_sessions(spec, cache, jobs=jobs, scheduler=scheduler)
+        rows, per_study = power_table(spec, cache.results)
+        files = write_outputs(spec, rows, per_study, reports / "power" / spec.protocol.name)
+    except KeyboardInterrupt:
+        typer.echo(
+            "error: interrupted; the sessions finished so far are kept: run the same command "
+            "to resume",
+            err=True,
+        )
+        raise typer.Exit(code=130) from None
+    except (PowerError, ProtocolError, PopulationError) as exc:
+        raise _fail(str(exc)) from None
+    except OSError as exc:
+        raise _fail(f"{exc.filename or data}: {exc.strerror}") from None
+    total = len(spec.jobs())
+    typer.echo(f"{total} sessions ({ran} simulated now, {total - ran} kept from before)")
+    typer.echo("\n".join(summary_lines(spec, rows, files)))
 
 
 @app.command()

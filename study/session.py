@@ -53,7 +53,7 @@ from study.store import (
     write_new,
 )
 from study.subjects import Plan, make_plan, subject_dir
-from study.trial import TrialResult, TrialSetup
+from study.trial import TrialResult, TrialSetup, run_trial
 
 
 def _slug(condition: str) -> str:
@@ -105,8 +105,11 @@ def run_session(
     console: Console | None = None,
     rig: Rig | None = None,
     live: Any = None,
+    keep_logs: bool = True,
 ) -> SessionProgress:
     """Run (or resume) a subject's whole session on ``rig`` (the simulated lab by default).
+    ``keep_logs=False`` (a synthetic session whose records alone are wanted: ``study power``)
+    runs every trial through the same loop without writing its log; the records then name none.
 
     A rig the protocol cannot run on (H conditions on an input that cannot display a force) and
     a person's session without the experimenter's console are refused before anything is
@@ -122,6 +125,9 @@ def run_session(
     lock = SubjectLock(sdir, "study run") if sdir.is_dir() else None
     seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
     seat.live = live  # a study.live.LiveView (--live): every attempt's log also feeds it
+    if not keep_logs and not seat.synthetic:
+        raise RigError("a person's session keeps its logs")
+    seat.keep_logs = keep_logs
     try:
         seat.open()  # a window that cannot open is refused before anything is written
         plan = make_plan(data, subject, protocol)  # written first, or the existing one
@@ -154,6 +160,7 @@ class Seat:
         self.devices: Any = None  #: the real rig's devices, once open
         self.omega: Any = None  #: the Omega 3, when the person drives with it
         self.live: Any = None  #: the Foxglove live view (``--live``), fed by each log's writer
+        self.keep_logs = True  #: False: trials run without their logs (synthetic sessions only)
         self.substitute = protocol.haptic_substitute if rig.person and not rig.omega else None
         if rig.person:
             from devices.screen.station import ParticipantScreen
@@ -342,15 +349,15 @@ def _conditions(
                 "time_s": result.time,
                 "counts": "practice" if failed and protocol.redo_failures else "measured",
                 "failed": failed,
-                "log": log.name,
-                "log_sha256": sha256_file(log),
+                **_log_fields(log, seat),
                 "metrics_degraded": (result.metrics_degraded or result.metrics)._asdict(),
                 **seat.describe(),
             }
             if seat.synthetic and result.experience is not None:
                 rec["experience"] = result.experience  # what its forms are answered from
             write_new(cdir / f"attempt-{n:02d}.json", rec)
-            append_manifest(sdir, log)
+            if seat.keep_logs:
+                append_manifest(sdir, log)
             append_manifest(sdir, cdir / f"attempt-{n:02d}.json")
             records.append(rec)
             done.append(rec)
@@ -501,6 +508,8 @@ def _run(
         console.start(title, practice)
     try:
         seat.begin(setup)
+        if not seat.keep_logs:
+            return run_trial(setup, **options)
         return record_trial(
             setup,
             log,
@@ -515,6 +524,13 @@ def _run(
             console.stop()
 
 
+def _log_fields(log: Path, seat: Seat) -> dict[str, Any]:
+    """What a run's record says of its log (nothing when the session keeps no logs)."""
+    if not seat.keep_logs:
+        return {"log": None}
+    return {"log": log.name, "log_sha256": sha256_file(log)}
+
+
 def _write_aborted(
     cdir: Path, name: str, n: int, log: Path, reason: str, t: float | None, seat: Seat
 ) -> None:
@@ -525,7 +541,7 @@ def _write_aborted(
         "reason": reason,
         "time_s": t,
         "counts": "practice",
-        "log": log.name,
+        "log": log.name if seat.keep_logs else None,
         "log_sha256": sha256_file(log) if log.exists() else None,
         **seat.describe(),
     }
@@ -710,12 +726,12 @@ def _practice(
             "reason": result.reason,
             "time_s": result.time,
             "kh": kh,
-            "log": log.name,
-            "log_sha256": sha256_file(log),
+            **_log_fields(log, seat),
             **seat.describe(),
         }
         write_new(rec_path, rec)
-        append_manifest(cdir.parent, log)
+        if seat.keep_logs:
+            append_manifest(cdir.parent, log)
         append_manifest(cdir.parent, rec_path)
         runs.append(rec)
         say(f"{name}: practice run {n}: {result.outcome} ({result.reason}) at {result.time:.1f} s")

@@ -167,8 +167,16 @@ def consent_record(data: Path, subject: str) -> dict[str, Any]:
     return dict(rec)
 
 
-def make_plan(data: Path, subject: str, protocol: Protocol, seed: int | None = None) -> Plan:
-    """Write the subject's plan (condition order and seeds) or return the one already written."""
+def make_plan(
+    data: Path,
+    subject: str,
+    protocol: Protocol,
+    seed: int | None = None,
+    index: int | None = None,
+) -> Plan:
+    """Write the subject's plan (condition order and seeds) or return the one already written.
+    ``index``: the subject's row of a Latin square (default: the subjects planned before it in
+    ``data``)."""
     sdir = subject_dir(data, subject)
     if not (sdir / "subject.json").exists():
         raise SubjectError(
@@ -190,7 +198,8 @@ def make_plan(data: Path, subject: str, protocol: Protocol, seed: int | None = N
         order = [names[i] for i in random_order(len(names), order_seed)]
         index = None
     else:
-        index = sum(1 for s in subjects(data) if (data / s / "plan.json").exists())
+        if index is None:
+            index = sum(1 for s in subjects(data) if (data / s / "plan.json").exists())
         order = [names[i] for i in latin_square_order(len(names), index)]
     plan = Plan(
         subject=subject,
