@@ -165,8 +165,7 @@ def power(
             help="Participant pool file (e.g. fitted to pilot data) instead of the protocol's."
         ),
     ] = None,
-    jobs: Annotated[int, typer.Option(help="Sessions run at once (workers).")] = os.cpu_count()
-    or 1,
+    jobs: Annotated[int, typer.Option(help="Sessions run at once (workers).")] = _CPUS,
     scheduler: Annotated[
         str,
         typer.Option(

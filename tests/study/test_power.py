@@ -350,3 +350,10 @@ def test_a_worker_with_another_protocol_file_refuses_the_job(quick: Path, tmp_pa
 
     with pytest.raises(PowerError, match="differs from the one the run planned"):
         simulate_session(dataclasses.replace(job, protocol_sha256="0" * 64))
+
+
+def test_dask_localcluster_gives_the_same_table(reference: dict[str, Any], tmp_path: Path) -> None:
+    spec = reference["spec"]
+    cache = SessionCache(cache_path(tmp_path, spec))
+    assert run_sessions(spec, cache, jobs=2, scheduler="local") == 6
+    assert cache.results == reference["results"]
