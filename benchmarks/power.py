@@ -19,6 +19,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 # Run as a script, this file's folder comes first on sys.path; keep it from hiding packages.
 _here = Path(__file__).resolve().parent
@@ -47,7 +48,9 @@ def trials_per_second(count: int) -> tuple[float, float]:
     return count / wall, simulated / wall
 
 
-def timed_run(subjects: str, studies: int, jobs: int, scheduler: str) -> tuple[float, int, list]:
+def timed_run(
+    subjects: str, studies: int, jobs: int, scheduler: str
+) -> tuple[float, int, list[Any]]:
     spec = make_spec("paper", subjects, studies, 1)
     with tempfile.TemporaryDirectory() as tmp:
         cache = SessionCache(cache_path(Path(tmp), spec))
