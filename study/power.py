@@ -457,17 +457,20 @@ def _dask_run(
 
 @dataclass
 class Progress:
-    """The bar on stderr (a terminal only) with the estimated time left."""
+    """Sessions done and the estimated time left, on stderr: a bar redrawn on a terminal, a
+    line at every tenth of the run otherwise (a batch job's log)."""
 
     total: int
     already: int
     stream: Any = None
-    started: float = dataclasses.field(default_factory=time.monotonic)
+    clock: Callable[[], float] = time.monotonic
     count: int = 0
 
     def __post_init__(self) -> None:
         self.stream = self.stream or sys.stderr
         self.on_terminal = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.started = self.clock()
+        self._tenth = 10 * self.already // max(1, self.total)
         self.draw()
 
     def step(self) -> None:
@@ -475,10 +478,11 @@ class Progress:
         self.draw()
 
     def eta(self) -> float | None:
+        """s left at the rate of this run's sessions so far (None before the first)."""
         if self.count == 0:
             return None
         left = self.total - self.already - self.count
-        return (time.monotonic() - self.started) / self.count * left
+        return (self.clock() - self.started) / self.count * left
 
     def text(self) -> str:
         width = 28
@@ -493,6 +497,12 @@ class Progress:
             from study.console import status_line
 
             self.stream.write(status_line(self.text()))
+            self.stream.flush()
+            return
+        tenth = 10 * (self.already + self.count) // max(1, self.total)
+        if self.count and tenth > self._tenth:
+            self._tenth = tenth
+            self.stream.write(self.text().replace("power [", "power: [", 1) + "\n")
             self.stream.flush()
 
     def close(self) -> None:

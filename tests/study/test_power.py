@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from study.power import (
     EFFECTS,
     PowerError,
+    Progress,
     SessionCache,
     cache_path,
     clopper_pearson,
@@ -357,3 +358,24 @@ def test_dask_localcluster_gives_the_same_table(reference: dict[str, Any], tmp_p
     cache = SessionCache(cache_path(tmp_path, spec))
     assert run_sessions(spec, cache, jobs=2, scheduler="local") == 6
     assert cache.results == reference["results"]
+
+
+def test_the_progress_says_the_time_left() -> None:
+    import io
+
+    now = [100.0]
+    out = io.StringIO()
+    bar = Progress(total=50, already=10, stream=out, clock=lambda: now[0])
+    assert bar.eta() is None
+    assert "10/50 sessions" in bar.text()
+    now[0] += 30.0
+    for _ in range(3):
+        bar.step()  # 3 sessions in 30 s: 10 s each, 37 left
+    assert bar.eta() == pytest.approx(370.0)
+    assert bar.text().endswith("13/50 sessions, 6 min 10 s left")
+    # not a terminal: a line at each tenth of the run, none yet (10/50 and 13/50: both 2 tenths)
+    assert out.getvalue() == ""
+    bar.step()
+    bar.step()  # 15/50: 3 tenths; 5 sessions in 30 s, 35 left: 210 s
+    lines = out.getvalue().splitlines()
+    assert lines == ["power: [########....................] 15/50 sessions, 3 min 30 s left"]
