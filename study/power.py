@@ -249,17 +249,14 @@ def session_summary(sdir: Path, protocol: Any, order: Sequence[str]) -> dict[str
     for cond in protocol.conditions:
         cdir = sdir / _slug(cond.name)
         recs = [read(f) for f in sorted(cdir.glob("attempt-*.json"))]
-        attempts = [
-            {"outcome": r["outcome"], "time_s": r["time_s"], "metrics": r["metrics_degraded"]}
-            for r in recs
-            if r["outcome"] != "aborted"
-        ]
-        measured = next(
-            (a for r, a in zip((r for r in recs if r["outcome"] != "aborted"), attempts,
-                               strict=True)
-             if r["counts"] == "measured" and r["outcome"] == "success"),
-            None,
-        )  # fmt: skip
+        attempts, measured = [], None
+        for r in recs:
+            if r["outcome"] == "aborted":
+                continue  # the rig's or the experimenter's, never analysed
+            a = {"outcome": r["outcome"], "time_s": r["time_s"], "metrics": r["metrics_degraded"]}
+            attempts.append(a)
+            if measured is None and r["counts"] == "measured" and r["outcome"] == "success":
+                measured = a  # the report's measured attempt: a success that counts
         out["conditions"][cond.name] = {
             "measured": measured,
             "failures": sum(1 for r in recs if r["outcome"] in _failures(protocol)),

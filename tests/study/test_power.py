@@ -379,3 +379,18 @@ def test_the_progress_says_the_time_left() -> None:
     bar.step()  # 15/50: 3 tenths; 5 sessions in 30 s, 35 left: 210 s
     lines = out.getvalue().splitlines()
     assert lines == ["power: [########....................] 15/50 sessions, 3 min 30 s left"]
+
+
+def test_a_pilot_pool_replaces_the_protocols(quick: Path, tmp_path: Path) -> None:
+    """--population: the sessions draw from that pool, and its results are kept apart."""
+    pool = tmp_path / "pilot.toml"
+    text = (ROOT / "protocols/populations/default.toml").read_text()
+    pool.write_text(text.replace('name = "default"', 'name = "pilot"'))
+    plain = make_spec(str(quick), "2", 1, 1)
+    pilot = make_spec(str(quick), "2", 1, 1, population=str(pool))
+    assert pilot.protocol.population.name == "pilot"
+    assert pilot.protocol.population.sha256 != plain.protocol.population.sha256
+    assert cache_path(tmp_path, pilot) != cache_path(tmp_path, plain)
+    job = pilot.jobs()[0]
+    assert job.population == str(pool.resolve())
+    assert job.population_sha256 == pilot.protocol.population.sha256
