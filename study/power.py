@@ -372,11 +372,48 @@ class SessionCache:
 # --- running the sessions ------------------------------------------------------------------------
 
 
+def _worker_init() -> None:
+    """A pool worker leaves Ctrl-C to the main process (which stops the pool), and ends on
+    SIGTERM by unwinding (its session's temporary folder is removed)."""
+    import signal
+
+    def _end(signum: int, frame: object) -> None:
+        raise SystemExit(1)
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _end)
+
+
+def _pool_session(job: SessionJob) -> dict[str, Any]:
+    """:func:`simulate_session` in a pool worker: SIGTERM unwinds the session (its temporary
+    folder removed), then ends the worker, rather than letting it take the next job."""
+    try:
+        return simulate_session(job)
+    except SystemExit:
+        os._exit(1)
+
+
+def _stop_pool(pool: Any) -> None:
+    """Cancel what has not started and end the workers (SIGTERM, then SIGKILL after 5 s)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        with contextlib.suppress(OSError, ValueError):
+            proc.terminate()
+    deadline = time.monotonic() + 5.0
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+
+
 def _pool_run(
     todo: list[SessionJob], jobs: int, done: Callable[[SessionJob, dict[str, Any]], None]
 ) -> None:
     """The sessions on a local process pool (forked); a worker that dies takes its pool with it,
-    so the rest run on a new pool (a session never counts twice: ``done`` keys it)."""
+    so the rest run on a new pool (a session never counts twice: ``done`` keys it). Ctrl-C or
+    SIGTERM (KeyboardInterrupt here) stops the workers at once; what came back is kept."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
     from multiprocessing import get_context
@@ -385,20 +422,27 @@ def _pool_run(
     broken = 0
     while left:
         finished: set[tuple[int, int]] = set()
+        pool = ProcessPoolExecutor(
+            max_workers=jobs, mp_context=get_context("fork"), initializer=_worker_init
+        )
         try:
-            with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("fork")) as pool:
-                futures = {pool.submit(simulate_session, job): job for job in left}
-                pending = set(futures)
-                while pending:
-                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in ready:
-                        job = futures[fut]
-                        done(job, fut.result())
-                        finished.add(job.key)
+            futures = {pool.submit(_pool_session, job): job for job in left}
+            pending = set(futures)
+            while pending:
+                ready, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in ready:
+                    job = futures[fut]
+                    done(job, fut.result())
+                    finished.add(job.key)
+            pool.shutdown()
         except BrokenProcessPool:
+            _stop_pool(pool)
             broken += 1
             if broken > 3:
                 raise PowerError("the process pool's workers kept dying (out of memory?)") from None
+        except BaseException:
+            _stop_pool(pool)
+            raise
         left = [j for j in left if j.key not in finished]
 
 

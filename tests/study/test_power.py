@@ -272,19 +272,25 @@ def test_the_cache_skips_a_cut_line_and_a_duplicate(tmp_path: Path) -> None:
     assert SessionCache(path).results == {(5, 0): {"a": 1}, (5, 1): {"b": 1}}
 
 
-def _power_cmd(quick: Path, tmp: Path, *extra: str) -> list[str]:
+def _power_cmd(quick: Path, tmp: Path, *extra: str, studies: int = 2) -> list[str]:
     return [sys.executable, "-m", "study", "power", "--protocol", str(quick), "--subjects", "2:3",
-            "--studies", "2", "--seed", "3", "--data", str(tmp / "data"), "--reports",
+            "--studies", str(studies), "--seed", "3", "--data", str(tmp / "data"), "--reports",
             str(tmp / "reports"), *extra]  # fmt: skip
 
 
+@pytest.mark.parametrize(("jobs", "studies"), [(1, 2), (2, 6)])
 def test_study_power_interrupted_resumes_to_the_same_table(
-    quick: Path, reference: dict[str, Any], tmp_path: Path
+    quick: Path, reference: dict[str, Any], tmp_path: Path, jobs: int, studies: int
 ) -> None:
-    """SIGTERM once two sessions are kept: exit 130, one line; the same command then runs only
-    the rest, and writes the table of the uninterrupted run."""
-    cmd = _power_cmd(quick, tmp_path, "--jobs", "1")
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """SIGTERM once two sessions are kept: exit 130 at once (not after the sessions queued on
+    the pool), one line, no worker left running and no session's temporary folder left
+    behind; the same command then runs only the rest, and its sessions are those of the
+    uninterrupted run (and so is its table, for the same run)."""
+    cmd = _power_cmd(quick, tmp_path, "--jobs", str(jobs), studies=studies)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch)}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     store = tmp_path / "data" / "power"
     end = time.monotonic() + 120
     while time.monotonic() < end:
@@ -293,15 +299,27 @@ def test_study_power_interrupted_resumes_to_the_same_table(
             break
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
+    t0 = time.monotonic()
     _, err = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 8.0
     assert proc.returncode == 130, err
-    assert err.strip().count("\n") == 0
-    assert "resume" in err
+    errors = [line for line in err.splitlines() if not line.startswith("power: [")]
+    assert len(errors) == 1, err  # one line besides the progress lines
+    assert "resume" in errors[0]
+    left = subprocess.run(["pgrep", "-f", str(tmp_path / "data")], capture_output=True)
+    assert left.returncode == 1, left.stdout  # no worker still running
+    assert not list(scratch.glob("study-power-*"))
+    total = 3 * studies
     kept = next(store.glob("*.jsonl")).read_text().count("\n")
-    assert 2 <= kept < 6
+    assert 2 <= kept < total
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert f"({6 - kept} simulated now, {kept} kept from before)" in again.stdout
+    assert f"({total - kept} simulated now, {kept} kept from before)" in again.stdout
+    results = SessionCache(next(store.glob("*.jsonl"))).results
+    assert len(results) == total
+    assert {k: results[k] for k in reference["results"]} == reference["results"]
+    if studies != 2:
+        return
     table = pd.read_csv(tmp_path / "reports/power/quick/power.csv")
     ref = pd.DataFrame([r.__dict__ for r in reference["rows"]])
     pd.testing.assert_frame_equal(table, ref)
@@ -309,9 +327,9 @@ def test_study_power_interrupted_resumes_to_the_same_table(
     assert "| 3 |" in md
     assert "Clopper-Pearson" in md
     assert (tmp_path / "reports/power/quick/power.png").stat().st_size > 10_000
-    studies = pd.read_csv(tmp_path / "reports/power/quick/studies.csv")
-    assert len(studies) == 4
-    assert math.isfinite(float(studies["haptic"].iloc[0]))
+    per_study = pd.read_csv(tmp_path / "reports/power/quick/studies.csv")
+    assert len(per_study) == 4
+    assert math.isfinite(float(per_study["haptic"].iloc[0]))
 
 
 @pytest.mark.parametrize(
