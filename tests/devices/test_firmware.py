@@ -313,18 +313,18 @@ def test_a_port_that_takes_no_data_is_a_dead_link() -> None:
     assert link.sent == 1  # the refused frames were not counted as sent
 
 
-class _SlowRobotPort:
+class _SlowRobotPort(_EchoPort):
     """A serial port whose robot takes one frame every ``per_frame_s`` of ``clock`` (slower than
     the loop sends them: an emulator or a radio that falls behind), acknowledging each as it takes
     it; ``taken`` is what it has taken, with when."""
 
     def __init__(self, clock: Callable[[], float], per_frame_s: float) -> None:
+        super().__init__()
         self.clock = clock
         self.per_frame_s = per_frame_s
         self.queue: list[tuple[int, int, int]] = []
         self.taken: list[tuple[float, int]] = []  #: (when, left level)
         self._free_at = 0.0
-        self._back = b""
 
     def _work(self) -> None:
         now = self.clock()
@@ -347,13 +347,6 @@ class _SlowRobotPort:
     def in_waiting(self) -> int:
         self._work()
         return len(self._back)
-
-    def read(self, n: int) -> bytes:
-        out, self._back = self._back[:n], self._back[n:]
-        return out
-
-    def close(self) -> None:
-        pass
 
 
 @pytest.mark.parametrize("max_in_flight", [1, 4, 8])
