@@ -730,11 +730,14 @@ def _figure(spec: PowerSpec, rows: list[PowerRow], stem: Path) -> list[Path]:
     from study.analysis.figures import save
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    for e in spec.effects:
+    step = min((b - a for a, b in zip(spec.sizes, spec.sizes[1:], strict=False)), default=1)
+    for k, e in enumerate(spec.effects):
         rs = [r for r in rows if r.effect == e]
-        ns = [r.n for r in rs]
-        ax.fill_between(ns, [r.low for r in rs], [r.high for r in rs], alpha=0.15)
-        ax.plot(ns, [r.power for r in rs], marker="o", label=e)
+        shift = (k - (len(spec.effects) - 1) / 2) * 0.08 * step  # side by side at each n
+        ns = [r.n + shift for r in rs]
+        power = [r.power for r in rs]
+        ax.errorbar(ns, power, yerr=[[r.power - r.low for r in rs], [r.high - r.power for r in rs]],
+                    marker="o", capsize=3, label=e)  # fmt: skip
     ax.axhline(TARGET, color="k", lw=0.8, ls="--")
     ax.set_xlabel("participants (n)")
     ax.set_ylabel(f"power (p < {spec.analysis.alpha:g})")
