@@ -115,6 +115,8 @@ def run_session(
     a person's session without the experimenter's console are refused before anything is
     written."""
     rig = rig or load_rig()
+    if not keep_logs and rig.person:
+        raise RigError("a person's session keeps its logs")
     check_rig_protocol(rig, protocol)
     if rig.person and console is None:
         raise RigError(
@@ -125,8 +127,6 @@ def run_session(
     lock = SubjectLock(sdir, "study run") if sdir.is_dir() else None
     seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
     seat.live = live  # a study.live.LiveView (--live): every attempt's log also feeds it
-    if not keep_logs and not seat.synthetic:
-        raise RigError("a person's session keeps its logs")
     seat.keep_logs = keep_logs
     try:
         seat.open()  # a window that cannot open is refused before anything is written

@@ -412,3 +412,28 @@ def test_a_pilot_pool_replaces_the_protocols(quick: Path, tmp_path: Path) -> Non
     job = pilot.jobs()[0]
     assert job.population == str(pool.resolve())
     assert job.population_sha256 == pilot.protocol.population.sha256
+
+
+def test_a_latin_square_studys_subjects_take_its_rows_in_turn(quick: Path, tmp_path: Path) -> None:
+    """Planned one per folder, as a power run's sessions are, subject i still gets row i."""
+    from study.orders import latin_square_order
+
+    text = quick.read_text().replace('policy = "random"', 'policy = "latin-square"', 1)
+    path = quick.parent / "quick-latin.toml"
+    path.write_text(text)
+    proto = load_protocol(str(path))
+    names = [c.name for c in proto.conditions]
+    for i in range(5):
+        data = tmp_path / f"s{i}"
+        add_subject(data, "S01", consent_given=True, form_version="synthetic", synthetic=True)
+        plan = make_plan(data, "S01", proto, seed=i, index=i)
+        assert list(plan.order) == [names[k] for k in latin_square_order(4, i)]
+
+
+def test_a_persons_session_keeps_its_logs(tmp_path: Path) -> None:
+    from study.rig import RigError, load_rig
+
+    with pytest.raises(RigError, match="keeps its logs"):
+        run_session(tmp_path, "A", load_protocol("paper"), rig=load_rig("sim-person"),
+                    keep_logs=False)  # fmt: skip
+    assert not any(tmp_path.iterdir())
