@@ -19,7 +19,8 @@ that cannot be computed (fewer than two complete subjects, a mixed model that di
 counts as no detection.
 
 Every session's result is appended, as it arrives, to a JSON-lines file keyed by the
-protocol's and the pool's SHA-256, the rig profile and the project's version, each line by its
+protocol's, course's and pool's SHA-256, the rig profile and the project's code
+(:func:`code_digest`), each line by its
 study seed and subject: an interrupted run continues where it stopped, and a larger
 ``--studies`` or ``--subjects`` reuses what is there. The sessions run on a local process pool,
 on Dask's LocalCluster, or on an existing Dask scheduler; their results depend only on their
@@ -96,6 +97,7 @@ class SessionJob:
     profile: str
     study_seed: int
     subject: int
+    code: str = ""  #: the planning machine's :func:`code_digest`
 
     @property
     def key(self) -> tuple[int, int]:
@@ -126,15 +128,15 @@ class PowerSpec:
         return EFFECTS[self.analysis.test]
 
     def digest(self) -> str:
-        """What a cached session result depends on besides its seeds."""
-        from study import __version__
-
+        """What a cached session result depends on besides its seeds: the protocol, its course
+        and pool files, the lab profile and the code that simulates (:func:`code_digest`)."""
         h = hashlib.sha256()
         for part in (
             self.protocol.sha256,
+            self.protocol.course.sha256,
             self.protocol.population.sha256,
             self.profile,
-            __version__,
+            code_digest(),
             str(SCHEMA),
         ):
             h.update(part.encode() + b"\0")
@@ -152,6 +154,7 @@ class PowerSpec:
                 self.profile,
                 self.study_seed(r),
                 i,
+                code_digest(),
             )
             for r in range(self.studies)
             for i in range(n)
@@ -194,6 +197,31 @@ def make_spec(
 
 # --- one session ---------------------------------------------------------------------------------
 
+_CODE: list[str] = []
+
+
+def code_digest() -> str:
+    """SHA-256 (16 hex digits) of the project's own files that a session's result comes from:
+    every ``.py`` and ``.toml`` of the ``controller``, ``devices``, ``study`` and ``protocols``
+    packages. A change to any of them (a recalibrated participant, a fixed controller) makes
+    the stored sessions another run's; a cluster worker with other code refuses the job."""
+    if not _CODE:
+        import controller
+        import devices
+        import protocols
+        import study
+
+        h = hashlib.sha256()
+        for pkg in (controller, devices, study, protocols):
+            root = Path(next(iter(pkg.__path__)))
+            for f in sorted(root.rglob("*")):
+                if f.suffix in (".py", ".toml") and "__pycache__" not in f.parts:
+                    h.update(f"{pkg.__name__}/{f.relative_to(root)}".encode() + b"\0")
+                    h.update(f.read_bytes() + b"\0")
+        _CODE.append(h.hexdigest()[:16])
+    return _CODE[0]
+
+
 _PROTOCOLS: dict[tuple[str, str | None], Any] = {}
 
 
@@ -225,6 +253,11 @@ def simulate_session(job: SessionJob) -> dict[str, Any]:
     from study.session import run_session
     from study.subjects import add_subject, make_plan
 
+    if job.code and job.code != code_digest():
+        raise PowerError(
+            f"this worker's teleop-study files differ from the planning machine's (code "
+            f"{code_digest()}, not {job.code}): install the same version on every worker"
+        )
     protocol = _protocol_of(job)
     rig = load_rig("sim-lab")
     if rig.profile != job.profile:

@@ -369,6 +369,29 @@ def test_a_worker_with_another_protocol_file_refuses_the_job(quick: Path, tmp_pa
 
     with pytest.raises(PowerError, match="differs from the one the run planned"):
         simulate_session(dataclasses.replace(job, protocol_sha256="0" * 64))
+    with pytest.raises(PowerError, match="files differ from the planning machine's"):
+        simulate_session(dataclasses.replace(job, code="0" * 16))
+
+
+def test_the_store_is_another_runs_after_a_code_change(quick: Path, tmp_path: Path) -> None:
+    """A copy of the project with one participant default changed has another code digest, so
+    its power runs do not reuse this code's sessions."""
+    import shutil
+
+    from study.power import code_digest
+
+    copy = tmp_path / "copy"
+    for pkg in ("controller", "devices", "study", "protocols"):
+        shutil.copytree(ROOT / pkg, copy / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+    probe = "from study.power import code_digest; print(code_digest())"
+    same = subprocess.run([sys.executable, "-c", probe], cwd=copy, capture_output=True,
+                          text=True, check=True)  # fmt: skip
+    assert same.stdout.strip() == code_digest()
+    part = copy / "devices/sim/participant.py"
+    part.write_text(part.read_text() + "\n# recalibrated\n")
+    changed = subprocess.run([sys.executable, "-c", probe], cwd=copy, capture_output=True,
+                             text=True, check=True)  # fmt: skip
+    assert changed.stdout.strip() != code_digest()
 
 
 def test_dask_localcluster_gives_the_same_table(reference: dict[str, Any], tmp_path: Path) -> None:
