@@ -84,6 +84,7 @@ def test_seed_printed_normalisation_is_not_unit() -> None:
 
 @given(master, master, st.floats(0.0, 200.0), st.floats(0.1, 20.0))
 @example(3.454369376199341e-161, 3.454369376199341e-161, 3.0, 1.0)  # found by CI: underflow
+@example(4.0474973031562156e-57, 4.0474973031562156e-57, 8.693587505994412e-265, 1.0)  # subnormal
 def test_haptic_cue_pushes_towards_the_line_within_the_force_limit(
     d1: float, d2: float, kh: float, limit: float
 ) -> None:
@@ -91,9 +92,11 @@ def test_haptic_cue_pushes_towards_the_line_within_the_force_limit(
     norm = math.hypot(*f)  # np.linalg.norm squares without scaling: underflows near 1e-160
     assert norm <= limit * (1 + 1e-12)
     assert math.isclose(norm, min(kh * math.hypot(d1, d2), limit), rel_tol=1e-9, abs_tol=1e-12)
-    if norm > 0:
+    if norm > 1e-300:
         # normalise each vector before the dot product: products of tiny numbers underflow
-        # (hypothesis found d ~ 1e-161)
+        # (hypothesis found d ~ 1e-161). A force in the subnormal range (below 2.2e-308; found:
+        # kh d ~ 3e-321) carries only a few significant bits, so its direction is not checked;
+        # above 1e-300 a component's absolute error (at most 5e-324) turns it by < 1e-23.
         cos = float((f / norm) @ (np.array([d1, d2]) / math.hypot(d1, d2)))
         assert math.isclose(cos, -1.0, abs_tol=1e-9)  # exactly opposite d
 
