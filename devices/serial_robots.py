@@ -92,7 +92,8 @@ class RobotLink:
         ones it works through seconds behind."""
         if self._fault is not None:
             return
-        self.poll()
+        if self.in_flight() >= self.max_in_flight:
+            self.poll()  # (only here: acknowledgements are read after every frame sent)
         if self.in_flight() >= self.max_in_flight:
             oldest = self._sent_t[(self.seq - self.in_flight()) & 0xFF]
             if self._clock() - oldest < 0.25 * self.ack_timeout_s:
