@@ -204,12 +204,16 @@ def test_a_mouse_path_drives_the_robots_and_the_view_holds_30_hz() -> None:
 class _Drive:
     """A robot drive that records what it is told, in front of the simulated one."""
 
-    def __init__(self, inner: Any) -> None:
+    def __init__(self, inner: Any, at: tuple[int, Any] | None = None) -> None:
         self.inner = inner
         self.calls: list[tuple[str, int, tuple[float, ...]]] = []
+        self.at = at  # (trial time in ns, what to do once it is reached)
 
     def send(self, now_ns: int, u: tuple[float, float, float, float]) -> None:
         self.calls.append(("send", now_ns, u))
+        if self.at is not None and now_ns >= self.at[0]:
+            self.at[1]()
+            self.at = None
         self.inner.send(now_ns, u)
 
     def stop(self, now_ns: int) -> None:
@@ -229,14 +233,11 @@ def _until_gone(condition: str, end: str, seconds: float = 8.0) -> tuple[TrialRe
     screen.open()
     try:
         lab = simulated_lab(setup, person_seat(screen), wall_clock=True)
-        drive = _Drive(lab.drive)
+        # the window's process is killed at 2 s of the trial's own clock (a timer started
+        # here would count the trial's start-up too)
+        drive = _Drive(lab.drive, at=(2_000_000_000, screen._proc.kill) if end == "kill" else None)
         lab.drive = drive
         screen.begin()
-        if end == "kill":
-            import threading
-
-            proc = screen._proc
-            threading.Timer(2.0, proc.kill).start()
         result = run_trial(setup, lab=lab)
         return result, drive
     finally:
