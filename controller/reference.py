@@ -54,10 +54,13 @@ def reference_step(
     x = np.array([xh, yh])
     cmd = np.diag([config.eta2, config.eta1]) @ x  # (wd, vd), eq 15
     wd, vd = float(cmd[0]), float(cmd[1])
-    if gains.feedforward and state.primed:
-        rate = (np.array([vd, wd]) - np.array([state.vd_prev, state.wd_prev])) / dt
-    else:
-        rate = np.zeros(2)
+    filtered = np.zeros(2)
+    if state.primed:
+        filtered = (np.array([vd, wd]) - np.array([state.vd_prev, state.wd_prev])) / dt
+        if config.rate_filter > 0.0:  # first-order low-pass, written as a weighted mean
+            w = dt / (config.rate_filter + dt)
+            filtered = (1.0 - w) * np.array([state.vd_rate, state.wd_rate]) + w * filtered
+    rate = filtered if gains.feedforward else np.zeros(2)
 
     feasible = np.array([np.cos(a), np.sin(a)])  # feasible line in (vd, L wd), eq 21
     u1L = state.u1L
@@ -103,5 +106,5 @@ def reference_step(
         ef,
         tau,
         mode,
-        ControllerState(u1L_next, vd, wd, True),
+        ControllerState(u1L_next, vd, wd, True, float(filtered[0]), float(filtered[1])),
     )

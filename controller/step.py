@@ -63,6 +63,7 @@ class ControllerConfig:
     bootstrap_eps: float = 1e-3
     max_turn_rate: float = 4.0
     command_scale: float = 1.0
+    rate_filter: float = 0.0
 
     def __post_init__(self) -> None:
         _positive("command_scale", self.command_scale, "command metres per handle metre")
@@ -75,6 +76,10 @@ class ControllerConfig:
         if not (self.max_turn_rate > 0.0):
             raise ControllerConfigError(
                 f"max_turn_rate: must be > 0 rad/s, got {self.max_turn_rate}"
+            )
+        if not (math.isfinite(self.rate_filter) and self.rate_filter >= 0.0):
+            raise ControllerConfigError(
+                f"rate_filter: must be a finite number of s >= 0, got {self.rate_filter}"
             )
         SymmetricGain.spd(*self.grasp_gain, name="grasp_gain")
 
@@ -110,12 +115,16 @@ class ControllerState(NamedTuple):
     u1L : integrated locked speed, m/s
     vd_prev, wd_prev : previous command, m/s and rad/s (for the feedforward rates)
     primed : False before the first step (no previous command, so no feedforward)
+    vd_rate, wd_rate : the filtered command rates, m/s^2 and rad/s^2 (with ``rate_filter > 0``;
+        kept whether or not the feedforward is on, so it resumes from the command's rate)
     """
 
     u1L: float = 0.0
     vd_prev: float = 0.0
     wd_prev: float = 0.0
     primed: bool = False
+    vd_rate: float = 0.0
+    wd_rate: float = 0.0
 
 
 class ControllerOutput(NamedTuple):
@@ -147,7 +156,9 @@ def controller_step(
     Notes
     -----
     1. Command (eq 15): :math:`v_2^d = \eta_1 y_h`, :math:`w_2^d = \eta_2 x_h`; its rates for the
-       feedforward are backward differences over ``dt`` (zero on the first step or when off).
+       feedforward are backward differences over ``dt`` (zero on the first step or when off),
+       with ``rate_filter`` :math:`\tau > 0` passed through the discrete first-order low-pass
+       :math:`r_k = r_{k-1} + \frac{dt}{\tau + dt}(\Delta_k / dt - r_{k-1})`.
     2. Bootstrapping (Section 3.2.2): if :math:`|u_L^1| <` ``bootstrap_eps`` it is replaced by the
        feasible component :math:`\bar u_L^1` of eq 22; if that is below ``bootstrap_eps`` too,
        :math:`(u_L^1, u_L^2) = 0` and the robots stop (the grasping control stays on).
@@ -189,10 +200,18 @@ def controller_step(
 
     vd = config.eta1 * yh
     wd = config.eta2 * xh
-    if gains.feedforward and state.primed:
+    if state.primed:
         vd_rate = (vd - state.vd_prev) / dt
         wd_rate = (wd - state.wd_prev) / dt
+        lag = config.rate_filter
+        if lag > 0.0:
+            k = dt / (lag + dt)
+            vd_rate = state.vd_rate + k * (vd_rate - state.vd_rate)
+            wd_rate = state.wd_rate + k * (wd_rate - state.wd_rate)
     else:
+        vd_rate = wd_rate = 0.0
+    rates = (vd_rate, wd_rate)  # the state's, whether or not the feedforward uses them
+    if not gains.feedforward:
         vd_rate = wd_rate = 0.0
 
     u1L = state.u1L
@@ -240,5 +259,5 @@ def controller_step(
         (fx, fy),
         tau,
         mode,
-        ControllerState(u1L_next, vd, wd, True),
+        ControllerState(u1L_next, vd, wd, True, *rates),
     )

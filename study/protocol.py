@@ -290,8 +290,8 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
 
     command = data.get("command", {})
     if not isinstance(command, dict):
-        raise ProtocolError("command: must be a table (eta1, eta2, scale)")
-    _known(command, "command", {"eta1", "eta2", "scale"})
+        raise ProtocolError("command: must be a table (eta1, eta2, scale, rate_filter_s)")
+    _known(command, "command", {"eta1", "eta2", "scale", "rate_filter_s"})
     from study.trial import CALIBRATED  # what the synthetic participants are made for
 
     # protocol key -> (ControllerConfig field, unit); a key left out keeps the calibrated value
@@ -302,11 +302,15 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         for key, (field, unit) in keys.items()
         if key in command
     }
+    rate_filter = CALIBRATED.rate_filter
+    if "rate_filter_s" in command:
+        rate_filter = _num(command, "rate_filter_s", "command", minimum=0.0, maximum=1.0, unit="s")
     controller = dataclasses.replace(
         CALIBRATED,
         eta1=given.get("eta1", CALIBRATED.eta1),
         eta2=given.get("eta2", CALIBRATED.eta2),
         command_scale=given.get("command_scale", CALIBRATED.command_scale),
+        rate_filter=rate_filter,
     )
 
     trial = _table(data, "trial")

@@ -68,9 +68,10 @@ def parse_condition(text: str) -> tuple[bool, bool]:
 
 
 #: The controller's settings the synthetic participants are calibrated for (docs/calibration.md):
-#: eq 15's command space 2.5 x the handle, 1.6 (m/s)/m and 1.2 (rad/s)/m of command. The paper
-#: protocol states them; a protocol without ``[command]`` gets them.
-CALIBRATED = ControllerConfig(eta1=1.6, eta2=1.2, command_scale=2.5)
+#: eq 15's command space 2.5 x the handle, 1.6 (m/s)/m and 1.2 (rad/s)/m of command, the command's
+#: rates low-passed over 50 ms for the feedforward. The paper protocol states them; a protocol
+#: without ``[command]`` gets them.
+CALIBRATED = ControllerConfig(eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=0.05)
 
 
 @dataclass(frozen=True)

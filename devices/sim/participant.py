@@ -20,10 +20,11 @@ conditions it moves its command toward the feasible line it sees (10 Hz cue) by 
 Styles (docs/calibration.md gives the sources): it corrects toward a cue only beyond a personal
 threshold of mismatch seen or force felt (the seed's aggressive subjects), and answers the visual
 cue by steering at the speed it drives; it slows for the difficulty it perceives (the view
-turning other than it commands; Fuller 2005); it lets go of turns the view does not follow
-(restraint, an internal model of the robots); its hand drifts where it cannot see it (Wann and
-Ibrahim 1992) and stops at the workspace's edge. Every style's parameter defaults to the driver
-of before (0), so logs of then re-run as they were. It works in the handle's metres.
+turning other than it commands; Fuller 2005) and speeds up gently (``speed_rise``); it lets go
+of turns the view does not follow (restraint, an internal model of the robots); its hand drifts
+where it cannot see it (Wann and Ibrahim 1992) and stops at the workspace's edge. Every style's
+parameter defaults to the driver of before (0), so logs of then re-run as they were. It works
+in the handle's metres.
 
 Parameters are drawn per participant from a population file (:mod:`study.population`; the
 built-in ``protocols/populations/default.toml``), documented in docs/simulated-lab.md.
@@ -84,6 +85,9 @@ class ParticipantParams:
     #: 1/s, how fast it lets go of the turn it commands beyond what it sees the view do (an
     #: internal model of the robots: 0, none, it keeps pushing; the seed's expert, a high one)
     restraint: float = 0.0
+    #: m/s^2, how fast its intended speed rises at most (0: at once, as before): a driver
+    #: accelerates gently from rest and out of a bend, slowing down is never held back
+    speed_rise: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -132,6 +136,7 @@ class SyntheticParticipant:
         self._master = master  # the handle it holds: :meth:`act` moves it
         self._reach = 0.95 * master.profile.workspace_radius  # it feels the workspace's edge
         self._drift = (0.0, 0.0)  # the hand's drift from where it means to be, m
+        self._speed = 0.0  # the speed it last intended, m/s
         self._difficulty = 0.0  # perceived: how far the robots are from doing what it commands
         self._last_heading = math.nan
         self._lapse_until = 0
@@ -207,8 +212,11 @@ class SyntheticParticipant:
             k = min(1.0, dt / p.difficulty_memory) if dt > 0 else 0.0
             self._difficulty += k * (surprise - self._difficulty)
             speed /= 1.0 + p.caution * self._difficulty
+        if p.speed_rise > 0.0:  # it speeds up gently (from rest: from 0 at its first look)
+            speed = min(speed, self._speed + p.speed_rise * dt)
         if i >= len(self._route) - 2:
             speed = 0.0
+        self._speed = speed
         xh = self._wd / self.eta2
         yh = speed / self.eta1
         if self.visual and self._cue is not None:

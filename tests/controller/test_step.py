@@ -27,7 +27,7 @@ CONFIG = ControllerConfig(max_turn_rate=math.inf)
 GAINS = TrackingGains(SymmetricGain(10.0, 0.0, 10.0), True, 52.0)
 REST = (0.575, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-states = st.builds(ControllerState, speeds, speeds, rates, st.booleans())
+states = st.builds(ControllerState, speeds, speeds, rates, st.booleans(), rates, rates)
 
 
 @given(
@@ -39,7 +39,15 @@ states = st.builds(ControllerState, speeds, speeds, rates, st.booleans())
     st.booleans(),
     st.floats(0.0, 200.0),
     states,
-    st.sampled_from([CONFIG, ControllerConfig(), ControllerConfig(force_limit=0.5, L=0.3)]),
+    st.sampled_from(
+        [
+            CONFIG,
+            ControllerConfig(),
+            ControllerConfig(force_limit=0.5, L=0.3),
+            ControllerConfig(rate_filter=0.05),
+            ControllerConfig(rate_filter=1e-4, max_turn_rate=math.inf),
+        ]
+    ),
 )
 def test_fast_step_equals_the_matrix_version(
     q: tuple[float, float, float, float, float, float],
@@ -65,10 +73,44 @@ def test_fast_step_equals_the_matrix_version(
         (fast.ef, ref.ef),
         (fast.tau_h, ref.tau_h),
         (fast.state[:3], ref.state[:3]),
+        (fast.state[4:], ref.state[4:]),
     ]
     for got, want in pairs:
         np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-9, atol=1e-9)
     assert fast.state.primed
+
+
+def test_the_rate_filter_is_a_first_order_lag_of_the_command_rate() -> None:
+    # A command rising at a constant rate r: the plain differences give r from the second step
+    # on; the filter with time constant tau gives r (1 - c^k) after k of them, c = tau/(tau + dt).
+    tau, r = 0.05, 0.4  # s, m/s^2
+    config = ControllerConfig(rate_filter=tau)
+    c = tau / (tau + config.dt)
+    state = ControllerState()
+    for k in range(200):
+        yh = r * k * config.dt / config.eta1  # vd = r t
+        out = controller_step(REST, 0.0, 0.0, yh, GAINS, config, state)
+        state = out.state
+        assert state.vd_rate == pytest.approx(r * (1.0 - c**k), rel=1e-9, abs=1e-12)
+        assert state.wd_rate == 0.0
+    # with the feedforward off the filter keeps up, so switching it on resumes from r
+    off = GAINS._replace(feedforward=False)
+    for k in range(200, 400):
+        state = controller_step(
+            REST, 0.0, 0.0, r * k * config.dt / config.eta1, off, config, state
+        ).state
+    assert state.vd_rate == pytest.approx(r, rel=1e-6)
+    # tau = 0 is the plain difference, bit for bit
+    plain = controller_step(
+        REST, 0.0, 0.0, 0.02, GAINS, CONFIG, ControllerState(0.2, 0.1, 0.0, True)
+    )
+    assert plain.state.vd_rate == (CONFIG.eta1 * 0.02 - 0.1) / CONFIG.dt
+
+
+@pytest.mark.parametrize("bad", [-0.01, math.nan, math.inf])
+def test_a_bad_rate_filter_is_refused(bad: float) -> None:
+    with pytest.raises(ControllerConfigError, match="rate_filter"):
+        ControllerConfig(rate_filter=bad)
 
 
 def test_bootstrapping_starts_from_rest() -> None:

@@ -67,3 +67,24 @@ def test_a_drifting_hand_varies_the_speed_it_commands() -> None:
     drifting = _run("NH/NV", seconds=40.0, hand_drift=0.008, drift_time=1.0)
     assert drifting.metrics.ev_rms > 1.5 * still.metrics.ev_rms
     assert ParticipantParams.hand_drift == 0.0
+
+
+def test_a_driver_speeds_up_gently_from_rest() -> None:
+    gentle = _run("NH/NV", seconds=6.0, speed_rise=0.2, motor_noise=0.0)
+    sudden = _run("NH/NV", seconds=6.0, speed_rise=0.0, motor_noise=0.0)
+    eta1 = load_protocol("paper").controller.eta1
+    for r in (gentle, sudden):
+        assert r.outcome == "timeout"  # still driving when the 6 s are up
+    t, vd = gentle.signals["t"], eta1 * gentle.signals["yh"]
+    # the speed it commands never runs ahead of speed_rise x time (its hand lags its intention)
+    assert np.all(vd <= 0.2 * t + 1e-3)
+    preferred = participant_params(3, 2).preferred_speed
+    t_s, vd_s = sudden.signals["t"], eta1 * sudden.signals["yh"]
+    # from rest to 80 % of its preferred speed: at once (the hand's lag) or over about a second
+    reach = [float(tt[np.argmax(v > 0.8 * preferred)]) for tt, v in ((t, vd), (t_s, vd_s))]
+    assert reach[1] < 0.5 < 0.8 * preferred / 0.2 < reach[0] + 0.3
+    # and the controller's tracking error at the start is smaller for it
+    start = t < 1.5
+    ev_gentle, ev_sudden = gentle.signals["ev"][start], sudden.signals["ev"][start]
+    assert np.abs(ev_gentle).max() < 0.5 * np.abs(ev_sudden).max()
+    assert ParticipantParams.speed_rise == 0.0  # the default keeps the driver of before

@@ -47,6 +47,12 @@ def test_performance_is_section_4_2() -> None:
     assert (p.haptic_policy, p.haptic_gain) == ("fixed", 52.0)
     assert not p.degrade_at_line2
     assert p.order_policy == "latin-square"
+    # the paper protocol's speeds per metre of the handle, in the handle's own metres
+    c, paper = p.controller, load_protocol(PROTOCOLS / "paper.toml").controller
+    assert c.command_scale == 1.0
+    assert c.eta1 == paper.eta1 * paper.command_scale
+    assert c.eta2 == paper.eta2 * paper.command_scale
+    assert c.rate_filter == paper.rate_filter == 0.05
 
 
 def test_a_protocol_sets_the_command_space() -> None:
@@ -58,6 +64,7 @@ def test_a_protocol_sets_the_command_space() -> None:
 
     paper = parse_protocol(PAPER, PROTOCOLS).controller
     assert (paper.command_scale, paper.eta1, paper.eta2) == (2.5, 1.6, 1.2)
+    assert paper.rate_filter == 0.05
     bare = re.sub(r"\[command\].*?\n\n(?=\[trial\])", "", PAPER, flags=re.S)
     assert "[command]" not in bare
     from study.trial import CALIBRATED
@@ -69,6 +76,8 @@ def test_a_protocol_sets_the_command_space() -> None:
     assert (p.controller.eta1, p.controller.eta2, p.controller.command_scale) == (3.5, 2.5, 2.5)
     setup = _setup(p, "H/V", 1, "lab", None, 52.0, True, 100.0)
     assert setup.controller == p.controller
+    plain = bare.replace("[trial]", "[command]\nrate_filter_s = 0\n\n[trial]", 1)
+    assert parse_protocol(plain, PROTOCOLS).controller.rate_filter == 0.0  # plain differences
     with pytest.raises(ProtocolError, match="command: must be a table"):
         parse_protocol("command = 3\n" + bare, PROTOCOLS)
 
@@ -137,6 +146,8 @@ def test_a_protocol_sets_the_command_space() -> None:
         ("eta2 = 1.2", "eta2 = 0", r"command.eta2: must be > 0 \(rad/s\)/m"),
         ("eta2 = 1.2", "eta3 = 1", r"command.eta3: unknown key"),
         ("scale = 2.5", "scale = -2", r"command.scale: must be > 0 command metres"),
+        ("rate_filter_s = 0.05", "rate_filter_s = -1", r"command.rate_filter_s: must be >= 0 s"),
+        ("rate_filter_s = 0.05", "rate_filter_s = 5", r"command.rate_filter_s: must be <= 1 s"),
     ],
 )
 def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:
