@@ -35,6 +35,7 @@ import hashlib
 import json
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -263,7 +264,7 @@ def simulate_session(job: SessionJob) -> dict[str, Any]:
     if rig.profile != job.profile:
         raise PowerError(f"this worker's simulated lab is {rig.profile!r}, not {job.profile!r}")
     sid = f"S{job.subject + 1:02d}"
-    with tempfile.TemporaryDirectory(prefix="study-power-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="study-power-", dir=_SCRATCH) as tmp:
         data = Path(tmp)
         add_subject(data, sid, consent_given=True, form_version="synthetic", synthetic=True)
         plan = make_plan(
@@ -405,6 +406,12 @@ class SessionCache:
 # --- running the sessions ------------------------------------------------------------------------
 
 
+#: The local pool's folder for its workers' sessions (set in the main process before it forks
+#: them): removed by the main process once the workers have stopped, so a worker killed while
+#: it made or removed its own folder leaves nothing behind. None: the system's temporary folder.
+_SCRATCH: str | None = None
+
+
 def _worker_init() -> None:
     """A pool worker leaves Ctrl-C to the main process (which stops the pool), and ends on
     SIGTERM by unwinding (its session's temporary folder is removed)."""
@@ -451,32 +458,40 @@ def _pool_run(
     from concurrent.futures.process import BrokenProcessPool
     from multiprocessing import get_context
 
+    global _SCRATCH
     left = list(todo)
     broken = 0
-    while left:
-        finished: set[tuple[int, int]] = set()
-        pool = ProcessPoolExecutor(
-            max_workers=jobs, mp_context=get_context("fork"), initializer=_worker_init
-        )
-        try:
-            futures = {pool.submit(_pool_session, job): job for job in left}
-            pending = set(futures)
-            while pending:
-                ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in ready:
-                    job = futures[fut]
-                    done(job, fut.result())
-                    finished.add(job.key)
-            pool.shutdown()
-        except BrokenProcessPool:
-            _stop_pool(pool)
-            broken += 1
-            if broken > 3:
-                raise PowerError("the process pool's workers kept dying (out of memory?)") from None
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        left = [j for j in left if j.key not in finished]
+    _SCRATCH = tempfile.mkdtemp(prefix="study-power-")
+    try:
+        while left:
+            finished: set[tuple[int, int]] = set()
+            pool = ProcessPoolExecutor(
+                max_workers=jobs, mp_context=get_context("fork"), initializer=_worker_init
+            )
+            try:
+                futures = {pool.submit(_pool_session, job): job for job in left}
+                pending = set(futures)
+                while pending:
+                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in ready:
+                        job = futures[fut]
+                        done(job, fut.result())
+                        finished.add(job.key)
+                pool.shutdown()
+            except BrokenProcessPool:
+                _stop_pool(pool)
+                broken += 1
+                if broken > 3:
+                    raise PowerError(
+                        "the process pool's workers kept dying (out of memory?)"
+                    ) from None
+            except BaseException:
+                _stop_pool(pool)
+                raise
+            left = [j for j in left if j.key not in finished]
+    finally:
+        shutil.rmtree(_SCRATCH, ignore_errors=True)  # the workers have stopped
+        _SCRATCH = None
 
 
 def _dask_run(
