@@ -82,7 +82,9 @@ def test_a_driver_speeds_up_gently_from_rest() -> None:
     t_s, vd_s = sudden.signals["t"], eta1 * sudden.signals["yh"]
     # from rest to 80 % of its preferred speed: at once (the hand's lag) or over about a second
     reach = [float(tt[np.argmax(v > 0.8 * preferred)]) for tt, v in ((t, vd), (t_s, vd_s))]
-    assert reach[1] < 0.5 < 0.8 * preferred / 0.2 < reach[0] + 0.3
+    ramp = 0.8 * preferred / 0.2  # s, the time speed_rise takes to 80 % (0.73 s here)
+    assert reach[1] < 0.5
+    assert reach[0] > ramp - 0.3
     # and the controller's tracking error at the start is smaller for it
     start = t < 1.5
     ev_gentle, ev_sudden = gentle.signals["ev"][start], sudden.signals["ev"][start]
