@@ -337,7 +337,13 @@ def test_a_whole_session_on_the_stand_ins_through_study_run(
         assert (r["rig"], r["input"], r["haptic_display"]) == ("hardware", "omega", "omega")
         log = read_log(rec.with_suffix(".mcap"))
         assert log.metadata["trial"]["profile"] == "hardware"
-        assert len(log.images) > 60  # 3 s of pictures
+        # pictures all through the 3 s attempt (the stand-in camera's rate is the host's: 45-90
+        # in 3 s on a 2-core machine, so their spread is checked, not their number)
+        shots = np.array([t for t, _ in log.images], dtype=float) * 1e-9
+        assert len(shots) > 20
+        assert shots[0] < 0.5
+        assert shots[-1] > 2.5
+        assert np.diff(shots).max() < 0.5
         assert len(log.signal("/mocap/frame")) > 0.8 * 240 * 3
         check = verify(rec.with_suffix(".mcap"))  # re-checked: the controller re-run on its inputs
         assert (check.kind, check.max_trajectory_diff) == ("hardware", None)
