@@ -3,7 +3,9 @@
  * Usage: harness [-r] robot.elf
  * -r: real time (simulated time kept at or behind the wall clock, sleeping when ahead), so the
  * firmware's 100 ms watchdog is wall-clock time and the process takes only the CPU it needs;
- * without it simavr runs as fast as it can.
+ * without it simavr runs as fast as it can. The firmware idles between bytes: simavr then jumps
+ * to the next timer event, and this harness alone decides how long that takes in wall time
+ * (simavr's own sleep callback, which would sleep the idle time again, is replaced).
  * Prints "pty <path>" once the UART is on a pseudo-terminal, then "pwm <OCR0A> <OCR0B> <cycle>"
  * every time either PWM compare register changes, and "pin <0|1> <cycle>" when PB0 changes (high
  * while the firmware checks and applies a frame), with the simulated cycle count (16 MHz).
@@ -23,6 +25,12 @@
 #define PORTB_ADDR 0x25 /* PB0 is high while the firmware handles a frame */
 
 static uart_pty_t uart;
+
+/* simavr calls this with the cycles the sleeping CPU skipped: the main loop keeps the time */
+static void skip_sleep(avr_t *avr, avr_cycle_count_t how_long) {
+    (void)avr;
+    (void)how_long;
+}
 
 static double wall_s(void) {
     struct timespec ts;
@@ -49,6 +57,7 @@ int main(int argc, char **argv) {
     }
     avr_init(avr);
     avr->frequency = 16000000;
+    avr->sleep = skip_sleep;
     avr_load_firmware(avr, &fw);
     uart_pty_init(avr, &uart);
     uart_pty_connect(&uart, '0');

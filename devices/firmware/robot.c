@@ -9,11 +9,14 @@
  *   0x5A, sequence, CRC-8 of the sequence.
  * A bad CRC or garbage is skipped: the parser looks for the next start byte after the one that
  * failed. When no valid frame has arrived for 100 ms both motors stop (50 % duty).
+ * With nothing to do the CPU idles (sleep mode IDLE: the timers, the PWM and the UART run on); a
+ * received byte or the 1 kHz tick wakes it, so a byte waits at most one loop, not a millisecond.
  *
  * Build: avr-gcc -mmcu=atmega328p -DF_CPU=16000000UL -Os -o robot.elf robot.c
  */
 #include <avr/interrupt.h>
 #include <avr/io.h>
+#include <avr/sleep.h>
 #include <stdint.h>
 
 #define START 0xA5
@@ -87,6 +90,7 @@ int main(void) {
     TCCR2B = _BV(CS22);  /* clk/64 */
     OCR2A = 249;
     TIMSK2 = _BV(OCIE2A);
+    set_sleep_mode(SLEEP_MODE_IDLE);
     sei();
 
     uint8_t frame[FRAME];
@@ -127,5 +131,15 @@ int main(void) {
             OCR0B = NEUTRAL;
             stopped = 1;
         }
+        /* idle until an interrupt; the buffer is checked with interrupts off and the instruction
+         * after sei() runs before any pending interrupt, so a byte cannot slip in unseen */
+        cli();
+        if (rx_tail == rx_head) {
+            sleep_enable();
+            sei();
+            sleep_cpu();
+            sleep_disable();
+        }
+        sei();
     }
 }

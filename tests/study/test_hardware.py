@@ -330,7 +330,8 @@ def test_a_whole_session_on_the_stand_ins_through_study_run(
         assert f"ok   {device}" in screen
     sdir = data / "A"
     records = sorted(sdir.glob("*/attempt-*.json"))
-    assert len(records) == 2
+    ends = [(rec.parent.name, rec.stem, json.loads(rec.read_text())["reason"]) for rec in records]
+    assert len(records) == 2, ends  # (an attempt ended by the rig, say a late robot, is redone)
     for rec in records:
         r = json.loads(rec.read_text())
         assert (r["outcome"], r["counts"]) == ("timeout", "measured"), r
