@@ -436,6 +436,7 @@ def _pool_session(job: SessionJob) -> dict[str, Any]:
 def _stop_pool(pool: Any) -> None:
     """Cancel what has not started and end the workers (SIGTERM, then SIGKILL after 5 s)."""
     procs = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)  # (shutdown forgets it)
     pool.shutdown(wait=False, cancel_futures=True)
     for proc in procs:
         with contextlib.suppress(OSError, ValueError):
@@ -446,6 +447,11 @@ def _stop_pool(pool: Any) -> None:
         if proc.is_alive():
             proc.kill()
             proc.join(1.0)
+    # The pool's manager thread closes its wake-up pipe as it ends; Python 3.11's exit hook
+    # writes to that pipe unless it is closed already, so a thread still ending at exit raced it
+    # ("OSError: Bad file descriptor" printed after the one-line error). Let it end first.
+    if manager is not None:
+        manager.join(5.0)
 
 
 def _pool_run(
