@@ -174,7 +174,8 @@ class SyntheticParticipant:
         self._marks.append((now_ns, self._felt_sq, self._hand_sq, self._acts))
         if now_ns < self._lapse_until:
             return  # attention elsewhere: the hand keeps its last target
-        chance = self._lapse_p * (now_ns - self._last_ns) * 1e-9
+        # the hazard runs while it attends: the time since its last look or its lapse's end
+        chance = self._lapse_p * (now_ns - max(self._last_ns, self._lapse_until)) * 1e-9
         if self._lapse_p > 0.0 and self._primed and self._rng.random() < chance:
             self._lapse_until = now_ns + self._lapse_ns
             self.lapses.append(now_ns)

@@ -90,3 +90,32 @@ def test_a_driver_speeds_up_gently_from_rest() -> None:
     ev_gentle, ev_sudden = gentle.signals["ev"][start], sudden.signals["ev"][start]
     assert np.abs(ev_gentle).max() < 0.5 * np.abs(ev_sudden).max()
     assert ParticipantParams.speed_rise == 0.0  # the default keeps the driver of before
+
+
+def test_lapses_come_at_their_rate_of_attended_time_and_do_not_chain() -> None:
+    """The lapse hazard runs only while the driver attends: a lapse's own seconds are not
+    exposure, so the look after a lapse starts another with the chance of one look, not of the
+    whole lapse (which had chained half the lapses of this driver into one long absence)."""
+    from devices.sim.camera import CameraView
+    from devices.sim.master import SimMaster
+    from devices.sim.participant import SyntheticParticipant
+
+    rate, duration = 6.0, 5.0  # per minute, s: 0.1 per attended second
+    p = dataclasses.replace(participant_params(3, 2), lapse_rate=rate, lapse_duration=duration)
+    route = np.column_stack([np.linspace(0.0, 100.0, 5001), np.zeros(5001)])
+    driver = SyntheticParticipant(
+        p, route, 1.6, 1.2, 0.575, False, False, np.random.default_rng(5),
+        master=SimMaster(PROFILES["lab"].master, 1000),
+    )  # fmt: skip
+    look_ns = 1_000_000_000 // 30
+    looks = 30 * 1200  # 20 min of looks at the camera's rate
+    for k in range(looks):
+        driver.see(k * look_ns, CameraView(k * look_ns, 0.0, 0.0, 0.0, 1.0))
+    n = len(driver.lapses)
+    # renewal: attended time = 1200 - n x 5 s, with 0.1 lapses per attended second: n near 80
+    # (the hazard counting the lapses too gives n near 1200 x 0.1 = 120)
+    expected = 0.1 * 1200.0 / (1.0 + 0.1 * duration)
+    assert abs(n - expected) < 3.0 * np.sqrt(expected), (n, expected)
+    gaps = np.diff(np.array(driver.lapses)) * 1e-9 - duration
+    # a lapse right at the end of the last: the chance of one look, 0.1 / 30 (0.3 %)
+    assert np.mean(gaps < 0.05) < 0.05
