@@ -131,6 +131,30 @@ def test_the_watchdog_stops_the_motors_100_ms_after_the_last_frame(robot: Robot)
     link.close()
 
 
+def test_an_idle_robot_sleeps_and_keeps_real_time(built: tuple[Path, Path]) -> None:
+    """The firmware idles between bytes (sleep mode IDLE), so an emulated Uno in real time takes
+    a small share of a core (a busy-polling one took 60 %), and still answers every frame."""
+    import resource
+
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = Robot(built, realtime=True)
+    try:
+        link = RobotLink(r.pty, GEOMETRY, ack_timeout_s=10.0)
+        t0 = time.monotonic()
+        for k in range(20):  # 20 frames over 2 s of wall time, each acknowledged
+            link.send_levels(300 + k, -300 - k)
+            _wait(lambda k=k: (link.poll(), link.acked > k)[1])
+            time.sleep(0.1)
+        wall = time.monotonic() - t0
+        link.close()
+    finally:
+        r.kill()
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    assert link.acked == 20
+    assert cpu < 0.25 * wall, (cpu, wall)  # measured 0.3 s in 5 s; the busy-polling firmware 1.9 s in 2.1 s
+
+
 def test_a_link_cut_mid_trial_ends_the_attempt_as_aborted(robot: Robot) -> None:
     """The real trial loop on the simulated lab, its wheel commands also sent to the firmware;
     the harness killed mid-trial (the radio gone): the attempt ends aborted with the reason."""
