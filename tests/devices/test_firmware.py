@@ -141,9 +141,14 @@ def test_an_idle_robot_sleeps_and_keeps_real_time(built: tuple[Path, Path]) -> N
     try:
         link = RobotLink(r.pty, GEOMETRY, ack_timeout_s=10.0)
         t0 = time.monotonic()
-        for k in range(20):  # 20 frames over 2 s of wall time, each acknowledged
-            link.send_levels(300 + k, -300 - k)
-            _wait(lambda k=k: (link.poll(), link.acked > k)[1])
+
+        def acked() -> bool:
+            link.poll()
+            return link.acked > sent
+
+        for sent in range(20):  # 20 frames over 2 s of wall time, each acknowledged
+            link.send_levels(300 + sent, -300 - sent)
+            _wait(acked)
             time.sleep(0.1)
         wall = time.monotonic() - t0
         link.close()
@@ -152,7 +157,10 @@ def test_an_idle_robot_sleeps_and_keeps_real_time(built: tuple[Path, Path]) -> N
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     assert link.acked == 20
-    assert cpu < 0.25 * wall, (cpu, wall)  # measured 0.3 s in 5 s; the busy-polling firmware 1.9 s in 2.1 s
+    assert cpu < 0.25 * wall, (
+        cpu,
+        wall,
+    )  # measured 0.3 s in 5 s; the busy-polling firmware 1.9 s in 2.1 s
 
 
 def test_a_link_cut_mid_trial_ends_the_attempt_as_aborted(robot: Robot) -> None:
