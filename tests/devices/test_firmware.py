@@ -131,7 +131,7 @@ def test_the_watchdog_stops_the_motors_100_ms_after_the_last_frame(robot: Robot)
     link.close()
 
 
-def test_an_idle_robot_sleeps_and_keeps_real_time(built: tuple[Path, Path]) -> None:
+def test_an_idle_robot_sleeps_and_answers_every_frame(built: tuple[Path, Path]) -> None:
     """The firmware idles between bytes (sleep mode IDLE), so an emulated Uno in real time takes
     a small share of a core (a busy-polling one took 60 %), and still answers every frame."""
     import resource
@@ -157,10 +157,8 @@ def test_an_idle_robot_sleeps_and_keeps_real_time(built: tuple[Path, Path]) -> N
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     assert link.acked == 20
-    assert cpu < 0.25 * wall, (
-        cpu,
-        wall,
-    )  # measured 0.3 s in 5 s; the busy-polling firmware 1.9 s in 2.1 s
+    # measured 0.3 s of CPU in 5 s; the busy-polling firmware took 1.9 s in 2.1 s
+    assert cpu < 0.25 * wall, (cpu, wall)
 
 
 def test_a_link_cut_mid_trial_ends_the_attempt_as_aborted(robot: Robot) -> None:
