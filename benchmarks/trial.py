@@ -122,7 +122,7 @@ def main() -> None:
     digest = hashlib.sha256(b"".join(v.tobytes() for v in result.signals.values())).hexdigest()
     print(f"trial: {result.outcome} after {result.time:.1f} s simulated ({setup.condition}, lab)")
     print(f"wall time (median of 5):   {wall:6.3f} s   (signals {digest[:12]})")
-    print(f"real-time factor:          {result.time / wall:6.1f} x   (goal >= 100x)")
+    print(f"real-time factor:          {result.time / wall:6.1f} x   (goal >= 500x, floor 200x)")
     if not args.no_old:
         compare(args.against)
     # The machine's speed varies (a shared VM): the controller step, timed in the same run, is
