@@ -297,21 +297,16 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
     # protocol key -> (ControllerConfig field, unit); a key left out keeps the calibrated value
     keys = {"eta1": ("eta1", "(m/s)/m"), "eta2": ("eta2", "(rad/s)/m"),
             "scale": ("command_scale", "command metres per handle metre")}  # fmt: skip
-    given = {
+    given: dict[str, Any] = {  # ControllerConfig field -> value
         field: _num(command, key, "command", above=0.0, maximum=1000.0, unit=unit)
         for key, (field, unit) in keys.items()
         if key in command
     }
-    rate_filter = CALIBRATED.rate_filter
     if "rate_filter_s" in command:
-        rate_filter = _num(command, "rate_filter_s", "command", minimum=0.0, maximum=1.0, unit="s")
-    controller = dataclasses.replace(
-        CALIBRATED,
-        eta1=given.get("eta1", CALIBRATED.eta1),
-        eta2=given.get("eta2", CALIBRATED.eta2),
-        command_scale=given.get("command_scale", CALIBRATED.command_scale),
-        rate_filter=rate_filter,
-    )
+        given["rate_filter"] = _num(
+            command, "rate_filter_s", "command", minimum=0.0, maximum=1.0, unit="s"
+        )
+    controller = dataclasses.replace(CALIBRATED, **given)
 
     trial = _table(data, "trial")
     _known(trial, "trial", {"time_limit_s", "failure", "redo_failures", "ultimate_failure_after"})
