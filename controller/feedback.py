@@ -8,7 +8,7 @@ scaled command space ``(vd2, L wd2)`` the feasible set is the line spanned by
 
 from __future__ import annotations
 
-import math
+from controller.numeric import hypot
 
 
 def feasible_coordinates(
@@ -58,7 +58,7 @@ def feasible_direction(
     """
     fx = eta1 * sa
     fy = L * eta2 * ca
-    n = math.hypot(fx, fy)
+    n = hypot(fx, fy)
     return fx / n, fy / n
 
 
@@ -88,7 +88,7 @@ def haptic_cue(d1: float, d2: float, kh: float, force_limit: float) -> tuple[flo
     """
     f1 = -kh * d1
     f2 = -kh * d2
-    n = math.hypot(f1, f2)
+    n = hypot(f1, f2)
     if n > force_limit:
         scale = force_limit / n
         return f1 * scale, f2 * scale

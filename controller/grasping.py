@@ -53,7 +53,8 @@ def grasping_control_trig(
     K : potential gain, SPD
     L : squeezing distance, m
     """
-    g1, g2 = K.apply(h1, h2)
+    g1 = K.k11 * h1 + K.k12 * h2  # K.apply(h1, h2), written out for the compiled loop
+    g2 = K.k12 * h1 + K.k22 * h2
     along2 = c2 * g1 + s2 * g2
     cross2 = s2 * g1 - c2 * g2
     LL = L * L

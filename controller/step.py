@@ -186,9 +186,34 @@ def controller_step(
     ----------
     Seed paper, Sections 2.3 and 3, eqs 13-24.
     """
-    L = config.L
-    dt = config.dt
-    eps = config.bootstrap_eps
+    return step_core(
+        q, phi2_rate, xh, yh, gains.lam, gains.feedforward, gains.kh, config.L, config.dt,
+        config.bootstrap_eps, config.eta1, config.eta2, config.grasp_gain, config.force_limit,
+        config.max_turn_rate, config.rate_filter, state,
+    )  # fmt: skip
+
+
+def step_core(
+    q: tuple[float, float, float, float, float, float],
+    phi2_rate: float,
+    xh: float,
+    yh: float,
+    lam: SymmetricGain,
+    feedforward: bool,
+    kh: float,
+    L: float,
+    dt: float,
+    eps: float,
+    eta1: float,
+    eta2: float,
+    grasp_gain: SymmetricGain,
+    force_limit: float,
+    max_turn_rate: float,
+    rate_filter: float,
+    state: ControllerState,
+) -> ControllerOutput:
+    """:func:`controller_step` with the gains and the configuration as plain values: scalar
+    code only, so the compiled trial loop (:mod:`study.kernel`) compiles this same source."""
     p1 = q[2]
     p2 = q[5]
     c1 = math.cos(p1)
@@ -198,12 +223,12 @@ def controller_step(
     ca = c1 * c2 + s1 * s2  # cos(phi1 - phi2)
     sa = s1 * c2 - c1 * s2  # sin(phi1 - phi2)
 
-    vd = config.eta1 * yh
-    wd = config.eta2 * xh
+    vd = eta1 * yh
+    wd = eta2 * xh
     if state.primed:
         vd_rate = (vd - state.vd_prev) / dt
         wd_rate = (wd - state.wd_prev) / dt
-        lag = config.rate_filter
+        lag = rate_filter
         if lag > 0.0:
             k = dt / (lag + dt)
             vd_rate = state.vd_rate + k * (vd_rate - state.vd_rate)
@@ -211,7 +236,7 @@ def controller_step(
     else:
         vd_rate = wd_rate = 0.0
     rates = (vd_rate, wd_rate)  # the state's, whether or not the feedforward uses them
-    if not gains.feedforward:
+    if not feedforward:
         vd_rate = wd_rate = 0.0
 
     u1L = state.u1L
@@ -224,14 +249,12 @@ def controller_step(
             mode = Mode.STOPPED
 
     ev, ew = tracking_errors(u1L, ca, sa, vd, wd, L)
-    if mode is Mode.STOPPED:
+    if mode == Mode.STOPPED:
         u1L_rate = u2L = 0.0
         u1L_next = 0.0
     else:
-        u1L_rate, u2L = tracking_control(
-            u1L, ca, sa, phi2_rate, ev, ew, vd_rate, wd_rate, gains.lam, L
-        )
-        limit = config.max_turn_rate
+        u1L_rate, u2L = tracking_control(u1L, ca, sa, phi2_rate, ev, ew, vd_rate, wd_rate, lam, L)
+        limit = max_turn_rate
         if u2L > limit:
             u2L = limit
         elif u2L < -limit:
@@ -242,12 +265,12 @@ def controller_step(
 
     h1 = q[0] - q[3] - L * c2
     h2 = q[1] - q[4] - L * s2
-    uC1, uC2 = grasping_control_trig(h1, h2, c1, s1, c2, s2, ca, sa, config.grasp_gain, L)
+    uC1, uC2 = grasping_control_trig(h1, h2, c1, s1, c2, s2, ca, sa, grasp_gain, L)
     u = decode(u1L, u2L, uC1, uC2, ca, sa, L)
 
-    fx, fy = feasible_direction(ca, sa, config.eta1, config.eta2, L)
+    fx, fy = feasible_direction(ca, sa, eta1, eta2, L)
     d = mismatch(xh, yh, fx, fy)
-    tau = haptic_cue(d[0], d[1], gains.kh, config.force_limit)
+    tau = haptic_cue(d[0], d[1], kh, force_limit)
 
     return ControllerOutput(
         u,
@@ -259,5 +282,5 @@ def controller_step(
         (fx, fy),
         tau,
         mode,
-        ControllerState(u1L_next, vd, wd, True, *rates),
+        ControllerState(u1L_next, vd, wd, True, rates[0], rates[1]),
     )

@@ -99,7 +99,8 @@ def tracking_control(
     """
     if u1L == 0.0:
         raise ValueError("tracking_control: u1L = 0 makes P singular; bootstrap first (eq 22)")
-    le1, le2 = lam.apply(ev, ew)
+    le1 = lam.k11 * ev + lam.k12 * ew  # lam.apply(ev, ew), written out for the compiled loop
+    le2 = lam.k12 * ev + lam.k22 * ew
     r1 = vd_rate - le1
     r2 = wd_rate - le2
     return ca * r1 + L * sa * r2, phi2_rate + (L * ca * r2 - sa * r1) / u1L
