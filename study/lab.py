@@ -189,20 +189,22 @@ def simulated_lab(
     operator: OperatorFactory = synthetic_operator,
     *,
     wall_clock: bool = False,
+    lists: bool = True,
 ) -> Lab:
     """The simulated lab of ``setup.profile``: simulated robots (1 kHz plant), motion capture,
     camera, and the operator ``operator`` builds (a synthetic participant by default).
 
     The random streams are spawned from (seed, participant) in a fixed order, so the same setup
-    gives the same trial bit for bit whoever drives."""
+    gives the same trial bit for bit whoever drives. ``lists=False`` leaves the drawn noise in
+    arrays only (for the compiled loop, which cannot run the Python tasks then)."""
     profile = _profile(setup.profile)
     root = np.random.SeedSequence([setup.seed, setup.participant, 1])
     rng_robots, rng_mocap, rng_person = (np.random.default_rng(s) for s in root.spawn(3))
     duration = setup.time_limit + 1.0
     robots = SimRobots(
-        profile.robot, start_pose(setup), profile.plant_rate_hz, rng_robots, duration
+        profile.robot, start_pose(setup), profile.plant_rate_hz, rng_robots, duration, lists=lists
     )
-    mocap = SimMocap(profile.mocap, robots.pose, rng_mocap, duration)
+    mocap = SimMocap(profile.mocap, robots.pose, rng_mocap, duration, lists=lists)
     camera = SimCamera(robots.pose)
     seat = operator(setup, rng_person, profile)
 

@@ -158,6 +158,7 @@ def run_trial(
     wall_clock: bool | None = None,
     on_status: Callable[[dict[str, float]], None] | None = None,
     lab: Lab | None = None,
+    compiled: bool | None = None,
 ) -> TrialResult:
     """Run one trial on ``lab`` (the simulated lab with a synthetic participant by default).
 
@@ -176,8 +177,22 @@ def run_trial(
     ``study replay --verify``). ``wall_clock`` runs the schedule against real time, logging
     deadline statistics each second; by default the lab says (a person's lab runs on it).
     The robots are commanded to stop on every way out.
+
+    A trial on the simulated lab with its synthetic participant and none of the options above
+    runs compiled (:mod:`study.kernel`: the same results to the bit, about 30 times faster);
+    ``compiled=False`` runs it here all the same, ``True`` insists (TrialError where it cannot).
     """
     haptic, visual = parse_condition(setup.condition)
+    plain = (
+        lab is None and log is None and abort is None and on_status is None
+        and replay_master is None and not wall_clock and timings is None
+    )  # fmt: skip
+    if compiled or (compiled is None and plain):
+        if not plain:
+            raise TrialError("compiled: only a plain trial on the simulated lab runs compiled")
+        from study.kernel.loop import compiled_trial
+
+        return compiled_trial(setup)
     if lab is None:
         seat = synthetic_operator if replay_master is None else replay_operator(replay_master)
         lab = simulated_lab(setup, seat, wall_clock=bool(wall_clock))

@@ -37,6 +37,8 @@ class SimMocap:
         truth: Callable[[], Pose6],
         rng: np.random.Generator,
         duration_s: float,
+        *,
+        lists: bool = True,
     ) -> None:
         self.profile = profile
         self.rate_hz = profile.rate_hz
@@ -44,9 +46,14 @@ class SimMocap:
         n = int(duration_s * profile.rate_hz) + 2
         noise_rng, drop_rng = rng.spawn(2)
         scale = np.array([profile.position_noise, profile.position_noise, profile.yaw_noise] * 2)
-        self._noise = (noise_rng.normal(size=(n, 6)) * scale).tolist()
-        self._drop1 = dropout_mask(profile, n, drop_rng).tolist()
-        self._drop2 = dropout_mask(profile, n, drop_rng).tolist()
+        #: every frame's noise (n, 6) and the two robots' dropouts (n,), drawn up front (the
+        #: compiled loop reads these arrays; the Python loop lists of them: ``lists``)
+        self.noise = noise_rng.normal(size=(n, 6)) * scale
+        self.drop1 = dropout_mask(profile, n, drop_rng)
+        self.drop2 = dropout_mask(profile, n, drop_rng)
+        self._noise = self.noise.tolist() if lists else []
+        self._drop1 = self.drop1.tolist() if lists else []
+        self._drop2 = self.drop2.tolist() if lists else []
         self._latency_ns = round(profile.latency * 1e9)
         self._queue: deque[PoseFrame] = deque()
         self._k = 0

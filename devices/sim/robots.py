@@ -49,6 +49,8 @@ class SimRobots:
         rate_hz: int,
         rng: np.random.Generator,
         duration_s: float,
+        *,
+        lists: bool = True,
     ) -> None:
         self.profile = profile
         self.geometry = DriveGeometry(
@@ -70,7 +72,10 @@ class SimRobots:
             slip = (np.ones((n, 4)) if slip is None else slip) * (
                 1.0 + traction(rng, n, self.dt, profile.traction_std, profile.traction_time)
             )
-        self._slip = slip.tolist() if slip is not None else None
+        #: the wheels' ground-speed factors per plant step (n, 4), None: none (the compiled loop
+        #: reads this array; the Python loop a list of it, faster to index: ``lists``)
+        self.slip = slip
+        self._slip = slip.tolist() if slip is not None and lists else None
         self._k = 0
         self._wheel = (profile.wheel_radius, 0.5 * profile.track, profile.wheel_speed_limit)
         levels = profile.pwm_levels

@@ -91,8 +91,8 @@ def _hypot_overload(x, y):  # type: ignore[no-untyped-def]
 def shared(*fns: Callable[..., Any]) -> None:
     """Let compiled code call these plain Python functions (compiling their own source): the
     Python loop keeps calling them as they are."""
-    for fn in fns:
-        numba.extending.register_jitable(**_OPTIONS)(fn)
+    for fn in fns:  # (not cached by themselves: they are cached inside their compiled callers)
+        numba.extending.register_jitable(fastmath=False, error_model="python")(fn)
 
 
 @compiled

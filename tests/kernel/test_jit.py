@@ -10,11 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from controller import ControllerConfig, ControllerState, SymmetricGain, TrackingGains, numeric
-from controller.step import controller_step, step_core
-from study.kernel.jit import compiled, hypot_many
+from controller.step import controller_step
+from study.kernel.jit import hypot_many
+from study.kernel.loop import controller_step_compiled as jit_step
 from tests.strategies import configurations, master, rates, spd_gains, speeds
-
-jit_step = compiled(step_core)
 
 
 def bits(value: object) -> object:

@@ -1,0 +1,88 @@
+"""The compiled trial loop gives the Python loop's trials, bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from study.trial import CONDITIONS, SIGNALS, TrialError, TrialResult, TrialSetup, run_trial
+from study.trial import participant_params as drawn
+
+
+def same(a: TrialResult, b: TrialResult) -> None:
+    """Every recorded signal to the bit, the outcome, the metrics and what was lived."""
+    for name in SIGNALS:
+        x, y = a.signals[name], b.signals[name]
+        assert x.shape == y.shape, name
+        assert np.array_equal(x.view(np.uint64), y.view(np.uint64)), name
+    assert a.summary() == b.summary()
+    assert a.experience == b.experience
+
+
+def both(setup: TrialSetup) -> tuple[TrialResult, TrialResult]:
+    return run_trial(setup, compiled=True), run_trial(setup, compiled=False)
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    st.sampled_from(list(CONDITIONS)),
+    st.integers(1, 10_000),
+    st.integers(1, 30),
+    st.sampled_from(["lab", "ideal"]),
+    st.floats(3.0, 25.0),
+)
+def test_short_trials_are_the_python_loops(
+    condition: str, seed: int, participant: int, profile: str, limit: float
+) -> None:
+    setup = TrialSetup(
+        condition=condition, seed=seed, participant=participant, profile=profile,
+        time_limit=limit,
+    )  # fmt: skip
+    compiled, python = both(setup)
+    assert python.outcome == "timeout"
+    same(compiled, python)
+
+
+@pytest.mark.parametrize("condition", list(CONDITIONS))
+def test_whole_trials_with_the_gain_degradation_are_the_python_loops(condition: str) -> None:
+    compiled, python = both(TrialSetup(condition=condition, seed=3, participant=2))
+    assert python.outcome == "success"
+    assert python.line2_time is not None
+    same(compiled, python)
+
+
+def test_a_collision_is_the_python_loops() -> None:
+    # a driver who keeps looking away: its lapses put the robots into a wall or a box
+    p = dataclasses.replace(drawn(5, 1), lapse_rate=30.0, lapse_duration=4.0)
+    setup = TrialSetup(condition="NH/NV", seed=5, participant=1, participant_params=p)
+    compiled, python = both(setup)
+    assert python.outcome == "collision", python.reason
+    assert compiled.reason == python.reason
+    same(compiled, python)
+
+
+def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import study.kernel.loop as kernel
+
+    calls: list[TrialSetup] = []
+    real = kernel.compiled_trial
+
+    def spy(setup: TrialSetup) -> TrialResult:
+        calls.append(setup)
+        result: TrialResult = real(setup)
+        return result
+
+    monkeypatch.setattr(kernel, "compiled_trial", spy)
+    setup = TrialSetup(time_limit=2.0)
+    run_trial(setup)
+    assert calls == [setup]
+    run_trial(setup, on_status=lambda status: None)  # a console: the Python loop
+    assert calls == [setup]
+    with pytest.raises(TrialError, match="compiled"):
+        run_trial(setup, compiled=True, on_status=lambda status: None)
