@@ -169,7 +169,9 @@ def _digest(kw: dict[str, object]) -> str:
     then = first.draw(np.random.default_rng([int(kw["seed"]), int(kw["participant"]), 0]))  # type: ignore[call-overload]
     old = {"controller": ControllerConfig(), "high_gain": SymmetricGain(10.0, 0.0, 10.0),
            "low_gain": SymmetricGain(4.0, 0.0, 4.0)}  # the settings of then  # fmt: skip
-    r = run_trial(TrialSetup(**kw, **old, participant_params=then))  # type: ignore[arg-type]
+    # the Python loop: the test's monkeypatches of the lab and the estimator reach only it
+    setup = TrialSetup(**kw, **old, participant_params=then)  # type: ignore[arg-type]
+    r = run_trial(setup, compiled=False)
     h = hashlib.sha256()
     for name in SIGNALS:
         h.update(r.signals[name].tobytes())
