@@ -2,7 +2,9 @@
 
 Run: ``.venv/bin/python benchmarks/trial.py [--against REF]``. Runs a full 100 s trial (a slow
 synthetic driver, so it ends on the time limit) with every rate and the ``lab`` profile on one
-core, and prints how many times faster than real time it ran and the wall time spent in each task.
+core (the compiled loop, as ``study power`` runs it), and prints how many times faster than real
+time it ran, the same trial on the Python loop (and whether it is the same, bit for bit), and the
+Python loop's wall time in each task.
 
 ``--against REF`` (default: the last commit before the loop took its devices from the rig) runs
 the same trial with the project as it was at that git revision (exported to a temporary folder),
@@ -29,6 +31,8 @@ from pathlib import Path
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 sys.path.insert(0, str(_here.parent))  # for benchmarks.controller, the yardstick
+
+import numpy as np
 
 from study.trial import TrialSetup, participant_params, run_trial
 
@@ -123,6 +127,21 @@ def main() -> None:
     print(f"trial: {result.outcome} after {result.time:.1f} s simulated ({setup.condition}, lab)")
     print(f"wall time (median of 5):   {wall:6.3f} s   (signals {digest[:12]})")
     print(f"real-time factor:          {result.time / wall:6.1f} x   (goal >= 500x, floor 200x)")
+    # The same trial on the Python loop (run_trial(compiled=False)): the same signals?
+    t0 = time.perf_counter()
+    python = run_trial(setup, compiled=False)
+    wall_py = time.perf_counter() - t0
+    same = (
+        all(
+            np.array_equal(python.signals[k].view(np.uint64), v.view(np.uint64))
+            for k, v in result.signals.items()
+        )
+        and python.summary() == result.summary()
+    )
+    print(
+        f"the Python loop:           {wall_py:6.3f} s  {result.time / wall_py:6.1f} x   "
+        f"(compiled is {wall_py / wall:.0f} times faster; same trial bit for bit: {same})"
+    )
     if not args.no_old:
         compare(args.against)
     # The machine's speed varies (a shared VM): the controller step, timed in the same run, is
@@ -135,7 +154,7 @@ def main() -> None:
     t0 = time.perf_counter()
     run_trial(setup, timings=spent)
     total = time.perf_counter() - t0
-    print("time per task (one instrumented run; the timers add their own cost):")
+    print("time per task of the Python loop (one instrumented run; the timers add their cost):")
     for name, seconds in sorted(spent.items(), key=lambda kv: -kv[1]):
         print(f"  {name:<11} {seconds:6.3f} s  {100 * seconds / total:5.1f} %")
     rest = total - sum(spent.values())

@@ -437,7 +437,7 @@ def _run_schedule(
 
 def _result(
     setup: TrialSetup,
-    rows: array[float],
+    rows: array[float] | NDArray[np.float64],
     end: tuple[str, str, int],
     line2_ns: int,
     participant: ParticipantParams | None,

@@ -114,6 +114,7 @@ class SyntheticParticipant:
         fov: float = C170_HORIZONTAL_FOV,
     ) -> None:
         self.p = params
+        self.route = route  #: the route it follows, (n, 2) m
         self._route = route.tolist()
         seg = np.hypot(*np.diff(route, axis=0).T)
         self._spacing = float(np.mean(seg)) if seg.size else 0.02

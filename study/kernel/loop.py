@@ -409,7 +409,12 @@ def run_compiled(  # the whole loop in one function, as the Python one
     q = q0.copy()
     wheels = np.zeros(4)
     target = np.zeros(4)
-    pend = np.zeros((4096, 5))  # (due ns, four wheel targets) ring buffer
+    # Ring buffers for what is in flight, each larger than its latency can fill (a Python deque
+    # in the original): commands to the wheels, motion-capture frames, the hand's targets.
+    pcap = radio_ns // 2_000_000 + 64
+    fcap = 2 * (mocap_ns // 4_000_000) + 64
+    qcap = delay_ns // 33_000_000 + 64
+    pend = np.zeros((pcap, 5))  # (due ns, four wheel targets)
     p_head = 0
     p_tail = 0
     k_slip = 0
@@ -419,7 +424,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
     # mocap
     n_noise = noise.shape[0]
     k_mocap = 0
-    frames = np.zeros((8192, 6))  # (robot, t, x, y, yaw, valid) ring buffer
+    frames = np.zeros((fcap, 6))  # (robot, t, x, y, yaw, valid)
     f_head = 0
     f_tail = 0
     # estimator
@@ -453,7 +458,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
     th_near = th_far = 0.0
     primed = False
     last_ns = 0
-    queue = np.zeros((4096, 3))  # (due ns, tx, ty)
+    queue = np.zeros((qcap, 3))  # (due ns, tx, ty)
     q_head = 0
     q_tail = 0
     tgt_x = tgt_y = 0.0
@@ -494,7 +499,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 while p_head != p_tail and pend[p_head, 0] <= now:
                     for i in range(4):
                         target[i] = pend[p_head, 1 + i]
-                    p_head = (p_head + 1) % 4096
+                    p_head = (p_head + 1) % pcap
                 for i in range(4):
                     wheels[i] += lag * (target[i] - wheels[i])
                 l1, r1, l2, r2 = wheels[0], wheels[1], wheels[2], wheels[3]
@@ -533,14 +538,14 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 frames[f_tail, 3] = q[1] + noise[k, 1]
                 frames[f_tail, 4] = yaw1
                 frames[f_tail, 5] = 0.0 if drop1[k] else 1.0
-                f_tail = (f_tail + 1) % 8192
+                f_tail = (f_tail + 1) % fcap
                 frames[f_tail, 0] = 2.0
                 frames[f_tail, 1] = now
                 frames[f_tail, 2] = q[3] + noise[k, 3]
                 frames[f_tail, 3] = q[4] + noise[k, 4]
                 frames[f_tail, 4] = yaw2
                 frames[f_tail, 5] = 0.0 if drop2[k] else 1.0
-                f_tail = (f_tail + 1) % 8192
+                f_tail = (f_tail + 1) % fcap
             if mask & DEVICE:  # run_trial's device(): the haptic cue, then the hand
                 if kh > 0.0:
                     if m_res > 0:
@@ -558,7 +563,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 while q_head != q_tail and queue[q_head, 0] <= now:
                     tgt_x = queue[q_head, 1]
                     tgt_y = queue[q_head, 2]
-                    q_head = (q_head + 1) % 4096
+                    q_head = (q_head + 1) % qcap
                 felt_x, felt_y = mfx, mfy
                 hfx = pp[HAND_STIFFNESS] * (tgt_x - mx) - pp[HAND_DAMPING] * mvx
                 hfy = pp[HAND_STIFFNESS] * (tgt_y - my) - pp[HAND_DAMPING] * mvy
@@ -678,7 +683,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     queue[q_tail, 0] = now + delay_ns
                     queue[q_tail, 1] = tx
                     queue[q_tail, 2] = ty
-                    q_tail = (q_tail + 1) % 4096
+                    q_tail = (q_tail + 1) % qcap
             if mask & CUE and visual:  # run_trial's cue() -> SyntheticParticipant.cue
                 cue_x, cue_y = feasible_direction(math.cos(a_est), math.sin(a_est), peta1, peta2, L)
                 has_cue = True
@@ -690,13 +695,13 @@ def run_compiled(  # the whole loop in one function, as the Python one
                         ev_, evf, missing, cmd, has_cmd, cmd_t, prev, has_prev, dr, dr_t,
                         alpha, beta, cutoff, gain_cache,
                     )  # fmt: skip
-                    f_head = (f_head + 1) % 8192
+                    f_head = (f_head + 1) % fcap
                 run = True
                 if not ready:
                     if not (tt[0] >= 0 and tt[1] >= 0):
                         u0 = (0.0, 0.0, 0.0, 0.0)
                         _send(now, u0, pend, p_tail, radio_ns, w_r, w_half, w_lim, pwm_step)
-                        p_tail = (p_tail + 1) % 4096
+                        p_tail = (p_tail + 1) % pcap
                         run = False
                     else:
                         ready = True
@@ -727,7 +732,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     )  # fmt: skip
                     state = out.state
                     _send(now, out.u, pend, p_tail, radio_ns, w_r, w_half, w_lim, pwm_step)
-                    p_tail = (p_tail + 1) % 4096
+                    p_tail = (p_tail + 1) % pcap
                     _est_command(now, out.u, cmd, has_cmd, cmd_t, prev, has_prev, dr, dr_t)
                     a_est = qm[2] - qm[5]
                     ef0, ef1 = out.ef
@@ -835,8 +840,6 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
     """:func:`study.trial.run_trial` of ``setup`` on its simulated lab with its synthetic
     participant (no log, no abort, no console), run by :func:`run_compiled`: the same
     :class:`study.trial.TrialResult`, bit for bit."""
-    from array import array
-
     from devices.pose import PoseFilterConfig
     from study.lab import simulated_lab
     from study.scheduler import Rate, Schedule
@@ -901,7 +904,7 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
         np.array([profile.mass, profile.damping, profile.workspace_radius,
                   profile.wall_stiffness, profile.resolution, master.force_limit, master.dt]),
         cfg.command_scale,
-        pp, course.route(), person._spacing, person.eta1, person.eta2,
+        pp, person.route, person._spacing, person.eta1, person.eta2,
         person.half_fov, haptic, visual, person._rng, person._reach, person._delay_ns,
         person._lapse_ns,
         ctrl, cfg.grasp_gain, setup.high_gain, setup.low_gain, setup.window,
@@ -928,5 +931,4 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
     ]
     person.lapses = lapses[:n_lapses].tolist()
     person._felt_sq, person._hand_sq, person._acts = float(out_f[0]), float(out_f[1]), acts
-    flat = array("d", rows[:n].ravel().tobytes())
-    return _result(setup, flat, end, line2_ns, lab.participant, person)
+    return _result(setup, rows[:n], end, line2_ns, lab.participant, person)
