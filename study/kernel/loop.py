@@ -96,8 +96,13 @@ def _f32(x: float) -> float:
 
 
 @compiled
-def _wrap(a: float) -> float:
-    return (a + math.pi) % TWO_PI - math.pi
+def _read(x: float, y: float, resolution: float, scale: float) -> tuple[float, float]:
+    """SimMaster.read (quantised to the encoder's resolution) in the command space
+    (ScaledMaster.read: ``scale`` times it)."""
+    if resolution > 0:
+        x = math.floor(x / resolution + 0.5) * resolution
+        y = math.floor(y / resolution + 0.5) * resolution
+    return scale * x, scale * y
 
 
 @compiled
@@ -548,12 +553,8 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 f_tail = (f_tail + 1) % fcap
             if mask & DEVICE:  # run_trial's device(): the haptic cue, then the hand
                 if kh > 0.0:
-                    if m_res > 0:
-                        rx = math.floor(mx / m_res + 0.5) * m_res
-                        ry = math.floor(my / m_res + 0.5) * m_res
-                    else:
-                        rx, ry = mx, my
-                    d1, d2 = mismatch(scale * rx, scale * ry, ef0, ef1)
+                    rx, ry = _read(mx, my, m_res, scale)
+                    d1, d2 = mismatch(rx, ry, ef0, ef1)
                     f1, f2 = haptic_cue(d1, d2, kh, m_flim)
                     if f1 * f1 + f2 * f2 > m_flim * m_flim:  # SimMaster.apply_force
                         nn = numeric.hypot(f1, f2)
@@ -708,18 +709,14 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 if run:
                     a1 = _est_pose(0, now, tt, ex, evf, cmd, has_cmd, dr, dr_t)
                     a2 = _est_pose(1, now, tt, ex, evf, cmd, has_cmd, dr, dr_t)
-                    if m_res > 0:
-                        rx = math.floor(mx / m_res + 0.5) * m_res
-                        ry = math.floor(my / m_res + 0.5) * m_res
-                    else:
-                        rx, ry = mx, my
+                    rx, ry = _read(mx, my, m_res, scale)
                     qm = (
                         _f32(a1[0]), _f32(a1[1]), _f32(a1[2]), _f32(a2[0]), _f32(a2[1]),
                         _f32(a2[2]),
                     )  # fmt: skip
                     rate2 = _f32(evf[1, 2])
-                    xh_c = _f32(scale * rx)
-                    yh_c = _f32(scale * ry)
+                    xh_c = _f32(rx)
+                    yh_c = _f32(ry)
                     if not degrade or line2_ns < 0:
                         lam, ff = high, True
                     elif now - line2_ns >= window_ns:
