@@ -195,8 +195,8 @@ def simulated_lab(
     camera, and the operator ``operator`` builds (a synthetic participant by default).
 
     The random streams are spawned from (seed, participant) in a fixed order, so the same setup
-    gives the same trial bit for bit whoever drives. ``lists=False`` leaves the drawn noise in
-    arrays only (for the compiled loop, which cannot run the Python tasks then)."""
+    gives the same trial bit for bit whoever drives. ``lists=False`` keeps the drawn noise in
+    arrays only, for the compiled loop: this lab's own Python tasks then do not simulate it."""
     profile = _profile(setup.profile)
     root = np.random.SeedSequence([setup.seed, setup.participant, 1])
     rng_robots, rng_mocap, rng_person = (np.random.default_rng(s) for s in root.spawn(3))

@@ -179,7 +179,7 @@ def run_trial(
     The robots are commanded to stop on every way out.
 
     A trial on the simulated lab with its synthetic participant and none of the options above
-    runs compiled (:mod:`study.kernel`: the same results to the bit, about 30 times faster);
+    runs compiled (:mod:`study.kernel`: the same results to the bit, about 20 times faster);
     ``compiled=False`` runs it here all the same, ``True`` insists (TrialError where it cannot).
     """
     haptic, visual = parse_condition(setup.condition)
