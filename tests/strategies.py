@@ -7,6 +7,7 @@ import math
 from hypothesis import strategies as st
 
 from controller.gains import SymmetricGain
+from controller.step import ControllerState
 
 angles = st.floats(-math.pi, math.pi, allow_nan=False)
 positions = st.floats(-10.0, 10.0, allow_nan=False)
@@ -18,6 +19,8 @@ master = st.floats(-0.1, 0.1, allow_nan=False, allow_subnormal=False)
 scalings = st.floats(0.5, 30.0, allow_nan=False)
 
 configurations = st.tuples(positions, positions, angles, positions, positions, angles)
+#: the controller's carried state (u1L, previous command, primed, filtered rates)
+states = st.builds(ControllerState, speeds, speeds, rates, st.booleans(), rates, rates)
 
 
 @st.composite

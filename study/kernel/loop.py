@@ -234,17 +234,15 @@ def _est_pose(
 
 
 @compiled
+def _piece(pc: Any, i: int) -> tuple[float, float, float, float, float, float, float]:
+    """Piece i's start pose, turn, radius and centre (x0, y0, heading0, turn, radius, cx, cy)."""
+    return pc[i, 2], pc[i, 3], pc[i, 4], pc[i, 5], pc[i, 6], pc[i, 7], pc[i, 8]
+
+
+@compiled
 def _project(pc: Any, i: int, x: float, y: float) -> tuple[float, float]:
     """Piece.project."""
-    x0, y0, h0, turn, radius, cx, cy = (
-        pc[i, 2],
-        pc[i, 3],
-        pc[i, 4],
-        pc[i, 5],
-        pc[i, 6],
-        pc[i, 7],
-        pc[i, 8],
-    )
+    x0, y0, h0, turn, radius, cx, cy = _piece(pc, i)
     if radius == 0.0:
         c = math.cos(h0)
         s = math.sin(h0)
@@ -266,15 +264,7 @@ def _project(pc: Any, i: int, x: float, y: float) -> tuple[float, float]:
 @compiled
 def _piece_pose(pc: Any, i: int, ds: float) -> tuple[float, float, float]:
     """Piece.pose_at."""
-    x0, y0, h0, turn, radius, cx, cy = (
-        pc[i, 2],
-        pc[i, 3],
-        pc[i, 4],
-        pc[i, 5],
-        pc[i, 6],
-        pc[i, 7],
-        pc[i, 8],
-    )
+    x0, y0, h0, turn, radius, cx, cy = _piece(pc, i)
     if radius == 0.0:
         c = math.cos(h0)
         s = math.sin(h0)

@@ -21,13 +21,11 @@ from controller.step import (
     TrackingGains,
     controller_step,
 )
-from tests.strategies import configurations, master, rates, spd_gains, speeds
+from tests.strategies import configurations, master, rates, spd_gains, states
 
 CONFIG = ControllerConfig(max_turn_rate=math.inf)
 GAINS = TrackingGains(SymmetricGain(10.0, 0.0, 10.0), True, 52.0)
 REST = (0.575, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-states = st.builds(ControllerState, speeds, speeds, rates, st.booleans(), rates, rates)
 
 
 @given(

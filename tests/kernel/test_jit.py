@@ -13,7 +13,7 @@ from controller import ControllerConfig, ControllerState, SymmetricGain, Trackin
 from controller.step import controller_step
 from study.kernel.jit import hypot_many
 from study.kernel.loop import controller_step_compiled as jit_step
-from tests.strategies import configurations, master, rates, spd_gains, speeds
+from tests.strategies import configurations, master, rates, spd_gains, states
 
 
 def bits(value: object) -> object:
@@ -60,7 +60,7 @@ def test_the_compiled_hypot_matches_on_a_million_pairs_across_magnitudes() -> No
     st.booleans(),
     st.floats(0.0, 200.0),
     st.sampled_from([0.0, 0.05]),
-    st.tuples(speeds, speeds, speeds, st.booleans(), rates, rates),
+    states,
 )
 def test_the_compiled_controller_step_is_the_python_one(
     q: tuple[float, float, float, float, float, float],
@@ -71,10 +71,9 @@ def test_the_compiled_controller_step_is_the_python_one(
     ff: bool,
     kh: float,
     lag: float,
-    s: tuple[float, float, float, bool, float, float],
+    state: ControllerState,
 ) -> None:
     cfg = ControllerConfig(eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=lag)
-    state = ControllerState(*s)
     want = controller_step(q, rate2, xh, yh, TrackingGains(lam, ff, kh), cfg, state)
     got = jit_step(
         q, rate2, xh, yh, lam, ff, kh, cfg.L, cfg.dt, cfg.bootstrap_eps, cfg.eta1, cfg.eta2,
