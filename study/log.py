@@ -44,6 +44,38 @@ from study.logformat import (
 
 _BATCH = 512  # messages per hand-over to the writer thread
 _FLUSH_S = 1.0  # the writer flushes a chunk at least this often (wall clock)
+CHUNK_SIZE = 512 * 1024  #: uncompressed bytes of messages per chunk
+
+
+#: A channel of the log: topic, message encoding, (schema name, schema encoding, schema).
+ChannelSpec = tuple[str, str, tuple[str, str, bytes]]
+
+
+def log_channels(images: bool = False) -> list[ChannelSpec]:
+    """Every channel of a trial log, in the order registered (ids 1, 2, ...); with the camera's
+    when ``images``."""
+    channels: list[ChannelSpec] = [
+        (topic, "cdr", (ch.schema, "ros2msg", ch.schema_text)) for topic, ch in SIGNALS.items()
+    ]
+    channels += [
+        (EVENTS_TOPIC, "json", ("teleop_study.Event", "jsonschema", EVENT_SCHEMA)),
+        (SCENE_TOPIC, "json", ("foxglove.SceneUpdate", "jsonschema", SCENE_SCHEMA)),
+        (TF_TOPIC, "json", ("foxglove.FrameTransforms", "jsonschema", TF_SCHEMA)),
+    ]
+    if images:
+        channels.append((IMAGE_TOPIC, "cdr", (IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_SCHEMA)))
+    return channels
+
+
+def log_metadata(metadata: dict[str, str], start_ns: int) -> list[tuple[str, dict[str, str]]]:
+    """The log's metadata records: its format, the trial's ``metadata``, its clock."""
+    clock = {
+        "start_ns": str(start_ns),
+        "log_time": "start_ns + trial time",
+        "publish_time": "trial time",
+    }
+    return [(FORMAT_METADATA, {"format": str(LOG_FORMAT)}), ("trial", metadata),
+            (CLOCK_METADATA, clock)]  # fmt: skip
 
 
 class LogError(OSError):
@@ -85,22 +117,13 @@ class TrialLog:
         w = Writer(
             self._file,
             compression=CompressionType.ZSTD,
-            chunk_size=512 * 1024,
+            chunk_size=CHUNK_SIZE,
             enable_data_crcs=True,  # the reader checks the whole data section, and each chunk
         )
         w.start(profile=PROFILE, library="teleop-study")
         self._ids: dict[str, int] = {}
         self._packers = {}
-        channels: list[tuple[str, str, tuple[str, str, bytes]]] = [
-            (topic, "cdr", (ch.schema, "ros2msg", ch.schema_text)) for topic, ch in SIGNALS.items()
-        ]
-        channels += [
-            (EVENTS_TOPIC, "json", ("teleop_study.Event", "jsonschema", EVENT_SCHEMA)),
-            (SCENE_TOPIC, "json", ("foxglove.SceneUpdate", "jsonschema", SCENE_SCHEMA)),
-            (TF_TOPIC, "json", ("foxglove.FrameTransforms", "jsonschema", TF_SCHEMA)),
-        ]
-        if images:
-            channels.append((IMAGE_TOPIC, "cdr", (IMAGE_SCHEMA_NAME, "ros2msg", IMAGE_SCHEMA)))
+        channels = log_channels(images)
         self._live = live
         self._live_channels: dict[int, Any] = {}
         for topic, encoding, (name, schema_encoding, schema) in channels:
@@ -114,13 +137,8 @@ class TrialLog:
         for topic, ch in SIGNALS.items():
             self._packers[topic] = ch.packer().pack
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
-        w.add_metadata(FORMAT_METADATA, {"format": str(LOG_FORMAT)})
-        w.add_metadata("trial", metadata)
-        w.add_metadata(
-            CLOCK_METADATA,
-            {"start_ns": str(self.start_ns), "log_time": "start_ns + trial time",
-             "publish_time": "trial time"},
-        )  # fmt: skip
+        for name, record in log_metadata(metadata, self.start_ns):
+            w.add_metadata(name, record)
         w.flush()
         self._writer = w
         self._pending: list[tuple[int, int, bytes]] = []

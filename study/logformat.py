@@ -390,3 +390,24 @@ def frame_transforms(t_ns: int, q: Sequence[float]) -> dict[str, Any]:
             for i in range(2)
         ]
     }
+
+
+_TF_JSON = (
+    '{"timestamp":{"sec":%d,"nsec":%d},"parent_frame_id":"world","child_frame_id":"robot%d",'
+    '"translation":{"x":%s,"y":%s,"z":0.0},"rotation":{"x":0.0,"y":0.0,"z":%s,"w":%s}}'
+)
+
+
+def frame_transforms_json(t_ns: int, q: Sequence[float]) -> bytes:
+    """:func:`frame_transforms` as the log stores it (compact JSON), the same bytes as
+    ``json.dumps`` of it (floats by their repr, as json writes them), ten times faster."""
+    if not all(map(math.isfinite, q)):  # json's NaN and Infinity: leave them to it
+        return json.dumps(frame_transforms(t_ns, q), separators=(",", ":")).encode()
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    r = float.__repr__
+    items = (
+        _TF_JSON % (sec, nsec, i + 1, r(float(q[3 * i])), r(float(q[3 * i + 1])),
+                    r(math.sin(q[3 * i + 2] / 2)), r(math.cos(q[3 * i + 2] / 2)))
+        for i in range(2)
+    )  # fmt: skip
+    return ('{"transforms":[' + ",".join(items) + "]}").encode()

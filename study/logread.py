@@ -148,6 +148,10 @@ class _DamageError(Exception):
         self.offset, self.what = offset, what
 
 
+#: Walk each chunk's records compiled (:func:`study.kernel.records.scan`); False walks them in
+#: Python, one record at a time (the reference the tests hold the compiled walk to).
+COMPILED_WALK = True
+
 #: The record kinds of MCAP version 0 (any other opcode in one of the project's logs is damage).
 _KNOWN = frozenset(range(0x01, 0x10))
 _FOOTER_SIZE = 9 + 20  # opcode, length, summary start, summary offset start, summary CRC
@@ -232,44 +236,104 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
                 if lst is None:
                     lst = picks[cid] = []
                 lst.append(body)
-            elif op == _OP_CHUNK:
-                chunk(buf, mv, body, end, base + pos)
-            elif op == _OP_SCHEMA:
-                if length < 2:
-                    raise _DamageError(base + pos, "a schema record too short")
-                sid = _U16.unpack_from(buf, body)[0]
-                schema_names[sid], q = text(mv, body + 2, end, base)
-                encoding, q = text(mv, q, end, base)
-                if q + 4 > end or q + 4 + _U32.unpack_from(buf, q)[0] > end:
-                    raise _DamageError(base + pos, "a schema's data runs past its record")
-                schema_layouts[sid] = _layout(encoding, bytes(mv[q + 4 : end]))
-            elif op == _OP_CHANNEL:
-                if length < 4:
-                    raise _DamageError(base + pos, "a channel record too short")
-                cid, sid = _U16.unpack_from(buf, body)[0], _U16.unpack_from(buf, body + 2)[0]
-                if sid not in schema_names:
-                    raise _DamageError(base + pos, f"channel {cid} names unknown schema {sid}")
-                topic, q = text(mv, body + 4, end, base)
-                message_encoding, _ = text(mv, q, end, base)
-                chan_topic[cid], chan_schema[cid] = topic, sid
-                layout = schema_layouts.get(sid)
-                if layout is not None and message_encoding == "cdr" and topic != IMAGE_TOPIC:
-                    layouts[cid] = layout
-            elif op == _OP_METADATA:
-                name, q = text(mv, body, end, base)
-                out.metadata[name] = meta_map(mv, q, end, base)
-            elif op == _OP_DATA_END:
-                if not top:
-                    raise _DamageError(base + pos, "a data-end record inside a chunk")
-                if length < 4:
-                    raise _DamageError(base + pos, "a data-end record too short")
-                data_end[:] = [pos, _U32.unpack_from(buf, body)[0]]
+            elif handle(buf, mv, op, pos, body, end, length, top, base):
                 break
-            elif op in (_OP_HEADER, _OP_FOOTER) and not top:
-                raise _DamageError(base + pos, f"a record of kind 0x{op:02x} inside a chunk")
             pos = end
         if picks:
             decode(buf, picks, base)
+
+    def chunk_records(buf: bytes, base: int) -> None:
+        """:func:`records` of a chunk's bytes, the same checks in the same order, with the walk
+        compiled (a chunk holds thousands of message records, and little else): the scan
+        finds every record, the messages are checked and gathered with numpy, and the other
+        records (schemas, channels: they may define the channels of later messages) go
+        through :func:`handle` in their place."""
+        from study.kernel.records import SCAN_CUT, SCAN_OK, SCAN_UNKNOWN, scan
+
+        u8 = np.frombuffer(buf, dtype=np.uint8)
+        ops, body, size, code, k = scan(u8)
+        mv = memoryview(buf)
+        is_msg = ops[:k] == _OP_MESSAGE
+        picks: dict[int, list[NDArray[np.int64]]] = {}
+
+        def messages(lo: int, hi: int) -> None:  # those among records lo..hi-1, in order
+            at = np.flatnonzero(is_msg[lo:hi]) + lo
+            if not at.size:
+                return
+            b = body[at]
+            top_byte = np.minimum(b + 1, len(u8) - 1)
+            cid = u8[b].astype(np.int64) | (u8[top_byte].astype(np.int64) << 8)
+            short = size[at] < 22
+            unknown = ~np.isin(cid, np.array(list(chan_topic), dtype=np.int64))
+            bad = np.flatnonzero(short | unknown)
+            if bad.size:
+                j = int(bad[0])
+                where = base + int(b[j]) - 9
+                if short[j]:
+                    raise _DamageError(where, "a message record too short")
+                raise _DamageError(where, f"a message of unknown channel {int(cid[j])}")
+            for c in np.unique(cid).tolist():
+                picks.setdefault(c, []).append(b[cid == c])
+
+        lo = 0
+        for i in np.flatnonzero(~is_msg).tolist():
+            messages(lo, i)
+            start, length = int(body[i]), int(size[i])
+            handle(buf, mv, int(ops[i]), start - 9, start, start + length, length, False, base)
+            lo = i + 1
+        messages(lo, k)
+        if code != SCAN_OK:
+            if code == SCAN_CUT:
+                pos = int(body[k - 1] + size[k - 1]) if k else 0
+                raise _DamageError(base + pos, "a record cut short")
+            op, pos = int(ops[k]), int(body[k]) - 9
+            if code == SCAN_UNKNOWN:
+                raise _DamageError(base + pos, f"unknown record kind 0x{op:02x}")
+            raise _DamageError(base + pos, f"a record (kind 0x{op:02x}) runs past its end")
+        if picks:
+            decode(buf, {c: np.concatenate(v) for c, v in picks.items()}, base)
+
+    def handle(
+        buf: bytes, mv: memoryview, op: int, pos: int, body: int, end: int, length: int,
+        top: bool, base: int,
+    ) -> bool:  # fmt: skip
+        """One record other than a message, at ``pos``; True at the data-end record."""
+        if op == _OP_CHUNK:
+            chunk(buf, mv, body, end, base + pos)
+        elif op == _OP_SCHEMA:
+            if length < 2:
+                raise _DamageError(base + pos, "a schema record too short")
+            sid = _U16.unpack_from(buf, body)[0]
+            schema_names[sid], q = text(mv, body + 2, end, base)
+            encoding, q = text(mv, q, end, base)
+            if q + 4 > end or q + 4 + _U32.unpack_from(buf, q)[0] > end:
+                raise _DamageError(base + pos, "a schema's data runs past its record")
+            schema_layouts[sid] = _layout(encoding, bytes(mv[q + 4 : end]))
+        elif op == _OP_CHANNEL:
+            if length < 4:
+                raise _DamageError(base + pos, "a channel record too short")
+            cid, sid = _U16.unpack_from(buf, body)[0], _U16.unpack_from(buf, body + 2)[0]
+            if sid not in schema_names:
+                raise _DamageError(base + pos, f"channel {cid} names unknown schema {sid}")
+            topic, q = text(mv, body + 4, end, base)
+            message_encoding, _ = text(mv, q, end, base)
+            chan_topic[cid], chan_schema[cid] = topic, sid
+            layout = schema_layouts.get(sid)
+            if layout is not None and message_encoding == "cdr" and topic != IMAGE_TOPIC:
+                layouts[cid] = layout
+        elif op == _OP_METADATA:
+            name, q = text(mv, body, end, base)
+            out.metadata[name] = meta_map(mv, q, end, base)
+        elif op == _OP_DATA_END:
+            if not top:
+                raise _DamageError(base + pos, "a data-end record inside a chunk")
+            if length < 4:
+                raise _DamageError(base + pos, "a data-end record too short")
+            data_end[:] = [pos, _U32.unpack_from(buf, body)[0]]
+            return True
+        elif op in (_OP_HEADER, _OP_FOOTER) and not top:
+            raise _DamageError(base + pos, f"a record of kind 0x{op:02x} inside a chunk")
+        return False
 
     def meta_map(buf: memoryview, pos: int, end: int, base: int) -> dict[str, str]:
         if pos + 4 > end:
@@ -307,9 +371,14 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
             raise _DamageError(at, f"a chunk of {len(data)} bytes, its record says {size}")
         if crc and zlib.crc32(data) != crc:
             raise _DamageError(at, "a chunk whose CRC does not match its data")
-        records(data, 0, False, at)  # offsets inside a chunk are reported at the chunk
+        if COMPILED_WALK:  # offsets inside a chunk are reported at the chunk
+            chunk_records(data, at)
+        else:
+            records(data, 0, False, at)
 
-    def decode(buf: bytes, picks: dict[int, list[int]], base: int) -> None:
+    def decode(buf: bytes, picks: dict[int, Any], base: int) -> None:
+        from study.kernel.records import gather
+
         u8 = np.frombuffer(buf, dtype=np.uint8)
         for cid, offsets in picks.items():
             topic = chan_topic[cid]
@@ -318,18 +387,17 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
             layout = layouts.get(cid)
             out.message_count += len(offsets)
             o = np.asarray(offsets, dtype=np.int64)
-            lengths = u8[(o - 8)[:, None] + np.arange(8)].copy().view("<u8").ravel()
+            lengths = gather(u8, o - 8, 8).view("<u8").ravel()
             if layout is not None:
                 wrong = np.flatnonzero(lengths != 26 + layout.itemsize)
                 if wrong.size:
                     at = base + int(o[wrong[0]]) - 9
                     raise _DamageError(at, f"a {topic} message of the wrong size")
-                t = u8[o[:, None] + np.arange(6, 14)].copy().view("<i8").ravel()
-                width = np.arange(26, 26 + layout.itemsize)
-                vals = u8[o[:, None] + width].copy().view(layout).ravel()
+                t = gather(u8, o + 6, 8).view("<i8").ravel()
+                vals = gather(u8, o + 26, layout.itemsize).view(layout).ravel()
                 parts.setdefault(topic, []).append((t, vals))
             elif topic == IMAGE_TOPIC:
-                for b, length in zip(offsets, lengths.tolist(), strict=True):
+                for b, length in zip(o.tolist(), lengths.tolist(), strict=True):
                     try:
                         stamp, _, jpeg, _ = decode_image(bytes(buf[b + 22 : b + length]))
                     except (ValueError, struct.error):
@@ -337,7 +405,7 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
                     out.images.append((stamp, jpeg))
             else:
                 lst = out.messages.setdefault(topic, [])
-                for b, length in zip(offsets, lengths.tolist(), strict=True):
+                for b, length in zip(o.tolist(), lengths.tolist(), strict=True):
                     t = _U64.unpack_from(buf, b + 6)[0]
                     try:
                         lst.append((t, json.loads(bytes(buf[b + 22 : b + length]))))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 import json
 import struct
 import tempfile
@@ -27,6 +28,7 @@ from controller import (
 from study import __version__
 from study.course import parse_course
 from study.log import LogError, TrialLog
+from study.logbulk import BulkLog
 from study.logformat import GAIN_FIELDS, PROFILE
 from study.logread import LogData, SignalData, read_log
 from study.trial import TrialResult, TrialSetup, participant_params, run_trial
@@ -122,6 +124,17 @@ def record_trial(
     (subject, attempt, protocol, protocol_sha256) to :func:`trial_metadata`."""
     meta = trial_metadata(setup, **(identity or {}), devices=devices)
     options = dict(trial_options or {})
+    given = {k: v for k, v in log_options.items() if v is not None}
+    if options.get("compiled") is not False and _plain(options) and set(given) <= {"start_ns"}:
+        # It runs compiled: over in a fraction of a second, so the log is written whole after
+        # it (BulkLog: the same messages as a streaming log, ten times faster).
+        meta["kind"] = "simulation"
+        # numba loads before the file appears (as the lab does below): a signal in the middle
+        # of its import would leave it half loaded for the writing of the log.
+        importlib.import_module("study.kernel.loop")
+        importlib.import_module("study.kernel.records")
+        with BulkLog(path, meta, **given) as whole:
+            return run_trial(setup, log=whole, **options)  # (it handles Ctrl-C itself)
     lab = options.get("lab")
     if lab is None and options.get("replay_master") is None:
         # The simulated lab is built before the file exists (drawing its noise takes a few
@@ -139,6 +152,13 @@ def record_trial(
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)
             log.event(0, "abort", "interrupted before the trial started")
             raise
+
+
+def _plain(options: dict[str, Any]) -> bool:
+    """Whether :func:`run_trial` with these options runs the compiled loop (the simulated lab
+    with its synthetic participant, nothing polled or replayed, a virtual clock)."""
+    live = ("lab", "abort", "on_status", "replay_master", "timings", "wall_clock")
+    return not any(options.get(k) for k in live)
 
 
 def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]:
@@ -332,7 +352,8 @@ def verify(path: str | Path) -> Verification:
     steps, command_diff = recheck_controller(log, setup.controller)
     with tempfile.TemporaryDirectory() as tmp:
         again = Path(tmp) / "rerun.mcap"
-        with TrialLog(again, meta, start_ns=log.start_ns) as rerun_log:  # same wall stamps
+        writer = BulkLog if whole else TrialLog  # a whole re-run runs compiled
+        with writer(again, meta, start_ns=log.start_ns) as rerun_log:  # same wall stamps
             if whole:  # the whole trial again, the synthetic participant too
                 run_trial(setup, log=rerun_log)
             else:  # the master positions the controller read, in the participant's place

@@ -810,7 +810,9 @@ def _keep_interrupted(cdir: Path, log: Path) -> str:
     note = ""
     sdir = cdir.parent
     try:
-        if not read_log(log).complete:
+        if log.stat().st_size == 0:  # a simulated trial's, written whole at its end
+            note = "; killed before its log was written"
+        elif not read_log(log).complete:
             fixed = log.with_name(log.stem + ".recovered.mcap")
             if not fixed.exists():
                 fixed, _ = recover(log)

@@ -13,7 +13,7 @@ import math
 from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +35,7 @@ from study.course import Course, default_course, footprint_points
 from study.experience import experience_of
 from study.lab import Lab, replay_operator, simulated_lab, synthetic_operator
 from study.log import TrialLog
+from study.logbulk import BulkLog
 from study.logformat import (
     SCENE_TOPIC,
     TF_RATE_HZ,
@@ -153,7 +154,7 @@ def run_trial(
     setup: TrialSetup,
     abort: Callable[[], object] | None = None,
     timings: dict[str, float] | None = None,
-    log: TrialLog | None = None,
+    log: TrialLog | BulkLog | None = None,
     replay_master: Sequence[tuple[int, float, float]] | None = None,
     wall_clock: bool | None = None,
     on_status: Callable[[dict[str, float]], None] | None = None,
@@ -183,16 +184,28 @@ def run_trial(
     ``compiled=False`` runs it here all the same, ``True`` insists (TrialError where it cannot).
     """
     haptic, visual = parse_condition(setup.condition)
+    bulk = isinstance(log, BulkLog)
     plain = (
-        lab is None and log is None and abort is None and on_status is None
+        lab is None and (log is None or bulk) and abort is None and on_status is None
         and replay_master is None and not wall_clock and timings is None
     )  # fmt: skip
     if compiled or (compiled is None and plain):
         if not plain:
             raise TrialError("compiled: only a plain trial on the simulated lab runs compiled")
-        from study.kernel.loop import compiled_trial
+        whole = cast(BulkLog | None, log)
+        try:
+            from study.kernel.loop import compiled_trial  # (numba loads: a second or so)
 
-        return compiled_trial(setup)
+            return compiled_trial(setup, whole)
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: as the Python loop's interrupted trial
+            if whole is not None:  # nothing of the run is kept (it runs again whole)
+                whole.discard()
+                whole.event(0, "abort", "interrupted")
+            params = setup.participant_params or participant_params(setup.seed, setup.participant)
+            return _result(setup, array("d"), ("abort", "interrupted", 0), -1, params)
+    if bulk:
+        raise TrialError("a log written whole (BulkLog) is the compiled loop's only")
+    assert not isinstance(log, BulkLog)
     if lab is None:
         seat = synthetic_operator if replay_master is None else replay_operator(replay_master)
         lab = simulated_lab(setup, seat, wall_clock=bool(wall_clock))

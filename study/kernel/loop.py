@@ -21,6 +21,7 @@ from dataclasses import fields
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
+from numpy.typing import NDArray
 
 from controller import numeric
 from controller.feedback import feasible_direction, haptic_cue, mismatch
@@ -30,8 +31,10 @@ from devices.sim.mocap import SimMocap
 from devices.sim.participant import ParticipantParams, SyntheticParticipant
 from devices.sim.robots import SimRobots
 from study.kernel.jit import compiled, shared
+from study.logformat import TF_RATE_HZ, THINNED_NS
 
 if TYPE_CHECKING:
+    from study.logbulk import BulkLog
     from study.trial import TrialResult, TrialSetup
 
 shared(gain_schedule, step_core)
@@ -63,14 +66,21 @@ DRIFT_TIME = _NAMES.index("drift_time")
 RESTRAINT = _NAMES.index("restraint")
 SPEED_RISE = _NAMES.index("speed_rise")
 
-# Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial).
-PLANT, MOCAP, DEVICE, VISION, CUE, CONTROL, MONITOR = 1, 2, 4, 8, 16, 32, 64
+# Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
+# last two only in a logged trial).
+PLANT, MOCAP, DEVICE, VISION, CUE, CONTROL, MONITOR, TF, TIMING = 1, 2, 4, 8, 16, 32, 64, 128, 256
 
 # How a trial ended (the codes run_compiled returns).
 END_NONE, END_COLLISION, END_SUCCESS, END_TIMEOUT = 0, 1, 2, 3
 
 #: Columns of the recorded rows (study.trial.SIGNALS).
 N_SIGNALS = 33
+
+# Recording: the rows of each lg_ array run_compiled fills, counted in lg_n[LG_...]: /sim/truth
+# (emitted ns, 6 true poses), /mocap/frame (ns, the row of study.logformat.mocap_row), /master
+# (ns, xh, yh, fx, fy, hand fx, hand fy), /cue (ns, efx, efy, xh, yh), /tf (ns, 6 true poses),
+# /timing (ns). lg_aux has a row per controller row (ns, efx, efy, tau_x, tau_y).
+LG_TRUTH, LG_MOCAP, LG_MASTER, LG_CUE, LG_TF, LG_TIMING = 0, 1, 2, 3, 4, 5
 
 TWO_PI = 2.0 * math.pi
 
@@ -386,10 +396,14 @@ def run_compiled(  # the whole loop in one function, as the Python one
     footprint: Any, start_piece: int, line2_station: float, finish_station: float,
     # outputs
     rows: Any, marks_t: Any, marks_f: Any, lapses: Any, out_i: Any, out_f: Any,
+    # the log (when ``logging``; see Recording)
+    logging: bool, plant_ns: int, lg_truth: Any, lg_mocap: Any, lg_master: Any, lg_cue: Any,
+    lg_aux: Any, lg_tf: Any, lg_timing: Any, lg_n: Any,
 ) -> int:  # fmt: skip
     """One whole trial; returns the number of recorded rows. ``out_i`` receives (end code,
     end ns, line2 ns, what hit (-1, 0 robot 1, 1 robot 2, 2 object), what was hit (as
-    _circle_hit), marks, lapses, acts); ``out_f`` (felt_sq, hand_sq)."""
+    _circle_hit), marks, lapses, acts); ``out_f`` (felt_sq, hand_sq). When ``logging``, the
+    ``lg_`` arrays receive what the Python loop logs (their rows counted in ``lg_n``)."""
     L, dt, eps, eta1, eta2, force_limit, max_turn, rate_filter = (
         ctrl[0],
         ctrl[1],
@@ -522,6 +536,12 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 q[3] += chord * math.cos(mid)
                 q[4] += chord * math.sin(mid)
                 q[5] += rate * plant_dt
+                if logging and (now + plant_ns) % THINNED_NS == 0:  # lab.tasks' plant()
+                    r = lg_truth[lg_n[LG_TRUTH]]
+                    r[0] = now
+                    for i in range(6):
+                        r[1 + i] = q[i]
+                    lg_n[LG_TRUTH] += 1
             if mask & MOCAP:  # SimMocap.capture
                 k = k_mocap if k_mocap < n_noise else n_noise - 1
                 k_mocap += 1
@@ -541,6 +561,14 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 frames[f_tail, 4] = yaw2
                 frames[f_tail, 5] = 0.0 if drop2[k] else 1.0
                 f_tail = (f_tail + 1) % fcap
+                if logging:  # lab.tasks' capture(): study.logformat.mocap_row
+                    r = lg_mocap[lg_n[LG_MOCAP]]
+                    r[0] = now
+                    r[1], r[2], r[3] = q[0] + noise[k, 0], q[1] + noise[k, 1], yaw1
+                    r[4], r[5], r[6] = q[3] + noise[k, 3], q[4] + noise[k, 4], yaw2
+                    r[7] = 0.0 if drop1[k] else 1.0
+                    r[8] = 0.0 if drop2[k] else 1.0
+                    lg_n[LG_MOCAP] += 1
             if mask & DEVICE:  # run_trial's device(): the haptic cue, then the hand
                 if kh > 0.0:
                     rx, ry = _read(mx, my, m_res, scale)
@@ -573,6 +601,12 @@ def run_compiled(  # the whole loop in one function, as the Python one
                 mvy += fy / m_mass * m_dt
                 mx += mvx * m_dt
                 my += mvy * m_dt
+                if logging and now % THINNED_NS == 0:  # run_trial's logged device_task()
+                    r = lg_master[lg_n[LG_MASTER]]
+                    r[0] = now
+                    r[1], r[2] = _read(mx, my, m_res, scale)
+                    r[3], r[4], r[5], r[6] = mfx, mfy, hfx, hfy
+                    lg_n[LG_MASTER] += 1
             if mask & VISION:  # SyntheticParticipant.see(now, camera frame)
                 marks_t[n_marks] = now
                 marks_f[n_marks, 0] = felt_sq
@@ -678,6 +712,12 @@ def run_compiled(  # the whole loop in one function, as the Python one
             if mask & CUE and visual:  # run_trial's cue() -> SyntheticParticipant.cue
                 cue_x, cue_y = feasible_direction(math.cos(a_est), math.sin(a_est), peta1, peta2, L)
                 has_cue = True
+            if logging and mask & CUE:  # run_trial's logged cue_task()
+                r = lg_cue[lg_n[LG_CUE]]
+                r[0] = now
+                r[1], r[2] = ef0, ef1
+                r[3], r[4] = _read(mx, my, m_res, scale)
+                lg_n[LG_CUE] += 1
             if mask & CONTROL:  # run_trial's control()
                 while f_head != f_tail and frames[f_head, 1] + mocap_ns <= now:
                     _est_update(
@@ -746,6 +786,11 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     row[30] = lam[2]
                     row[31] = 1.0 if ff else 0.0
                     row[32] = float(out.mode.value)
+                    if logging:  # for /controller/detail
+                        r = lg_aux[n_rows]
+                        r[0] = now
+                        r[1], r[2] = ef0, ef1
+                        r[3], r[4] = out.tau_h
                     n_rows += 1
             if mask & MONITOR:  # run_trial's monitor()
                 x1, y1, x2, y2 = q[0], q[1], q[3], q[4]
@@ -803,6 +848,15 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     out_f[0] = felt_sq
                     out_f[1] = hand_sq
                     return n_rows
+            if logging and mask & TF:  # run_trial's tf_task(): the true poses
+                r = lg_tf[lg_n[LG_TF]]
+                r[0] = now
+                for i in range(6):
+                    r[1 + i] = q[i]
+                lg_n[LG_TF] += 1
+            if logging and mask & TIMING:  # run_trial's timing_task() (a virtual clock)
+                lg_timing[lg_n[LG_TIMING]] = now
+                lg_n[LG_TIMING] += 1
         start_ns += cycle_ns
 
 
@@ -823,10 +877,11 @@ def _send(
         pend[p_tail, 1 + i] = w
 
 
-def compiled_trial(setup: TrialSetup) -> TrialResult:
+def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult:
     """:func:`study.trial.run_trial` of ``setup`` on its simulated lab with its synthetic
-    participant (no log, no abort, no console), run by :func:`run_compiled`: the same
-    :class:`study.trial.TrialResult`, bit for bit."""
+    participant (no abort, no console), run by :func:`run_compiled`: the same
+    :class:`study.trial.TrialResult`, bit for bit, and in ``log`` the same messages as the
+    Python loop logs, in the same order."""
     from devices.pose import PoseFilterConfig
     from study.lab import simulated_lab
     from study.scheduler import Rate, Schedule
@@ -843,11 +898,15 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
     cfg = setup.controller
     profile = master.profile
     # The schedule's instants, from the Python loop's own Schedule over the same rates.
-    names = ("plant", "mocap", "device", "vision", "cue", "controller", "monitor")
-    hz = (
-        round(1.0 / robots.dt), mocap.rate_hz, 1000, lab.camera.rate_hz, 10,
-        round(1.0 / cfg.dt), 100,
+    names: tuple[str, ...] = (
+        "plant", "mocap", "device", "vision", "cue", "controller", "monitor", "tf", "timing"
     )  # fmt: skip
+    hz: tuple[int, ...] = (
+        round(1.0 / robots.dt), mocap.rate_hz, 1000, lab.camera.rate_hz, 10,
+        round(1.0 / cfg.dt), 100, TF_RATE_HZ, 1,
+    )  # fmt: skip
+    if log is None:  # the last two are the log's
+        names, hz = names[:-2], hz[:-2]
     bit = {n: 1 << i for i, n in enumerate(names)}
 
     def tag(name: str) -> Callable[[int], object]:
@@ -882,6 +941,17 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
     lapses = np.zeros(marks_t.size, dtype=np.int64)
     out_i = np.zeros(8, dtype=np.int64)
     out_f = np.zeros(2)
+    logging = log is not None
+
+    def sized(per_second: float, width: int) -> NDArray[np.float64]:
+        return np.zeros((int(seconds * per_second) + 16 if logging else 1, width))
+
+    lg_truth, lg_master, lg_tf = sized(100, 7), sized(100, 7), sized(TF_RATE_HZ, 7)
+    lg_mocap, lg_cue = sized(mocap.rate_hz, 9), sized(10, 5)
+    lg_aux = np.zeros((len(rows) if logging else 1, 5))
+    lg_timing = np.zeros(int(seconds) + 16 if logging else 1, dtype=np.int64)
+    lg_n = np.zeros(6, dtype=np.int64)
+    plant_ns = round(1e9 / hz[0])  # as the lab's logged plant task stamps /sim/truth
     n = run_compiled(
         pattern_ns, pattern_mask, cycle_ns, limit_ns,
         np.array(robots.q), robots.dt, robots._lag, robots._latency_ns,
@@ -901,6 +971,7 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
         course.piece_index(course.start_station), course.line2_station,
         course.finish_station,
         rows, marks_t, marks_f, lapses, out_i, out_f,
+        logging, plant_ns, lg_truth, lg_mocap, lg_master, lg_cue, lg_aux, lg_tf, lg_timing, lg_n,
     )  # fmt: skip
     code, end_ns, line2_ns, what, hit, n_marks, n_lapses, acts = (int(v) for v in out_i)
     if code == END_COLLISION:
@@ -918,4 +989,71 @@ def compiled_trial(setup: TrialSetup) -> TrialResult:
     ]
     person.lapses = lapses[:n_lapses].tolist()
     person._felt_sq, person._hand_sq, person._acts = float(out_f[0]), float(out_f[1]), acts
+    if log is not None:
+        counts = lg_n.tolist()
+        _write_log(
+            log, setup, lab, rows[:n], lg_aux[:n], lg_truth[: counts[LG_TRUTH]],
+            lg_mocap[: counts[LG_MOCAP]], lg_master[: counts[LG_MASTER]],
+            lg_cue[: counts[LG_CUE]], lg_tf[: counts[LG_TF]], lg_timing[: counts[LG_TIMING]],
+            plant_ns, line2_ns, end, haptic, visual,
+        )  # fmt: skip
     return _result(setup, rows[:n], end, line2_ns, lab.participant, person)
+
+
+# Emission keys: the instant (ns) times 16 plus the place of the message within it, in the order
+# the Python loop's tasks log at one instant (so the file's order is a streaming log's).
+_R_TRUTH, _R_MOCAP, _R_MASTER, _R_CUE, _R_GAINS, _R_CTRL, _R_DETAIL, _R_LINE2, _R_TF, _R_TIMING = (
+    range(10)
+)
+
+
+def _write_log(
+    log: BulkLog, setup: TrialSetup, lab: Any, rows: NDArray[np.float64],
+    aux: NDArray[np.float64], truth: NDArray[np.float64], frames: NDArray[np.float64],
+    master: NDArray[np.float64], cue: NDArray[np.float64], tf: NDArray[np.float64],
+    timing: NDArray[np.int64], plant_ns: int, line2_ns: int, end: tuple[str, str, int],
+    haptic: bool, visual: bool,
+) -> None:  # fmt: skip
+    """What the Python loop logs (study.trial.run_trial with a log, study.lab's tasks), from the
+    compiled loop's records."""
+    from study.logformat import SCENE_TOPIC, TF_TOPIC, frame_transforms_json, scene_update
+
+    wall = log.start_ns
+    log.json(SCENE_TOPIC, 0, scene_update(setup.course, lab.footprint_radius, wall), emit=-2)
+    start = f"{setup.condition} seed {setup.seed} participant {setup.participant}"
+    log.event(0, "start", start, emit=-1)
+
+    def key(ns: NDArray[Any], place: int) -> NDArray[np.int64]:
+        return np.asarray(ns, dtype=np.int64) * 16 + place
+
+    t = truth[:, 0].astype(np.int64)
+    log.signals("/sim/truth", key(t, _R_TRUTH), t + plant_ns, truth[:, 1:])
+    t = frames[:, 0].astype(np.int64)
+    log.signals("/mocap/frame", key(t, _R_MOCAP), t, frames[:, 1:])
+    t = master[:, 0].astype(np.int64)
+    log.signals("/master", key(t, _R_MASTER), t, master[:, 1:])
+    t = cue[:, 0].astype(np.int64)
+    shown = np.full((len(t), 1), 1.0 if visual else 0.0)
+    log.signals("/cue", key(t, _R_CUE), t, np.hstack([cue[:, 1:], shown]))
+    # the controller's channels, from its rows (study.trial.SIGNALS) and aux
+    t = aux[:, 0].astype(np.int64)
+    kh = setup.kh if haptic else 0.0
+    gains = np.hstack([rows[:, 28:32], np.full((len(t), 1), kh)])
+    changed = np.ones(len(t), dtype=bool)  # logged at the first step and at each change
+    changed[1:] = np.any(gains[1:] != gains[:-1], axis=1)
+    log.signals("/controller/gains", key(t[changed], _R_GAINS), t[changed], gains[changed])
+    step = np.hstack([rows[:, 7:20], rows[:, 24:28], rows[:, 32:33]])
+    log.signals("/controller", key(t, _R_CTRL), t, step)
+    thin = t % THINNED_NS == 0
+    detail = np.hstack([rows[thin, 20:24], aux[thin, 1:5]])
+    log.signals("/controller/detail", key(t[thin], _R_DETAIL), t[thin], detail)
+    if line2_ns >= 0:
+        detail_text = "robot 1 crossed line 2: gain degradation starts"
+        log.event(line2_ns, "line2", detail_text, emit=line2_ns * 16 + _R_LINE2)
+    for row in tf.tolist():
+        ns = int(row[0])
+        log.raw(TF_TOPIC, ns, frame_transforms_json(wall + ns, row[1:]), emit=ns * 16 + _R_TF)
+    ones = np.zeros((len(timing), 6))
+    ones[:, 5] = 1.0  # a virtual clock: no lateness
+    log.signals("/timing", key(timing, _R_TIMING), timing, ones)
+    log.event(end[2], end[0], end[1])

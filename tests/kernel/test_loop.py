@@ -73,9 +73,9 @@ def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
     calls: list[TrialSetup] = []
     real = kernel.compiled_trial
 
-    def spy(setup: TrialSetup) -> TrialResult:
+    def spy(setup: TrialSetup, log: object = None) -> TrialResult:
         calls.append(setup)
-        result: TrialResult = real(setup)
+        result: TrialResult = real(setup, log)  # type: ignore[arg-type]
         return result
 
     monkeypatch.setattr(kernel, "compiled_trial", spy)

@@ -55,10 +55,14 @@ def _foxglove(node_dir: Path, path: Path, every: int = EVERY) -> dict[str, Any]:
     return result
 
 
-@pytest.fixture(scope="module")
-def trial_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+@pytest.fixture(scope="module", params=["whole", "streamed"])
+def trial_log(tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest) -> Path:
+    """A simulated trial's log as `study sim --out` writes it (compiled, the file written whole),
+    and as the Python loop streams it (every other trial: people, hardware, --live)."""
     path = tmp_path_factory.mktemp("fox") / "trial.mcap"
-    record_trial(TrialSetup(condition="H/V", seed=4, participant=2, time_limit=3.0), path)
+    options = {"compiled": False} if request.param == "streamed" else {}
+    setup = TrialSetup(condition="H/V", seed=4, participant=2, time_limit=3.0)
+    record_trial(setup, path, trial_options=options)
     return path
 
 

@@ -241,17 +241,35 @@ def test_recover_refuses_what_is_not_mcap(tmp_path: Path) -> None:
     assert not (tmp_path / "x.recovered.mcap").exists()
 
 
-def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
+_STREAMING = """
+import sys
+from study.cli import _terminate_as_interrupt
+from study.record import record_trial
+from study.trial import TrialSetup
+with _terminate_as_interrupt():
+    r = record_trial(TrialSetup(seed=1), sys.argv[1], trial_options={"compiled": False})
+print("outcome:", r.outcome, r.reason)
+"""
+
+
+@pytest.mark.parametrize("loop", ["python", "compiled"])
+def test_sigterm_finishes_the_file(tmp_path: Path, loop: str) -> None:
+    """A trial stopped by SIGTERM leaves a complete log ending in its abort: the Python loop's
+    streaming log (stopped mid-trial), and the compiled loop's written whole (`study sim`)."""
     path = tmp_path / "term.mcap"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    if loop == "python":
+        command = [sys.executable, "-c", _STREAMING, str(path)]
+    else:
+        command = [sys.executable, "-m", "study", "sim", "--seed", "1", "--out", str(path)]
     child = subprocess.Popen(
-        [sys.executable, "-m", "study", "sim", "--seed", "1", "--out", str(path)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
     )  # fmt: skip
-    while not path.exists():  # created just before the trial starts, which then takes ~1.5 s
-        time.sleep(0.02)
+    while not path.exists():  # created just before the trial starts
+        time.sleep(0.005)
         assert child.poll() is None, child.communicate()
-    time.sleep(0.3)
+    # the Python loop's trial then takes seconds; the compiled one a few tenths
+    time.sleep(0.3 if loop == "python" else 0.0)
     child.send_signal(signal.SIGTERM)
     out, err = child.communicate(timeout=60)
     assert "Traceback" not in err
@@ -259,6 +277,8 @@ def test_sigterm_finishes_the_file(tmp_path: Path) -> None:
     assert data.complete  # finished, with its summary and indexes
     assert data.events()[-1][1] == "abort"
     assert "outcome: abort" in out
+    if loop == "python":  # what ran before the signal is kept
+        assert len(data.signal("/controller")) > 0
 
 
 def _alter_one_command(

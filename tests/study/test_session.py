@@ -375,10 +375,21 @@ def test_kill_9_at_random_moments_then_resume_loses_nothing_and_lists_everything
     done = run_study("run", "--subject", "K", "--data", str(data))
     assert done.returncode == 0, done.stderr
     missing, changed = unlisted(data / "K")
-    recovered = [n for n in listed_names(data / "K") if n.endswith(".recovered.mcap")]
-    assert recovered  # the kills landed in trials: cut-off logs, recovered on resume, listed
     assert (missing, changed) == ([], [])
     listed = manifest_files(data / "K")
+    # The kills landed in trials: each such attempt is recorded as interrupted on resume, its
+    # log kept and listed (cut off and recovered, or empty: a simulated trial runs compiled and
+    # its log is written whole at its end).
+    runs = [n for n in listed if n.endswith(".json") and ("/attempt-" in n or "/practice-" in n)]
+    records = [json.loads((data / "K" / n).read_text()) for n in runs]
+    cut = [r for r in records if str(r.get("reason", "")).startswith("interrupted")]
+    assert cut, records
+    for r in cut:
+        folder = data / "K" / r["condition"].replace("/", "-")
+        log = (folder / r["log"]).relative_to(data / "K")
+        assert str(log) in listed
+        recovered = log.with_name(log.stem + ".recovered.mcap")
+        assert "recovered" not in r["reason"] or str(recovered) in listed
     assert all(listed.get(n) == d for n, d in seen.items())
     assert any(n.endswith(".json") and "attempt" in n for n in listed)
     status = run_study("status", "K", "--data", str(data))
