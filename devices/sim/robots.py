@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from itertools import accumulate
 
 import numpy as np
 
@@ -21,13 +22,14 @@ def traction(rng: np.random.Generator, n: int, dt: float, std: float, tau: float
     every = max(1, round(0.01 / dt))
     m = n // every + 2
     a = math.exp(-dt * every / tau)
-    kicks = rng.normal(0.0, std * math.sqrt(1.0 - a * a), size=(m, 4)).tolist()
+    kicks = rng.normal(0.0, std * math.sqrt(1.0 - a * a), size=(m, 4))
     x = rng.normal(0.0, std, size=4).tolist()
-    coarse = [x]
-    for k in kicks[1:]:
-        x = [a * x[0] + k[0], a * x[1] + k[1], a * x[2] + k[2], a * x[3] + k[3]]
-        coarse.append(x)
-    c = np.array(coarse)
+
+    def step(v: float, k: float) -> float:
+        return a * v + k
+
+    # each wheel's recursion x <- a x + kick, in Python floats (the same numbers as ever)
+    c = np.array([list(accumulate(kicks[1:, i].tolist(), step, initial=x[i])) for i in range(4)]).T
     at = np.arange(n) / every
     grid = np.arange(m, dtype=float)
     return np.column_stack([np.interp(at, grid, c[:, i]) for i in range(4)])

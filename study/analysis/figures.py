@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from study.analysis.extract import LogSummary
@@ -69,15 +70,13 @@ def fig_trajectories(
             ax.plot(s["x2"], s["y2"], color="tab:orange", lw=0.8, label="robot 2 (camera)")
             t = s["t"]
             ks = np.searchsorted(t, np.arange(t[0], t[-1], 3.0)) if t.size else np.arange(0)
-            for k in ks.tolist():
-                ax.plot(
-                    [s["x1"][k], s["x2"][k]],
-                    [s["y1"][k], s["y2"][k]],
-                    color="k",
-                    lw=1.4,
-                    alpha=0.6,
-                    solid_capstyle="round",
-                )
+            grasp = np.stack(  # one segment per 3 s, drawn as one artist
+                [np.column_stack([s["x1"][ks], s["y1"][ks]]),
+                 np.column_stack([s["x2"][ks], s["y2"][ks]])], axis=1,
+            )  # fmt: skip
+            ax.add_collection(
+                LineCollection(list(grasp), colors="k", linewidths=1.4, alpha=0.6, capstyle="round")
+            )
             ax.set_title(f"{sid} {c}: T = {run.time_s:.1f} s", fontsize=8)
             ax.tick_params(labelsize=7)
     from matplotlib.lines import Line2D
@@ -154,8 +153,9 @@ def _paired_boxes(ax: Any, wide: pd.DataFrame, title: str, ylabel: str) -> None:
     data = [wide[c].to_numpy(dtype=float) for c in conds]
     ax.boxplot(data, widths=0.5, showfliers=False)
     ax.set_xticks(range(1, len(conds) + 1), conds)
-    for _, row in wide.iterrows():
-        ax.plot(range(1, len(conds) + 1), row.to_numpy(dtype=float), color="0.6", lw=0.7, zorder=1)
+    x = np.arange(1, len(conds) + 1, dtype=float)
+    pairs = [np.column_stack([x, row]) for row in wide.to_numpy(dtype=float)]  # one per subject
+    ax.add_collection(LineCollection(pairs, colors="0.6", linewidths=0.7, zorder=1))
     for j, c in enumerate(conds):
         ax.scatter(np.full(len(wide), j + 1), wide[c], color=COLOURS.get(c, "k"), s=14, zorder=3)
     ax.set_title(f"{title} (N = {len(wide)})", fontsize=9)

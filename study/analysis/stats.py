@@ -253,23 +253,34 @@ def wilcoxon(x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
             "r_rb": 0.0,
             "method": "all differences zero",
         }
-    if nz <= EXACT_MAX_PAIRS:
-        method: Any = stats.PermutationMethod(n_resamples=2**nz)
+    exact = nz <= EXACT_MAX_PAIRS
+    if exact:
         name = f"exact (all 2^{nz} sign assignments; ties kept, zeros dropped)"
     else:
-        method, name = "asymptotic", "normal approximation, tie-corrected, no continuity correction"
-    d = d[d != 0]  # Wilcoxon's convention; and with zeros kept scipy would need 2^n_all flips
+        name = "normal approximation, tie-corrected, no continuity correction"
+    d = d[d != 0]  # Wilcoxon's convention; and with zeros kept there would be 2^n_all flips
     ranks = stats.rankdata(np.abs(d))
     plus, minus = float(ranks[d > 0].sum()), float(ranks[d < 0].sum())
     if nz == 1:  # both sign assignments are as extreme as the observed one
         return {"n": n, "n_nonzero": 1, "W": min(plus, minus), "p": 1.0,
                 "r_rb": (plus - minus) / (plus + minus), "method": name}  # fmt: skip
-    res = stats.wilcoxon(d, zero_method="wilcox", method=method)
+    if exact:
+        # Every assignment of signs to the ranks, equally likely under H0: the rank sum of the
+        # positive ones is symmetric about half the total, so the two-sided p is the share of
+        # assignments at least as far from it as the observed one (ranks are multiples of 1/2:
+        # the sums are exact). scipy's permutation method gives the same, 50 times slower.
+        signs = (np.arange(2**nz)[:, None] >> np.arange(nz)[None, :]) & 1
+        centre = 0.5 * float(ranks.sum())
+        far = np.abs(signs @ ranks - centre) >= abs(plus - centre)
+        p = min(1.0, float(np.count_nonzero(far)) / 2**nz)
+    else:
+        method: Any = "asymptotic"
+        p = float(stats.wilcoxon(d, zero_method="wilcox", method=method).pvalue)
     return {
         "n": n,
         "n_nonzero": nz,
-        "W": float(res.statistic),
-        "p": float(res.pvalue),
+        "W": min(plus, minus),
+        "p": p,
         "r_rb": (plus - minus) / (plus + minus),
         "method": name,
     }

@@ -15,6 +15,7 @@ lived against the Python loop, bit for bit, over conditions, seeds and participa
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import fields
@@ -877,6 +878,29 @@ def _send(
         pend[p_tail, 1 + i] = w
 
 
+@functools.cache
+def _pattern(
+    names: tuple[str, ...], hz: tuple[int, ...]
+) -> tuple[NDArray[np.int64], NDArray[np.int64], int]:
+    """The instants of one cycle of the Python loop's own Schedule over these rates (ns into the
+    cycle), each one's tasks as a mask of bits in the order of ``names``, and the cycle (ns).
+    (Built once per set of rates: a Schedule takes a twentieth of a second to lay out; the
+    loop never writes them.)"""
+    from study.scheduler import Rate, Schedule
+
+    bit = {n: 1 << i for i, n in enumerate(names)}
+
+    def tag(name: str) -> Callable[[int], object]:
+        return lambda now: name
+
+    sched = Schedule([Rate(n, h, tag(n)) for n, h in zip(names, hz, strict=True)])
+    pattern_ns = np.array([sched.tick_ns(t) for t, _ in sched.pattern], dtype=np.int64)
+    pattern_mask = np.array(
+        [sum(bit[str(task(0))] for task in tasks) for _, tasks in sched.pattern], dtype=np.int64
+    )
+    return pattern_ns, pattern_mask, sched.cycle * 1_000_000_000 // sched.base_hz
+
+
 def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult:
     """:func:`study.trial.run_trial` of ``setup`` on its simulated lab with its synthetic
     participant (no abort, no console), run by :func:`run_compiled`: the same
@@ -884,7 +908,6 @@ def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult
     Python loop logs, in the same order."""
     from devices.pose import PoseFilterConfig
     from study.lab import simulated_lab
-    from study.scheduler import Rate, Schedule
     from study.trial import _result, parse_condition
 
     haptic, visual = parse_condition(setup.condition)
@@ -907,17 +930,7 @@ def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult
     )  # fmt: skip
     if log is None:  # the last two are the log's
         names, hz = names[:-2], hz[:-2]
-    bit = {n: 1 << i for i, n in enumerate(names)}
-
-    def tag(name: str) -> Callable[[int], object]:
-        return lambda now: name
-
-    sched = Schedule([Rate(n, h, tag(n)) for n, h in zip(names, hz, strict=True)])
-    pattern_ns = np.array([sched.tick_ns(t) for t, _ in sched.pattern], dtype=np.int64)
-    pattern_mask = np.array(
-        [sum(bit[str(task(0))] for task in tasks) for _, tasks in sched.pattern], dtype=np.int64
-    )
-    cycle_ns = sched.cycle * 1_000_000_000 // sched.base_hz
+    pattern_ns, pattern_mask, cycle_ns = _pattern(names, hz)
     slip = robots.slip if robots.slip is not None else np.ones((0, 4))
     filt = PoseFilterConfig()
     a = filt.alpha

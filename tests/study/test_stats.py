@@ -363,3 +363,22 @@ def test_constant_data_give_no_test_rather_than_a_crash() -> None:
     assert fr is not None
     assert (fr["Q"], fr["p"]) == (0.0, 1.0)
     assert {r["p_holm"] for r in stats.pairwise_wilcoxon(w)} == {1.0}
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.integers(-6, 6), min_size=2, max_size=11),
+    st.lists(st.integers(-6, 6), min_size=2, max_size=11),
+)
+def test_exact_wilcoxon_is_scipys_permutation_test(a: list[int], b: list[int]) -> None:
+    """The enumeration against scipy's own exact permutation method (ties and zeros drawn
+    often: small integers), computed independently of it."""
+    k = min(len(a), len(b))
+    x, y = np.array(a[:k], dtype=float) * 0.5, np.array(b[:k], dtype=float) * 0.5
+    r = stats.wilcoxon(x, y)
+    d = (x - y)[x != y]
+    if d.size < 2:
+        return
+    ref = sps.wilcoxon(d, zero_method="wilcox", method=sps.PermutationMethod(n_resamples=2**d.size))
+    assert r["W"] == pytest.approx(float(ref.statistic))
+    assert r["p"] == pytest.approx(float(ref.pvalue), rel=1e-12)
