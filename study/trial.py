@@ -180,8 +180,11 @@ def run_trial(
     The robots are commanded to stop on every way out.
 
     A trial on the simulated lab with its synthetic participant and none of the options above
-    runs compiled (:mod:`study.kernel`: the same results to the bit, about 20 times faster);
+    runs compiled (:mod:`study.kernel`: the same results to the bit, about 30 times faster), with
+    a :class:`study.logbulk.BulkLog` as its ``log`` if any (the same messages as TrialLog's);
     ``compiled=False`` runs it here all the same, ``True`` insists (TrialError where it cannot).
+    An interrupted compiled trial (Ctrl-C, SIGTERM) returns the Python loop's "interrupted"
+    abort at time 0: nothing of it is kept (its log holds the abort event).
     """
     haptic, visual = parse_condition(setup.condition)
     bulk = isinstance(log, BulkLog)

@@ -1029,7 +1029,15 @@ def _write_log(
 ) -> None:  # fmt: skip
     """What the Python loop logs (study.trial.run_trial with a log, study.lab's tasks), from the
     compiled loop's records."""
-    from study.logformat import SCENE_TOPIC, TF_TOPIC, frame_transforms_json, scene_update
+    from study.logformat import (
+        CONTROLLER_INPUTS,
+        CONTROLLER_OUTPUTS,
+        SCENE_TOPIC,
+        TF_TOPIC,
+        frame_transforms_json,
+        scene_update,
+    )
+    from study.trial import SIGNALS
 
     wall = log.start_ns
     log.json(SCENE_TOPIC, 0, scene_update(setup.course, lab.footprint_radius, wall), emit=-2)
@@ -1048,17 +1056,25 @@ def _write_log(
     t = cue[:, 0].astype(np.int64)
     shown = np.full((len(t), 1), 1.0 if visual else 0.0)
     log.signals("/cue", key(t, _R_CUE), t, np.hstack([cue[:, 1:], shown]))
-    # the controller's channels, from its rows (study.trial.SIGNALS) and aux
+    # the controller's channels, from its rows (columns: study.trial.SIGNALS) and aux
+    col = {name: i for i, name in enumerate(SIGNALS)}
+
+    def columns(*names: str) -> list[int]:
+        return [col[n] for n in names]
+
     t = aux[:, 0].astype(np.int64)
     kh = setup.kh if haptic else 0.0
-    gains = np.hstack([rows[:, 28:32], np.full((len(t), 1), kh)])
+    gains = np.hstack(
+        [rows[:, columns("lam11", "lam12", "lam22", "feedforward")], np.full((len(t), 1), kh)]
+    )
     changed = np.ones(len(t), dtype=bool)  # logged at the first step and at each change
     changed[1:] = np.any(gains[1:] != gains[:-1], axis=1)
     log.signals("/controller/gains", key(t[changed], _R_GAINS), t[changed], gains[changed])
-    step = np.hstack([rows[:, 7:20], rows[:, 24:28], rows[:, 32:33]])
+    inputs = [f"{n}_est" for n in CONTROLLER_INPUTS[:7]] + list(CONTROLLER_INPUTS[7:])
+    step = rows[:, columns(*inputs, *CONTROLLER_OUTPUTS, "mode")]
     log.signals("/controller", key(t, _R_CTRL), t, step)
     thin = t % THINNED_NS == 0
-    detail = np.hstack([rows[thin, 20:24], aux[thin, 1:5]])
+    detail = np.hstack([rows[thin][:, columns("u1_l", "u2_l", "u1_c", "u2_c")], aux[thin, 1:5]])
     log.signals("/controller/detail", key(t[thin], _R_DETAIL), t[thin], detail)
     if line2_ns >= 0:
         detail_text = "robot 1 crossed line 2: gain degradation starts"
