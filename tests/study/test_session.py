@@ -115,12 +115,12 @@ def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: P
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
     )
     first = None
-    while first is None:  # wait for the first attempt's log to exist, then interrupt mid-trial
+    while first is None:  # interrupt the first attempt as soon as its log exists (the log
+        # appears as its trial starts: a simulated trial then runs compiled, a few tenths of a s)
         assert child.poll() is None, child.communicate()
         logs = list(data.glob("R/*/attempt-01.mcap"))
         first = logs[0] if logs else None
-        time.sleep(0.02)
-    time.sleep(0.3)
+        time.sleep(0.005)
     child.send_signal(signal.SIGTERM)
     out, err = child.communicate(timeout=60)
     assert child.returncode == 130, (out, err)
