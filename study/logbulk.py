@@ -72,7 +72,8 @@ def payload_type(topic: str) -> np.dtype[Any]:
 def pack_signals(topic: str, values: NDArray[Any]) -> NDArray[np.uint8]:
     """``values`` (one row of fields per message) as the channel's CDR payloads, one row of
     bytes each: what :meth:`study.log.TrialLog.signal` packs, for a whole channel at once (the
-    same float32 rounding: both are C's conversion)."""
+    same float32 rounding: both are C's conversion; a value beyond float32's range, which
+    TrialLog's ``struct`` refuses, becomes an infinity here)."""
     dtype = payload_type(topic)
     rows = np.asarray(values)
     out = np.zeros(len(rows), dtype=dtype)
