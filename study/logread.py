@@ -261,8 +261,9 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
             if not at.size:
                 return
             b = body[at]
-            top_byte = np.minimum(b + 1, len(u8) - 1)
-            cid = u8[b].astype(np.int64) | (u8[top_byte].astype(np.int64) << 8)
+            last = len(u8) - 1  # (a record too short for its channel id may end the chunk)
+            low, high = u8[np.minimum(b, last)], u8[np.minimum(b + 1, last)]
+            cid = low.astype(np.int64) | (high.astype(np.int64) << 8)
             short = size[at] < 22
             unknown = ~np.isin(cid, np.array(list(chan_topic), dtype=np.int64))
             bad = np.flatnonzero(short | unknown)

@@ -346,3 +346,18 @@ def test_the_compiled_walk_of_a_chunk_finds_what_the_python_walk_finds(
     with pytest.MonkeyPatch.context() as mp:
         compiled, python = _read_both(path, mp)
     assert compiled == python
+
+
+@pytest.mark.parametrize("length", [0, 1, 2])
+def test_a_message_too_short_for_its_channel_at_a_chunks_end_is_damage(
+    tmp_path: Path, length: int
+) -> None:
+    """A message record whose body ends the chunk before its channel id: an error naming the
+    byte in both walks (never an index error)."""
+    records = bytes([5]) + length.to_bytes(8, "little") + b"\x01" * length
+    path = tmp_path / "short.mcap"
+    path.write_bytes(_file_with_chunk(records))
+    with pytest.MonkeyPatch.context() as mp:
+        compiled, python = _read_both(path, mp)
+    assert compiled == python
+    assert str(compiled).endswith("a message record too short")
