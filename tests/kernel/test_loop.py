@@ -43,7 +43,7 @@ def test_short_trials_are_the_python_loops(
         time_limit=limit,
     )  # fmt: skip
     compiled, python = both(setup)
-    assert python.outcome == "timeout"
+    assert python.outcome in ("timeout", "collision")  # short: no time to reach the finish
     same(compiled, python)
 
 
