@@ -33,6 +33,7 @@ from devices.robot_link import (
 from devices.robot_model import DriveGeometry
 from devices.serial_robots import LinkError, RobotLink, SerialRobots
 from tests.devices.avr import Robot, build
+from tests.realtime import realtime
 
 GEOMETRY = DriveGeometry(0.035, 0.22, 14.0)
 CYCLES_PER_MS = 16_000
@@ -62,6 +63,7 @@ def _states(robot: Robot) -> list[tuple[int, int]]:
     return [(a, b) for a, b, _ in robot.pwm]
 
 
+@realtime
 def test_every_frames_commands_reach_the_pwm_registers(robot: Robot) -> None:
     link = RobotLink(robot.pty, GEOMETRY, ack_timeout_s=10.0)
     rng = np.random.default_rng(3)
@@ -131,6 +133,7 @@ def test_the_watchdog_stops_the_motors_100_ms_after_the_last_frame(robot: Robot)
     link.close()
 
 
+@realtime
 def test_an_idle_robot_sleeps_and_answers_every_frame(built: tuple[Path, Path]) -> None:
     """The firmware idles between bytes (sleep mode IDLE), so an emulated Uno in real time takes
     a small share of a core (a busy-polling one took 60 %), and still answers every frame."""

@@ -35,6 +35,7 @@ from devices.screen.scene import ROBOT, Camera, polygons
 from devices.screen.station import ParticipantScreen
 from study.lab import person_seat, screen_scene, simulated_lab
 from study.trial import TrialResult, TrialSetup, run_trial
+from tests.realtime import realtime
 
 SETUP = TrialSetup(condition="NH/V", seed=1, time_limit=6.0)
 SCENE = screen_scene(SETUP.course)
@@ -187,6 +188,7 @@ FORWARD = [
 ]
 
 
+@realtime
 def test_a_mouse_path_drives_the_robots_and_the_view_holds_30_hz() -> None:
     result, frames = _scripted(FORWARD, "NH/V", seconds=4.0)
     assert result.outcome == "timeout"
@@ -244,6 +246,7 @@ def _until_gone(condition: str, end: str, seconds: float = 8.0) -> tuple[TrialRe
         screen.close()
 
 
+@realtime
 @pytest.mark.parametrize(
     ("end", "reason"),
     [

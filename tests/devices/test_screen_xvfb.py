@@ -22,6 +22,7 @@ from devices.screen.station import ParticipantScreen
 from study.lab import person_seat, screen_scene, simulated_lab
 from study.trial import TrialSetup, run_trial
 from tests.devices.test_screen import FORWARD, _mask
+from tests.realtime import realtime
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +47,7 @@ def display() -> Iterator[str]:
         proc.wait(5)
 
 
+@realtime
 def test_a_real_window_draws_the_view_and_the_cue_at_30_hz(
     display: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:

@@ -37,6 +37,9 @@ from tests.devices.avr import NEUTRAL, build
 from tests.devices.floor import Floor
 from tests.devices.test_screen import _mask
 from tests.devices.test_screen_xvfb import display  # noqa: F401 (a fixture, used by name)
+from tests.realtime import realtime
+
+pytestmark = realtime  # every test here runs the rig's stand-ins in real time
 
 ROOT = Path(__file__).resolve().parents[2]
 GEOMETRY = DriveGeometry(0.035, 0.22, 14.0)

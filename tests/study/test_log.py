@@ -27,6 +27,7 @@ from study.logformat import SIGNALS
 from study.logread import read_log
 from study.record import record_trial, recover, trial_metadata, verify
 from study.trial import TrialSetup
+from tests.realtime import realtime
 
 SETUP = TrialSetup(condition="H/V", seed=2, participant=1, time_limit=4.0)
 
@@ -434,6 +435,7 @@ def test_a_cut_off_log_is_never_identical(tmp_path: Path) -> None:
     assert f"({v.verified_s:.2f} s)" in cli.stdout
 
 
+@realtime
 def test_wall_clock_trial_logs_deadline_statistics_each_second(tmp_path: Path) -> None:
     from study.log import TrialLog
     from study.trial import run_trial
