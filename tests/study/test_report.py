@@ -358,6 +358,26 @@ def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     t_warm = time.perf_counter() - t0
     assert "unchanged since the last report" in warm.stdout
     assert t_warm < t_cold
+    # one form changed: only the figures drawn from the forms are drawn again, the rest are
+    # the files of before (the figure cache keys each figure by its inputs)
+    figs = reports / "paper" / "figures"
+    stamp = {p.name: p.stat().st_mtime_ns for p in figs.glob("*.png")}
+    form = next((data / "S01").glob("tlx-*.json"))
+    answers = json.loads(form.read_text())
+    answers["ratings"]["mental"] = 10 if answers["ratings"]["mental"] == 5 else 5
+    answers.pop("raw_score", None)  # recomputed from the ratings
+    form.unlink()  # hard-linked to the shared study: replaced, never edited
+    form.write_text(json.dumps(answers))
+    changed = run_study("report", "--data", str(data), "--reports", str(reports))
+    assert changed.returncode == 0, changed.stderr
+    assert f"figures: 2 drawn, {len(stamp) - 2} unchanged" in changed.stdout
+    redrawn = {p.name for p in figs.glob("*.png") if p.stat().st_mtime_ns != stamp[p.name]}
+    assert redrawn == {"tlx.png", "polygon.png"}
+    # a figure file gone is drawn again, alone
+    (figs / "boxes-metrics.png").unlink()
+    gone = run_study("report", "--data", str(data), "--reports", str(reports))
+    assert f"figures: 1 drawn, {len(stamp) - 1} unchanged" in gone.stdout
+    assert (figs / "boxes-metrics.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # exclude a subject: the same logs come from the cache, the tables change
     ex = run_study(
         "exclude", "S04", "--reason", "did not follow the instructions", "--data", str(data)
