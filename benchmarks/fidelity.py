@@ -1,13 +1,16 @@
 """How much the synthetic participants behave like the seed's subjects (prints; asserts nothing).
 
-Run: ``.venv/bin/python benchmarks/fidelity.py [--subjects 7] [--seed 1] [--jobs 2] [--keep DIR]
-[--paper PROTOCOL] [--performance PROTOCOL] [--tables 2,1]`` (the built-in protocols by default; a file to try
+Run: ``.venv/bin/python benchmarks/fidelity.py [--subjects 7] [--seed 1] [--studies 1] [--jobs 2]
+[--keep DIR] [--paper PROTOCOL] [--performance PROTOCOL] [--tables 2,1]`` (the built-in protocols by default; a file to try
 other gains, command scaling or participant pool).
 Runs the paper protocol's synthetic study (as ``study demo`` does: sessions with practice, redo
 on failure, ultimate failures) and the performance protocol's single synthetic user, then prints
 Table 2 and Table 1 beside the seed's values: every cell's ratio, how many are within +-30 %,
 and whether each ordering the seed states holds (``study.analysis.fidelity``). Also the failures
 per condition, and the largest true |eL| of every attempt (the simulated lab's ground truth).
+With ``--studies K``, Table 2's study also runs at the next K-1 seeds: each study's cells and
+failures, the failures pooled over all K, and in how many studies each ordering held (a study of
+7 subjects has a few failures at most, so one study says little about which condition fails most).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
@@ -30,10 +34,33 @@ from study.protocol import load_protocol
 FAILED = ("collision", "timeout", "failure")
 
 
+def _study(
+    which: int, name: str, subjects: int, seed: int, root: Path, jobs: int
+) -> dict[str, Any]:
+    """One synthetic study of Table ``which``'s protocol, compared with the seed."""
+    data = root / f"table{which}-seed{seed}" / "data"
+    t0 = time.perf_counter()
+    run_synthetic_study(data, load_protocol(name), subjects, seed, jobs)
+    study = collect(data, None, jobs=jobs)
+    wall = time.perf_counter() - t0
+    a = study.attempts
+    measured = a[a["measured"]]
+    conds = [c for c in CONDITIONS if c in set(a["condition"])]
+    table = make_table(measured, which, conds)
+    failures = {c: float(a[(a["condition"] == c)]["outcome"].isin(FAILED).sum()) for c in conds}
+    result = compare(table, which, failures if which == 2 else None)
+    ultimate = a.groupby(["subject", "condition"])["measured"].any()
+    return {
+        "a": a, "wall": wall, "conds": conds, "failures": failures, "result": result,
+        "ultimate": int((~ultimate).sum()),
+    }  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=7)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--studies", type=int, default=1, help="Table 2 studies, seeds seed, seed+1...")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--keep", type=Path, help="write the studies here (default: a temporary dir)")
     ap.add_argument("--paper", default="paper", help="the Table 2 study's protocol")
@@ -45,25 +72,13 @@ def main() -> None:
         runs = {2: (args.paper, args.subjects), 1: (args.performance, 1)}
         for which in (int(t) for t in args.tables.split(",")):
             name, subjects = runs[which]
-            data = root / f"table{which}" / "data"
-            t0 = time.perf_counter()
-            run_synthetic_study(data, load_protocol(name), subjects, args.seed, args.jobs)
-            study = collect(data, None, jobs=args.jobs)
-            wall = time.perf_counter() - t0
-            a = study.attempts
-            measured = a[a["measured"]]
-            conds = [c for c in CONDITIONS if c in set(a["condition"])]
-            table = make_table(measured, which, conds)
-            failures = {
-                c: float(a[(a["condition"] == c)]["outcome"].isin(FAILED).sum()) for c in conds
-            }
-            result = compare(table, which, failures if which == 2 else None)
+            one = _study(which, name, subjects, args.seed, root, args.jobs)
+            a, conds, failures, result = one["a"], one["conds"], one["failures"], one["result"]
             print(f"== {name} protocol: {subjects} synthetic subject(s), seed {args.seed}, "
-                  f"{len(a)} attempts ({wall:.0f} s)")  # fmt: skip
+                  f"{len(a)} attempts ({one['wall']:.0f} s)")  # fmt: skip
             print("\n".join(result.lines()))
             print("failures per condition: " + ", ".join(f"{c} {failures[c]:.0f}" for c in conds))
-            ultimate = a.groupby(["subject", "condition"])["measured"].any()
-            print(f"ultimate failures: {int((~ultimate).sum())}")
+            print(f"ultimate failures: {one['ultimate']}")
             worst = a["eL_true_max_run"].dropna()
             if len(worst):
                 print(
@@ -72,6 +87,44 @@ def main() -> None:
                     f"{int((worst > 0.01).sum())} of {len(worst)}"
                 )
             print()
+            if which == 2 and args.studies > 1:
+                _more_studies(one, name, subjects, args, root)
+
+
+def _more_studies(
+    first: dict[str, Any], name: str, subjects: int, args: argparse.Namespace, root: Path
+) -> None:
+    """Table 2's study at ``args.studies`` seeds: each one's cells and failures, the failures
+    pooled, and how often each stated ordering held."""
+    studies = [first] + [
+        _study(2, name, subjects, args.seed + k, root, args.jobs) for k in range(1, args.studies)
+    ]
+    conds = first["conds"]
+    print(
+        f"== {name} protocol at {args.studies} seeds ({args.seed}-{args.seed + args.studies - 1})"
+    )
+    for k, one in enumerate(studies):
+        f = one["failures"]
+        print(
+            f"seed {args.seed + k}: {one['result'].within} of {len(one['result'].cells)} cells within, "
+            "failures "
+            + ", ".join(f"{c} {f[c]:.0f}" for c in conds)
+            + f", ultimate {one['ultimate']}"
+        )
+    pooled = {c: sum(one["failures"][c] for one in studies) for c in conds}
+    attempts = {c: sum(int((one["a"]["condition"] == c).sum()) for one in studies) for c in conds}
+    print("failures pooled: " + ", ".join(f"{c} {pooled[c]:.0f} of {attempts[c]}" for c in conds))
+    for o, _ in first["result"].orderings:
+        if o.row == "failures":
+            verdict = "holds" if o.holds(pooled) else "FAILS"
+            print(f"ordering {verdict} on the pooled failures: {o.source}")
+    for o, _ in first["result"].orderings:
+        held = sum(1 for one in studies for oo, ok in one["result"].orderings if oo == o and ok)
+        print(f"ordering held in {held} of {len(studies)} studies: {o.source}")
+    cells = [one["result"].within for one in studies]
+    print(f"cells within +-30 %: {min(cells)}-{max(cells)} of {len(first['result'].cells)}, "
+          f"mean {sum(cells) / len(cells):.1f}")  # fmt: skip
+    print()
 
 
 if __name__ == "__main__":

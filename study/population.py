@@ -72,6 +72,73 @@ class Distribution:
 
 
 @dataclass(frozen=True)
+class Learning:
+    """How a participant changes over a session's runs (``[learning]``; absent: it does not).
+
+    skill_gain : how much its steering gains (k_far, k_near, k_int) rise with practice, as a
+        fraction of the drawn ones, approached after many runs (McRuer and Jex 1967: practice
+        raises the operator's gain and crossover frequency)
+    exponent : the power law of practice (Newell and Rosenbloom 1981): after ``n`` runs the
+        gains are ``1 + skill_gain * (1 - (1 + n) ** -exponent)`` times the drawn ones
+    collision_slowdown : after each collision in a condition, its preferred speed in that
+        condition's later runs is ``1 - collision_slowdown`` times what it was (Fuller 2005: a
+        failure shows the task's demand exceeded its capability, and it lowers the demand)
+    timeout_speedup : after each run of a condition it did not finish in time, its preferred
+        speed in that condition's later runs is ``1 + timeout_speedup`` times what it was (the
+        same account: it had capability to spare)
+    """
+
+    skill_gain: float = 0.0
+    exponent: float = 0.5
+    collision_slowdown: float = 0.0
+    timeout_speedup: float = 0.0
+
+    def practised(
+        self, params: ParticipantParams, runs: int, collisions: int = 0, timeouts: int = 0
+    ) -> ParticipantParams:
+        """``params`` (as drawn) after ``runs`` earlier runs of the session, and ``collisions``
+        and ``timeouts`` among the earlier runs of this condition; unchanged with no learning."""
+        if runs < 0 or collisions < 0 or timeouts < 0:
+            raise ValueError("runs, collisions and timeouts count from 0")
+        g = 1.0 + self.skill_gain * (1.0 - (1.0 + runs) ** -self.exponent)
+        v = (1.0 - self.collision_slowdown) ** collisions * (1.0 + self.timeout_speedup) ** timeouts
+        if g == 1.0 and v == 1.0:
+            return params
+        return dataclasses.replace(
+            params,
+            k_far=params.k_far * g,
+            k_near=params.k_near * g,
+            k_int=params.k_int * g,
+            preferred_speed=params.preferred_speed * v,
+        )
+
+
+_LEARNING = {  # key: (lowest, highest) allowed
+    "skill_gain": (0.0, 10.0),
+    "exponent": (0.0, 10.0),
+    "collision_slowdown": (0.0, 0.9),
+    "timeout_speedup": (0.0, 1.0),
+}
+
+
+def _learning(entry: Any) -> Learning:
+    if not isinstance(entry, dict):
+        raise PopulationError("[learning]: must be a table")
+    values: dict[str, float] = {}
+    for key, value in entry.items():
+        if key in _DOC:
+            continue
+        if key not in _LEARNING:
+            raise PopulationError(f"learning.{key}: unknown key")
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        lo, hi = _LEARNING[key]
+        if not number or not lo <= value <= hi:
+            raise PopulationError(f"learning.{key}: must be a number from {lo:g} to {hi:g}")
+        values[key] = float(value)
+    return Learning(**values)
+
+
+@dataclass(frozen=True)
 class Population:
     """A loaded population file."""
 
@@ -82,6 +149,7 @@ class Population:
     text: str
     sha256: str
     path: Path | None = None
+    learning: Learning = Learning()
 
     def draw(self, rng: np.random.Generator) -> ParticipantParams:
         """One participant of this pool."""
@@ -128,7 +196,7 @@ def parse_population(text: str, source: str = "population", path: Path | None = 
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise PopulationError(f"{source}: not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"name", "description", "skill", "parameters"})
+    unknown = sorted(set(data) - {"name", "description", "skill", "parameters", "learning"})
     if unknown:
         raise PopulationError(f"{source}: unknown key {unknown[0]!r}")
     name = data.get("name", "")
@@ -157,6 +225,7 @@ def parse_population(text: str, source: str = "population", path: Path | None = 
         text,
         hashlib.sha256(text.encode()).hexdigest(),
         path,
+        _learning(data.get("learning", {})),
     )
 
 

@@ -312,7 +312,7 @@ def _conditions(
                 name,
                 plan.trial_seeds[ci] + n,
                 profile,
-                params,
+                _practised(protocol, params, sdir, cdir),
                 kh,
                 protocol.degrade_at_line2,
                 protocol.time_limit_s,
@@ -413,6 +413,29 @@ def _conditions(
         append_manifest(sdir, survey)
         say("survey saved")
     return SessionProgress(done)
+
+
+def _practised(
+    protocol: Protocol, params: ParticipantParams | None, sdir: Path, cdir: Path
+) -> ParticipantParams | None:
+    """A synthetic participant as it is now: its drawn parameters after the runs it has
+    completed in this session (practice runs and attempts of every condition, not those
+    aborted) and the collisions and timeouts it has had in this condition, by its pool's
+    ``[learning]``
+    (docs/simulated-lab.md). Counted from the records on disk, so a resumed session goes on as
+    the participant stood."""
+    if params is None:
+        return None
+
+    def done(path: Path) -> bool:
+        return bool(read(path).get("outcome") not in ("aborted", "abort"))
+
+    runs = sum(done(r) for pat in ("*/practice-*.json", "*/attempt-*.json") for r in sdir.glob(pat))
+    tried = [read(r).get("outcome") for r in cdir.glob("practice-*.json")]
+    measured = [read(r).get("outcome") for r in cdir.glob("attempt-*.json")]
+    # a practice run ends at its time (a timeout of its own): only attempts can be too slow
+    hits, slow = (tried + measured).count("collision"), measured.count("timeout")
+    return protocol.population.learning.practised(params, runs, hits, slow)
 
 
 def _bias(plan: Plan) -> float:
@@ -709,7 +732,7 @@ def _practice(
             name,
             plan.trial_seeds[ci] + 1000 + n,
             profile,
-            params,
+            _practised(protocol, params, cdir.parent, cdir),
             kh,
             False,
             max(1.0, limit),

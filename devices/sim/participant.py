@@ -45,6 +45,8 @@ from devices.sim.master import SimMaster
 
 #: Logitech C170: 58 degrees diagonal, 4:3 picture, so 2 atan(tan(29 deg) * 4/5) = 47.8 degrees.
 C170_HORIZONTAL_FOV = 2.0 * math.atan(math.tan(math.radians(29.0)) * 0.8)
+#: N, the smallest force on the hand whose direction it reads
+FORCE_FELT = 0.2
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,10 @@ class ParticipantParams:
     #: m/s^2, how fast its intended speed rises at most (0: at once, as before): a driver
     #: accelerates gently from rest and out of a bend, slowing down is never held back
     speed_rise: float = 0.0
+    #: 1: what it expects the view to do is the feasible part of its command when a cue tells it
+    #: where the feasible set is (the line it sees, or the line across the force it feels), so
+    #: only the rest surprises it; 0: it expects the whole command (as before)
+    cue_expectation: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -210,7 +216,13 @@ class SyntheticParticipant:
         if p.caution > 0.0:
             # Speed adapts to the difficulty perceived (Fuller 2005: drivers keep task demand
             # below their capability): the view turning other than the handle says.
-            surprise = abs(self.eta2 * xh_now - seen_rate) if math.isfinite(seen_rate) else 0.0
+            expected = xh_now
+            if p.cue_expectation > 0.0:
+                line = self._known_line()
+                if line is not None:
+                    along = line[0] * xh_now + line[1] * self._master.y
+                    expected += p.cue_expectation * (along * line[0] - xh_now)
+            surprise = abs(self.eta2 * expected - seen_rate) if math.isfinite(seen_rate) else 0.0
             k = min(1.0, dt / p.difficulty_memory) if dt > 0 else 0.0
             self._difficulty += k * (surprise - self._difficulty)
             speed /= 1.0 + p.caution * self._difficulty
@@ -258,6 +270,18 @@ class SyntheticParticipant:
         if r > self._reach:  # nor does its hand, drifting or not: it stops at the edge
             tx, ty = tx * self._reach / r, ty * self._reach / r
         self._queue.append((now_ns + self._delay_ns, tx, ty))
+
+    def _known_line(self) -> tuple[float, float] | None:
+        """The feasible direction a cue tells it: the line it sees, else the line across the
+        force it feels (the haptic force pushes straight toward the feasible line), if any."""
+        if self.visual and self._cue is not None:
+            return self._cue
+        if self.haptic:
+            fx, fy = self._felt
+            f = math.hypot(fx, fy)
+            if f > FORCE_FELT:
+                return fy / f, -fx / f
+        return None
 
     def cue(self, now_ns: int, cue: CueState) -> None:
         """See the visual cue (the feasible line for the relative heading ``cue.a``), when shown."""

@@ -29,7 +29,7 @@ from controller.feedback import feasible_direction, haptic_cue, mismatch
 from controller.gains import SymmetricGain, gain_schedule
 from controller.step import ControllerState, step_core
 from devices.sim.mocap import SimMocap
-from devices.sim.participant import ParticipantParams, SyntheticParticipant
+from devices.sim.participant import FORCE_FELT, ParticipantParams, SyntheticParticipant
 from devices.sim.robots import SimRobots
 from study.kernel.jit import compiled, shared
 from study.logformat import TF_RATE_HZ, THINNED_NS
@@ -66,6 +66,7 @@ HAND_DRIFT = _NAMES.index("hand_drift")
 DRIFT_TIME = _NAMES.index("drift_time")
 RESTRAINT = _NAMES.index("restraint")
 SPEED_RISE = _NAMES.index("speed_rise")
+CUE_EXPECTATION = _NAMES.index("cue_expectation")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -662,8 +663,21 @@ def run_compiled(  # the whole loop in one function, as the Python one
                             p_wd -= min(1.0, pp[RESTRAINT] * vdt) * excess
                     speed = pp[PREFERRED_SPEED] * (1.0 - pp[BEND_SLOWDOWN] * abs(far) / hf)
                     if pp[CAUTION] > 0.0:
+                        expected = xh_now
+                        if pp[CUE_EXPECTATION] > 0.0:  # SyntheticParticipant._known_line
+                            known = False
+                            lx = ly = 0.0
+                            if visual and has_cue:
+                                known, lx, ly = True, cue_x, cue_y
+                            elif haptic:
+                                ff = numeric.hypot(felt_x, felt_y)
+                                if ff > FORCE_FELT:
+                                    known, lx, ly = True, felt_y / ff, -felt_x / ff
+                            if known:
+                                along = lx * xh_now + ly * my
+                                expected += pp[CUE_EXPECTATION] * (along * lx - xh_now)
                         surprise = (
-                            abs(peta2 * xh_now - seen_rate) if math.isfinite(seen_rate) else 0.0
+                            abs(peta2 * expected - seen_rate) if math.isfinite(seen_rate) else 0.0
                         )
                         kd = min(1.0, vdt / pp[DIFFICULTY_MEMORY]) if vdt > 0 else 0.0
                         difficulty += kd * (surprise - difficulty)

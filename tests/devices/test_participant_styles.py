@@ -119,3 +119,19 @@ def test_lapses_come_at_their_rate_of_attended_time_and_do_not_chain() -> None:
     gaps = np.diff(np.array(driver.lapses)) * 1e-9 - duration
     # a lapse right at the end of the last: the chance of one look, 0.1 / 30 (0.3 %)
     assert np.mean(gaps < 0.05) < 0.05
+
+
+def test_a_cue_that_shows_the_feasible_set_explains_the_robots_lag() -> None:
+    # A cautious driver slows for the turn the view does not follow. Shown where the feasible
+    # set is (the line, or the force across it), it expects only the feasible part of its
+    # command, so it is surprised less and drives faster; with no cue it cannot, and nothing
+    # changes (the same trial to the bit).
+    def mean_yh(condition: str, expects: float) -> float:
+        r = _run(condition, seconds=40.0, caution=5.0, cue_expectation=expects)
+        return float(np.mean(r.signals["yh"]))
+
+    for condition in ("NH/V", "H/NV"):
+        assert mean_yh(condition, 1.0) > 1.01 * mean_yh(condition, 0.0), condition
+    blind = [_run("NH/NV", seconds=20.0, caution=5.0, cue_expectation=e) for e in (0.0, 1.0)]
+    assert all(np.array_equal(blind[0].signals[k], blind[1].signals[k]) for k in blind[0].signals)
+    assert ParticipantParams.cue_expectation == 0.0  # the default keeps the driver of before

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from devices.sim.participant import ParticipantParams
 from study.population import (
     FIELDS,
+    Learning,
     PopulationError,
     default_population,
     load_population,
@@ -199,3 +200,65 @@ def test_draws_keep_to_their_distributions(
     near = default_population().parameters["k_near"].args["scale"]
     assert math.isclose(p.k_far * near, scale * p.k_near, rel_tol=1e-12, abs_tol=1e-300)
     assert set(FIELDS) == set(p.as_dict())
+
+
+@given(
+    gain=st.floats(0, 2),
+    exponent=st.floats(0.05, 3),
+    slow=st.floats(0, 0.9),
+    fast=st.floats(0, 1),
+    runs=st.integers(0, 60),
+    hits=st.integers(0, 6),
+    late=st.integers(0, 6),
+)
+def test_learning_follows_the_power_law_of_practice(
+    gain: float, exponent: float, slow: float, fast: float, runs: int, hits: int, late: int
+) -> None:
+    learning = Learning(gain, exponent, slow, fast)
+    drawn = default_population().draw(np.random.default_rng(runs))
+    now = learning.practised(drawn, runs, hits, late)
+    later = learning.practised(drawn, runs + 1, hits, late)
+    g = 1.0 + gain * (1.0 - (1.0 + runs) ** -exponent)  # Newell and Rosenbloom's power law
+    for name in ("k_far", "k_near", "k_int"):
+        assert math.isclose(getattr(now, name), g * getattr(drawn, name), rel_tol=1e-12)
+        # practice never lowers the gains, and never takes them past 1 + skill_gain
+        assert getattr(drawn, name) <= getattr(now, name) <= getattr(later, name)
+        assert getattr(later, name) <= (1.0 + gain) * getattr(drawn, name) * (1 + 1e-12)
+    v = (1.0 - slow) ** hits * (1.0 + fast) ** late
+    assert math.isclose(now.preferred_speed, v * drawn.preferred_speed, rel_tol=1e-12)
+    if late == 0 and hits > 0 and slow > 1e-6:
+        assert now.preferred_speed < drawn.preferred_speed  # a collision slows it down
+    untouched = {"k_far", "k_near", "k_int", "preferred_speed"}
+    assert all(getattr(now, f) == getattr(drawn, f) for f in FIELDS if f not in untouched)
+    # before any run it is the participant as drawn
+    assert learning.practised(drawn, 0) == drawn
+
+
+def test_a_pool_without_learning_keeps_its_participants_as_drawn() -> None:
+    first = load_population(FIRST)
+    assert first.learning == Learning()
+    p = first.draw(np.random.default_rng(3))
+    assert first.learning.practised(p, 12, 2, 2) is p
+    with pytest.raises(ValueError, match="count from 0"):
+        first.learning.practised(p, -1)
+    assert default_population().learning.skill_gain > 0  # the default pool learns
+
+
+@pytest.mark.parametrize(
+    ("learning", "message"),
+    [
+        ("[learning]\nwisdom = 1.0\n", r"learning\.wisdom: unknown key"),
+        ("[learning]\nskill_gain = -0.1\n", r"learning\.skill_gain: must be a number from 0"),
+        ("[learning]\ncollision_slowdown = 1.0\n", r"collision_slowdown: must be a number"),
+        ('[learning]\nexponent = "fast"\n', r"learning\.exponent: must be a number"),
+        ("learning = 3\n", r"\[learning\]: must be a table"),
+    ],
+)
+def test_bad_learning_entries_are_named(learning: str, message: str) -> None:
+    top, rest = _pool_text().split("\n[learning]")
+    top += "\n"
+    params = rest[rest.index("[parameters]") :]
+    assert parse_population(top + params).learning == Learning()  # none: it does not learn
+    bad = learning + top + params if learning.startswith("learning") else top + learning + params
+    with pytest.raises(PopulationError, match=message):
+        parse_population(bad)

@@ -15,7 +15,7 @@ import pytest
 
 from study.logread import read_log
 from study.protocol import load_protocol
-from study.session import run_session
+from study.session import run_session, synthetic_params
 from study.subjects import add_subject, load_plan, make_plan
 from tests.study.conftest import DemoStudy, run_study
 
@@ -102,6 +102,25 @@ def test_failures_are_redone_until_the_ultimate_failure(tmp_path: Path) -> None:
         tlx = json.loads((data / "F" / f"tlx-{slug}.json").read_text())
         assert tlx["ultimate_failure"] is True
         assert tlx["performance_index"] == 100
+    # Meanwhile the participant learned (the default pool's [learning]): its steering gains rose
+    # with every run it completed (the four practice runs first, then the attempts in the
+    # planned order), and each timeout in a condition made it faster in that condition's next.
+    plan = load_plan(data, "F")
+    drawn = synthetic_params(plan, proto.population)
+    learning = proto.population.learning
+    for j, name in enumerate(plan.order):
+        slug = name.replace("/", "-")
+        practice = read_log(data / "F" / slug / "practice-01.mcap").metadata["trial"]
+        assert json.loads(practice["participant_params"]) == learning.practised(drawn, j).as_dict()
+        for k in range(1, 6):
+            meta = read_log(data / "F" / slug / f"attempt-{k:02d}.mcap").metadata["trial"]
+            now = json.loads(meta["participant_params"])
+            runs = len(plan.order) + 5 * j + k - 1
+            assert now == learning.practised(drawn, runs, 0, k - 1).as_dict()
+            g = 1 + learning.skill_gain * (1 - (1 + runs) ** -learning.exponent)
+            assert now["k_near"] == pytest.approx(g * drawn.k_near, rel=1e-12)
+            fast = (1 + learning.timeout_speedup) ** (k - 1)
+            assert now["preferred_speed"] == pytest.approx(fast * drawn.preferred_speed, rel=1e-12)
 
 
 def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: Path) -> None:
