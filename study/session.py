@@ -421,9 +421,8 @@ def _practised(
     """A synthetic participant as it is now: its drawn parameters after the runs it has
     completed in this session (practice runs and attempts of every condition, not those
     aborted) and the collisions and timeouts it has had in this condition, by its pool's
-    ``[learning]``
-    (docs/simulated-lab.md). Counted from the records on disk, so a resumed session goes on as
-    the participant stood."""
+    ``[learning]`` (docs/simulated-lab.md). Counted from the records on disk, so a resumed
+    session goes on as the participant stood."""
     if params is None:
         return None
 

@@ -202,10 +202,14 @@ def _table(spec: Any, results: dict[Any, Any]) -> list[Any]:
     return [rows, per_study]
 
 
-def test_the_process_pool_gives_the_same_table(reference: dict[str, Any], tmp_path: Path) -> None:
+@pytest.mark.parametrize("jobs", [2, 16])
+def test_the_process_pool_gives_the_same_table(
+    reference: dict[str, Any], tmp_path: Path, jobs: int
+) -> None:
+    # 1 worker (the reference), 2 or 16: the same sessions and the same table
     spec = reference["spec"]
     cache = SessionCache(cache_path(tmp_path, spec))
-    assert run_sessions(spec, cache, jobs=2) == 6
+    assert run_sessions(spec, cache, jobs=jobs) == 6
     assert cache.results == reference["results"]
     assert _table(spec, cache.results) == [reference["rows"], reference["studies"]]
 
