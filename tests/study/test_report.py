@@ -358,8 +358,9 @@ def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     t_warm = time.perf_counter() - t0
     assert "unchanged since the last report" in warm.stdout
     assert t_warm < t_cold
-    # one form changed: only the figures drawn from the forms are drawn again, the rest are
-    # the files of before (the figure cache keys each figure by its inputs)
+    # one form changed and one figure file gone: only the figures drawn from the forms and the
+    # missing one are drawn again, the rest are the files of before (the figure cache keys each
+    # figure by its inputs)
     figs = reports / "paper" / "figures"
     stamp = {p.name: p.stat().st_mtime_ns for p in figs.glob("*.png")}
     form = next((data / "S01").glob("tlx-*.json"))
@@ -368,15 +369,12 @@ def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     answers.pop("raw_score", None)  # recomputed from the ratings
     form.unlink()  # hard-linked to the shared study: replaced, never edited
     form.write_text(json.dumps(answers))
+    (figs / "boxes-metrics.png").unlink()
     changed = run_study("report", "--data", str(data), "--reports", str(reports))
     assert changed.returncode == 0, changed.stderr
-    assert f"figures: 2 drawn, {len(stamp) - 2} unchanged" in changed.stdout
-    redrawn = {p.name for p in figs.glob("*.png") if p.stat().st_mtime_ns != stamp[p.name]}
-    assert redrawn == {"tlx.png", "polygon.png"}
-    # a figure file gone is drawn again, alone
-    (figs / "boxes-metrics.png").unlink()
-    gone = run_study("report", "--data", str(data), "--reports", str(reports))
-    assert f"figures: 1 drawn, {len(stamp) - 1} unchanged" in gone.stdout
+    assert f"figures: 3 drawn, {len(stamp) - 3} unchanged" in changed.stdout
+    redrawn = {p.name for p in figs.glob("*.png") if p.stat().st_mtime_ns != stamp.get(p.name)}
+    assert redrawn == {"tlx.png", "polygon.png", "boxes-metrics.png"}
     assert (figs / "boxes-metrics.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # exclude a subject: the same logs come from the cache, the tables change
     ex = run_study(
