@@ -113,6 +113,11 @@ class Learning:
         )
 
 
+def _number(value: Any) -> bool:
+    """An int or float from TOML (not a bool, which Python counts as an int)."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
 _LEARNING = {  # key: (lowest, highest) allowed
     "skill_gain": (0.0, 10.0),
     "exponent": (0.0, 10.0),
@@ -130,9 +135,8 @@ def _learning(entry: Any) -> Learning:
             continue
         if key not in _LEARNING:
             raise PopulationError(f"learning.{key}: unknown key")
-        number = isinstance(value, int | float) and not isinstance(value, bool)
         lo, hi = _LEARNING[key]
-        if not number or not lo <= value <= hi:
+        if not _number(value) or not lo <= value <= hi:
             raise PopulationError(f"learning.{key}: must be a number from {lo:g} to {hi:g}")
         values[key] = float(value)
     return Learning(**values)
@@ -175,8 +179,7 @@ def _distribution(entry: Any, where: str, allow_skill: bool = True) -> Distribut
                 raise PopulationError(f"{where}.{key}: missing")
             continue
         value = entry[key]
-        number = isinstance(value, int | float) and not isinstance(value, bool)
-        if not number or not math.isfinite(value):
+        if not _number(value) or not math.isfinite(value):
             raise PopulationError(f"{where}.{key}: must be a finite number, got {value!r}")
         args[key] = float(value)
     if kind == "normal" and args["sd"] < 0:

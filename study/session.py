@@ -425,15 +425,15 @@ def _practised(
     session goes on as the participant stood."""
     if params is None:
         return None
-
-    def done(path: Path) -> bool:
-        return bool(read(path).get("outcome") not in ("aborted", "abort"))
-
-    runs = sum(done(r) for pat in ("*/practice-*.json", "*/attempt-*.json") for r in sdir.glob(pat))
-    tried = [read(r).get("outcome") for r in cdir.glob("practice-*.json")]
-    measured = [read(r).get("outcome") for r in cdir.glob("attempt-*.json")]
-    # a practice run ends at its time (a timeout of its own): only attempts can be too slow
-    hits, slow = (tried + measured).count("collision"), measured.count("timeout")
+    runs = hits = slow = 0
+    for pattern in ("*/practice-*.json", "*/attempt-*.json"):
+        for path in sdir.glob(pattern):
+            outcome = read(path).get("outcome")
+            runs += outcome != "aborted"
+            if path.parent == cdir:
+                hits += outcome == "collision"
+                # a practice run ends at its time (a timeout of its own): only attempts count
+                slow += outcome == "timeout" and pattern == "*/attempt-*.json"
     return protocol.population.learning.practised(params, runs, hits, slow)
 
 
