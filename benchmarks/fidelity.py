@@ -9,8 +9,9 @@ Table 2 and Table 1 beside the seed's values: every cell's ratio, how many are w
 and whether each ordering the seed states holds (``study.analysis.fidelity``). Also the failures
 per condition, and the largest true |eL| of every attempt (the simulated lab's ground truth).
 With ``--studies K``, Table 2's study also runs at the next K-1 seeds: each study's cells and
-failures, the failures pooled over all K, and in how many studies each ordering held (a study of
-7 subjects has a few failures at most, so one study says little about which condition fails most).
+failures, the failures pooled over all K, in how many studies each ordering held (a study of 7
+subjects has a few failures at most, so one study says little about which condition fails most),
+and the cells that fell outside in most studies, with their ratios.
 """
 
 from __future__ import annotations
@@ -124,6 +125,16 @@ def _more_studies(
     cells = [one["result"].within for one in studies]
     print(f"cells within +-30 %: {min(cells)}-{max(cells)} of {len(first['result'].cells)}, "
           f"mean {sum(cells) / len(cells):.1f}")  # fmt: skip
+    outside: dict[tuple[str, str], list[float]] = {}
+    for one in studies:
+        result = one["result"]
+        for c in result.cells:
+            if not c.within(result.tolerance):
+                outside.setdefault((c.row, c.condition), []).append(c.ratio)
+    worst = sorted(outside.items(), key=lambda kv: -len(kv[1]))
+    print("cells outside most often (studies, their ratios): " + "; ".join(
+        f"{row} {cond} {len(r)} ({min(r):.2f}-{max(r):.2f})" for (row, cond), r in worst[:8]
+    ))  # fmt: skip
     print()
 
 
