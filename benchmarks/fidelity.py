@@ -132,9 +132,9 @@ def _more_studies(
             if not c.within(result.tolerance):
                 outside.setdefault((c.row, c.condition), []).append(c.ratio)
     worst = sorted(outside.items(), key=lambda kv: -len(kv[1]))
-    print("cells outside most often (studies, their ratios): " + "; ".join(
+    print("cells outside most often (studies, their ratios): " + ("; ".join(
         f"{row} {cond} {len(r)} ({min(r):.2f}-{max(r):.2f})" for (row, cond), r in worst[:8]
-    ))  # fmt: skip
+    ) or "none"))  # fmt: skip
     print()
 
 
