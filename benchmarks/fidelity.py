@@ -20,14 +20,16 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+
+import pandas as pd
 
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
 from study.analysis.collect import collect
-from study.analysis.fidelity import compare
+from study.analysis.fidelity import Comparison, compare
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
@@ -35,9 +37,19 @@ from study.protocol import load_protocol
 FAILED = ("collision", "timeout", "failure")
 
 
-def _study(
-    which: int, name: str, subjects: int, seed: int, root: Path, jobs: int
-) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Study:
+    """One synthetic study, compared with the seed's table."""
+
+    attempts: pd.DataFrame
+    wall: float  #: s to run and collect it
+    conds: list[str]
+    failures: dict[str, float]  #: failed attempts per condition
+    result: Comparison
+    ultimate: int  #: ultimate failures
+
+
+def _study(which: int, name: str, subjects: int, seed: int, root: Path, jobs: int) -> Study:
     """One synthetic study of Table ``which``'s protocol, compared with the seed."""
     data = root / f"table{which}-seed{seed}" / "data"
     t0 = time.perf_counter()
@@ -51,10 +63,7 @@ def _study(
     failures = {c: float(a[(a["condition"] == c)]["outcome"].isin(FAILED).sum()) for c in conds}
     result = compare(table, which, failures if which == 2 else None)
     ultimate = a.groupby(["subject", "condition"])["measured"].any()
-    return {
-        "a": a, "wall": wall, "conds": conds, "failures": failures, "result": result,
-        "ultimate": int((~ultimate).sum()),
-    }  # fmt: skip
+    return Study(a, wall, conds, failures, result, int((~ultimate).sum()))
 
 
 def main() -> None:
@@ -74,12 +83,12 @@ def main() -> None:
         for which in (int(t) for t in args.tables.split(",")):
             name, subjects = runs[which]
             one = _study(which, name, subjects, args.seed, root, args.jobs)
-            a, conds, failures, result = one["a"], one["conds"], one["failures"], one["result"]
+            a, conds, failures, result = one.attempts, one.conds, one.failures, one.result
             print(f"== {name} protocol: {subjects} synthetic subject(s), seed {args.seed}, "
-                  f"{len(a)} attempts ({one['wall']:.0f} s)")  # fmt: skip
+                  f"{len(a)} attempts ({one.wall:.0f} s)")  # fmt: skip
             print("\n".join(result.lines()))
             print("failures per condition: " + ", ".join(f"{c} {failures[c]:.0f}" for c in conds))
-            print(f"ultimate failures: {one['ultimate']}")
+            print(f"ultimate failures: {one.ultimate}")
             worst = a["eL_true_max_run"].dropna()
             if len(worst):
                 print(
@@ -93,41 +102,41 @@ def main() -> None:
 
 
 def _more_studies(
-    first: dict[str, Any], name: str, subjects: int, args: argparse.Namespace, root: Path
+    first: Study, name: str, subjects: int, args: argparse.Namespace, root: Path
 ) -> None:
     """Table 2's study at ``args.studies`` seeds: each one's cells and failures, the failures
     pooled, and how often each stated ordering held."""
     studies = [first] + [
         _study(2, name, subjects, args.seed + k, root, args.jobs) for k in range(1, args.studies)
     ]
-    conds = first["conds"]
+    conds = first.conds
     print(
         f"== {name} protocol at {args.studies} seeds ({args.seed}-{args.seed + args.studies - 1})"
     )
     for k, one in enumerate(studies):
-        f = one["failures"]
+        f = one.failures
         print(
-            f"seed {args.seed + k}: {one['result'].within} of {len(one['result'].cells)} cells within, "
-            "failures "
-            + ", ".join(f"{c} {f[c]:.0f}" for c in conds)
-            + f", ultimate {one['ultimate']}"
+            f"seed {args.seed + k}: {one.result.within} of {len(one.result.cells)} cells within, "
+            "failures " + ", ".join(f"{c} {f[c]:.0f}" for c in conds) + f", ultimate {one.ultimate}"
         )
-    pooled = {c: sum(one["failures"][c] for one in studies) for c in conds}
-    attempts = {c: sum(int((one["a"]["condition"] == c).sum()) for one in studies) for c in conds}
+    pooled = {c: sum(one.failures[c] for one in studies) for c in conds}
+    attempts = {
+        c: sum(int((one.attempts["condition"] == c).sum()) for one in studies) for c in conds
+    }
     print("failures pooled: " + ", ".join(f"{c} {pooled[c]:.0f} of {attempts[c]}" for c in conds))
-    for o, _ in first["result"].orderings:
+    for o, _ in first.result.orderings:
         if o.row == "failures":
             verdict = "holds" if o.holds(pooled) else "FAILS"
             print(f"ordering {verdict} on the pooled failures: {o.source}")
-    for o, _ in first["result"].orderings:
-        held = sum(1 for one in studies for oo, ok in one["result"].orderings if oo == o and ok)
+    for o, _ in first.result.orderings:
+        held = sum(1 for one in studies for oo, ok in one.result.orderings if oo == o and ok)
         print(f"ordering held in {held} of {len(studies)} studies: {o.source}")
-    cells = [one["result"].within for one in studies]
-    print(f"cells within +-30 %: {min(cells)}-{max(cells)} of {len(first['result'].cells)}, "
+    cells = [one.result.within for one in studies]
+    print(f"cells within +-30 %: {min(cells)}-{max(cells)} of {len(first.result.cells)}, "
           f"mean {sum(cells) / len(cells):.1f}")  # fmt: skip
     outside: dict[tuple[str, str], list[float]] = {}
     for one in studies:
-        result = one["result"]
+        result = one.result
         for c in result.cells:
             if not c.within(result.tolerance):
                 outside.setdefault((c.row, c.condition), []).append(c.ratio)
