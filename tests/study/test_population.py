@@ -234,6 +234,15 @@ def test_learning_follows_the_power_law_of_practice(
     assert learning.practised(drawn, 0) == drawn
 
 
+def test_learning_at_a_point_computed_by_hand() -> None:
+    # skill_gain 0.3, exponent 0.5, after 3 runs: 1 + 0.3 (1 - 4^-0.5) = 1 + 0.3 / 2 = 1.15;
+    # two timeouts (+10 % each) and one collision (-20 %): 1.1 * 1.1 * 0.8 = 0.968
+    drawn = default_population().draw(np.random.default_rng(5))
+    now = Learning(0.3, 0.5, 0.2, 0.1).practised(drawn, 3, collisions=1, timeouts=2)
+    assert now.k_far == pytest.approx(1.15 * drawn.k_far, rel=1e-12)
+    assert now.preferred_speed == pytest.approx(0.968 * drawn.preferred_speed, rel=1e-12)
+
+
 def test_a_pool_without_learning_keeps_its_participants_as_drawn() -> None:
     first = load_population(FIRST)
     assert first.learning == Learning()
