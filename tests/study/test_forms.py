@@ -20,6 +20,7 @@ import pytest
 from study.forms import PAIRS, Terminal, TlxAnswers, performance_index
 from study.subjects import add_subject
 
+ROOT = Path(__file__).resolve().parents[2]
 UP, DOWN, RIGHT, LEFT, ENTER = "\x1b[A", "\x1b[B", "\x1b[C", "\x1b[D", "\r"
 
 
@@ -94,6 +95,27 @@ class Pty:
         _, err = self.proc.communicate(timeout=max(1.0, end - time.monotonic()))
         os.close(self.master)
         return self.proc.returncode, err.decode()
+
+
+def short_protocol(tmp: Path, time_limit_s: float = 3.0) -> Path:
+    """The paper's protocol cut short: H/V and NH/NV, trials of ``time_limit_s`` whose timeout
+    is a measured attempt, the haptic force shown by the pull substitute (a mouse displays no
+    force)."""
+    text = (ROOT / "protocols" / "paper.toml").read_text()
+    text = text.replace(
+        '"courses/s-corridor.toml"', json.dumps(str(ROOT / "protocols/courses/s-corridor.toml"))
+    )
+    text = text.replace("time_limit_s = 100.0", f"time_limit_s = {time_limit_s}")
+    text = text.replace('failure = ["collision", "timeout"]', 'failure = ["collision"]')
+    text = text.replace("demographics = true", "demographics = false")
+    text = text.replace("default_gain = 52.0", 'default_gain = 52.0\nsubstitute = "pull"')
+    text = text.replace('name = "paper"', 'name = "short"')
+    head, _, _ = text.partition("[[conditions]]")
+    head += '[[conditions]]\nname = "H/V"\nhaptic = true\nvisual = true\n\n'
+    head += '[[conditions]]\nname = "NH/NV"\nhaptic = false\nvisual = false\n'
+    path = tmp / "short.toml"
+    path.write_text(head)
+    return path
 
 
 @pytest.fixture
@@ -316,9 +338,10 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
     assert len(list(data.glob("A/tlx-*.json"))) == 4
 
 
-def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path) -> None:
-    _planned(data)
-    t = Pty("run", "--subject", "A", "--data", str(data))
+def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path, tmp_path: Path) -> None:
+    # Two conditions of 20 s trials: the key is what is tested, not a whole session's driving.
+    protocol = short_protocol(tmp_path, time_limit_s=20.0)
+    t = Pty("run", "--subject", "A", "--data", str(data), "--protocol", str(protocol))
     _through_practice(t)
     t.expect("progress")  # the live status line is up
     os.write(t.master, b"a")

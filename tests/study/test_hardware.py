@@ -37,9 +37,9 @@ from tests.devices.avr import NEUTRAL, build
 from tests.devices.floor import Floor
 from tests.devices.test_screen import _mask
 from tests.devices.test_screen_xvfb import display  # noqa: F401 (a fixture, used by name)
-from tests.realtime import realtime
+from tests.realtime import MARKS
 
-pytestmark = realtime  # every test here runs the rig's stand-ins in real time
+pytestmark = MARKS  # every test here runs the rig's stand-ins in real time
 
 ROOT = Path(__file__).resolve().parents[2]
 GEOMETRY = DriveGeometry(0.035, 0.22, 14.0)
@@ -309,8 +309,8 @@ def test_a_whole_session_on_the_stand_ins_through_study_run(
     the first trial, each trial started once VICON sees the robots at the start (the stand-in's
     experimenter carries them back after each run), practice, attempts and forms to the end."""
     from study.subjects import add_subject
-    from tests.study.test_forms import Pty, _answer_until
-    from tests.study.test_person_session import _forms_to_the_end, _protocol
+    from tests.study.test_forms import Pty, _answer_until, short_protocol
+    from tests.study.test_person_session import _forms_to_the_end
 
     bench = StandIns(built, video, tmp_path, TrialSetup(condition="H/V"), carry_back_s=0.5)
     try:
@@ -318,7 +318,7 @@ def test_a_whole_session_on_the_stand_ins_through_study_run(
         add_subject(data, "A", consent_given=True, form_version="v1")
         monkeypatch.setenv("DISPLAY", display)
         monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
-        args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+        args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
         t = Pty("run", *args, "--rig", str(bench.rig_path))
         t.expect("ok   master", "FAIL", timeout=60)
         _answer_until(t, "attempt 1")

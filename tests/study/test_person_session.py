@@ -12,35 +12,14 @@ import pytest
 
 from study.record import verify
 from study.subjects import add_subject
-from tests.study.test_forms import ENTER, RIGHT, Pty, _answer_until
+from tests.study.test_forms import ENTER, RIGHT, Pty, _answer_until, short_protocol
 
-ROOT = Path(__file__).resolve().parents[2]
 # The pad's centre is (800, 240) px; 0.08 m is 144 px: 20 mm forward is 36 px up.
 DRIVE = [
     {"t": 0.1, "type": "mousedown", "pos": [800, 204]},
     {"t": 1.0, "type": "motion", "pos": [798, 200]},
 ]
 CLOSE = [*DRIVE, {"t": 1.2, "type": "quit"}]
-
-
-def _protocol(tmp: Path) -> Path:
-    """The paper's protocol cut short: H/V and NH/NV, 3 s trials whose timeout is a measured
-    attempt, the haptic force shown by the pull substitute (a mouse displays no force)."""
-    text = (ROOT / "protocols" / "paper.toml").read_text()
-    text = text.replace(
-        '"courses/s-corridor.toml"', json.dumps(str(ROOT / "protocols/courses/s-corridor.toml"))
-    )
-    text = text.replace("time_limit_s = 100.0", "time_limit_s = 3.0")
-    text = text.replace('failure = ["collision", "timeout"]', 'failure = ["collision"]')
-    text = text.replace("demographics = true", "demographics = false")
-    text = text.replace("default_gain = 52.0", 'default_gain = 52.0\nsubstitute = "pull"')
-    text = text.replace('name = "paper"', 'name = "short"')
-    head, _, _ = text.partition("[[conditions]]")
-    head += '[[conditions]]\nname = "H/V"\nhaptic = true\nvisual = true\n\n'
-    head += '[[conditions]]\nname = "NH/NV"\nhaptic = false\nvisual = false\n'
-    path = tmp / "short.toml"
-    path.write_text(head)
-    return path
 
 
 def _rig(tmp: Path, trials: list[list[dict[str, object]]] | None = None) -> Path:
@@ -83,7 +62,7 @@ def test_a_person_runs_a_short_protocol_through_the_window(tmp_path: Path) -> No
     add_subject(data, "A", consent_given=True, form_version="v1")
     os.environ["SDL_VIDEODRIVER"] = "dummy"
     os.environ["SDL_AUDIODRIVER"] = "dummy"
-    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
     _answer_until(t, "attempt 2")  # the block of practice, the gain chosen, attempt 1 closed
     _forms_to_the_end(t)
@@ -138,7 +117,7 @@ def test_a_window_that_cannot_open_is_refused_before_anything_is_written(
     add_subject(data, "A", consent_given=True, form_version="v1")
     before = sorted(p.name for p in (data / "A").iterdir())
     monkeypatch.setenv("SDL_VIDEODRIVER", "no-such-driver")
-    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
     code, err = t.finish()
     assert code == 1
@@ -152,7 +131,7 @@ def test_a_person_needs_the_experimenters_console(tmp_path: Path) -> None:
 
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
-    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     r = run_study("run", *args, "--rig", str(_rig(tmp_path)))  # no terminal
     assert r.returncode == 1
     assert "needs the experimenter's console" in r.stderr
@@ -170,7 +149,7 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     add_subject(data, "A", consent_given=True, form_version="v1")
     os.environ["SDL_VIDEODRIVER"] = "dummy"
     rig = _rig(tmp_path, [DRIVE])
-    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(rig))
     _answer_until(t, "attempt 1")
     t.expect("progress")  # the attempt is live
@@ -219,7 +198,7 @@ def test_the_window_never_outlives_its_session(tmp_path: Path, how: str) -> None
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
     os.environ["SDL_VIDEODRIVER"] = "dummy"
-    args = ["--subject", "A", "--data", str(data), "--protocol", str(_protocol(tmp_path))]
+    args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
     if t.expect("gain to try", "progress", timeout=60) == "gain to try":  # H/V came first
         os.write(t.master, b"\r")
