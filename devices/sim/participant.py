@@ -95,6 +95,9 @@ class ParticipantParams:
     #: where the feasible set is (the line it sees, or the line across the force it feels), so
     #: only the rest surprises it; 0: it expects the whole command (as before)
     cue_expectation: float = 0.0
+    #: rad/s: the difficulty it takes in its stride; only what it perceives beyond this slows it
+    #: (0: all of it, as before)
+    difficulty_tolerance: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -226,7 +229,7 @@ class SyntheticParticipant:
             surprise = abs(self.eta2 * expected - seen_rate) if math.isfinite(seen_rate) else 0.0
             k = min(1.0, dt / p.difficulty_memory) if dt > 0 else 0.0
             self._difficulty += k * (surprise - self._difficulty)
-            speed /= 1.0 + p.caution * self._difficulty
+            speed /= 1.0 + p.caution * max(0.0, self._difficulty - p.difficulty_tolerance)
         if p.speed_rise > 0.0:  # it speeds up gently (from rest: from 0 at its first look)
             speed = min(speed, self._speed + p.speed_rise * dt)
         if i >= len(self._route) - 2:

@@ -67,6 +67,7 @@ DRIFT_TIME = _NAMES.index("drift_time")
 RESTRAINT = _NAMES.index("restraint")
 SPEED_RISE = _NAMES.index("speed_rise")
 CUE_EXPECTATION = _NAMES.index("cue_expectation")
+DIFFICULTY_TOLERANCE = _NAMES.index("difficulty_tolerance")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -681,7 +682,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                         )
                         kd = min(1.0, vdt / pp[DIFFICULTY_MEMORY]) if vdt > 0 else 0.0
                         difficulty += kd * (surprise - difficulty)
-                        speed /= 1.0 + pp[CAUTION] * difficulty
+                        speed /= 1.0 + pp[CAUTION] * max(0.0, difficulty - pp[DIFFICULTY_TOLERANCE])
                     if pp[SPEED_RISE] > 0.0:
                         speed = min(speed, p_speed + pp[SPEED_RISE] * vdt)
                     if best >= n_route - 2:
