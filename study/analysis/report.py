@@ -211,6 +211,9 @@ def write_report(
                 else "the degraded segment, from line 2 to the end (Section 4.3)."
             )
         )
+        unmeasured = _unmeasured(pa)
+        if unmeasured:
+            md.append(f"No measured attempt (left out of that condition's table): {unmeasured}.")
         md.append("")
         title = (
             f"Table {which}: {'performance experiment' if which == 1 else 'human-subject study'} "
@@ -784,3 +787,14 @@ def export(data: Path, out: Path, reports: Path | None = None, jobs: int = 2) ->
 
 
 __all__ = ["ReportResult", "Table", "export", "write_report"]
+
+
+def _unmeasured(attempts: pd.DataFrame) -> str:
+    """The subjects and conditions with attempts but none measured (an ultimate failure, or a
+    session stopped there), with their failed attempts: "S03 in NH/NV (5 failed)"; "" if none."""
+    failed = attempts["outcome"].isin(["collision", "timeout", "failure"])
+    by = attempts.assign(failed=failed).groupby(["subject", "condition"], sort=True)
+    rows = by.agg(measured=("measured", "any"), failed=("failed", "sum"))
+    rows = rows[~rows["measured"]]
+    names = [f"{sid} in {cond}" for sid, cond in rows.index]
+    return ", ".join(f"{n} ({int(k)} failed)" for n, k in zip(names, rows["failed"], strict=True))

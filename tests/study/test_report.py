@@ -595,3 +595,18 @@ def test_a_figure_that_fails_is_listed_and_the_rest_is_written(
     assert (reports / "paper" / "figures" / "tlx.png").is_file()
     assert not (reports / "paper" / "figures" / "polygon.png").exists()
     assert "## Figures not drawn" in (reports / "report.md").read_text()
+
+
+def test_a_condition_without_a_measured_attempt_is_named_with_its_failures() -> None:
+    from study.analysis.report import _unmeasured
+
+    rows = [  # S03 failed NH/NV five times (an ultimate failure); S01 succeeded at the second
+        *[("S03", "NH/NV", "timeout", False)] * 4 + [("S03", "NH/NV", "collision", False)],
+        ("S03", "H/V", "success", True),
+        ("S01", "NH/NV", "timeout", False),
+        ("S01", "NH/NV", "success", True),
+        ("S02", "H/NV", "aborted", False),  # a session stopped there: nothing failed
+    ]
+    a = pd.DataFrame(rows, columns=["subject", "condition", "outcome", "measured"])
+    assert _unmeasured(a) == "S02 in H/NV (0 failed), S03 in NH/NV (5 failed)"
+    assert _unmeasured(a[a["subject"] == "S01"]) == ""
