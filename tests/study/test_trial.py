@@ -111,12 +111,15 @@ def test_synthetic_participants_finish_most_of_the_time(study) -> None:  # type:
         rows = [r for r in study if r[0] == condition]
         successes = [r for r in rows if r[2] == "success"]
         finished[condition] = len(successes) / len(rows)
-        # lapses of attention make some fail (measured for this participant: 14-18 of 20 in
-        # each condition; that NH/NV fails most is the population's, benchmarks/fidelity.py)
-        assert finished[condition] >= 0.6, (condition, [r[2] for r in rows])
+        # 20 drivers of the pool, unpractised: lapses of attention make some fail in every
+        # condition, and in NH/NV, where nothing explains the robots' lag, the cautious ones
+        # run over 100 s too (measured: 11 of 20 finish NH/NV, 18-19 the cued conditions)
+        least = 0.4 if condition == "NH/NV" else 0.8
+        assert finished[condition] >= least, (condition, [r[2] for r in rows])
         times = [r[3] for r in successes]
         assert min(times) > 50.0
         assert max(times) < 100.0
+    assert min(finished, key=lambda c: finished[c]) == "NH/NV", finished
 
 
 def test_grasp_error_stays_within_two_centimetres(study) -> None:  # type: ignore[no-untyped-def]
