@@ -19,9 +19,10 @@ conditions it moves its command toward the feasible line it sees (10 Hz cue) by 
 
 Styles (docs/calibration.md gives the sources): it corrects toward a cue only beyond a personal
 threshold of mismatch seen or force felt (the seed's aggressive subjects), and answers the visual
-cue by steering at the speed it drives; it slows for the difficulty it perceives (the view
-turning other than it expects: the whole command, or only its feasible part when a cue shows
-where the feasible set is; Fuller 2005, Engström et al. 2018) and speeds up gently
+cue by steering at the speed it drives; it slows for the difficulty it perceives beyond a
+tolerance (the view turning other than it expects: the whole command, or only its feasible part
+when a cue shows where the feasible set is; Fuller 2005, Engström et al. 2018, Summala 2007)
+and speeds up gently
 (``speed_rise``); it lets go of turns the view does not follow (restraint, an internal model of
 the robots); its hand drifts where it cannot see it (Wann and Ibrahim 1992) and stops at the
 workspace's edge. Every style's parameter defaults to the driver of before (0), so logs of then

@@ -786,9 +786,6 @@ def export(data: Path, out: Path, reports: Path | None = None, jobs: int = 2) ->
     return len(tidy)
 
 
-__all__ = ["ReportResult", "Table", "export", "write_report"]
-
-
 def _unmeasured(attempts: pd.DataFrame) -> str:
     """The subjects and conditions with attempts but none measured (an ultimate failure, or a
     session stopped there), with their failed attempts: "S03 in NH/NV (5 failed)"; "" if none."""
@@ -798,3 +795,6 @@ def _unmeasured(attempts: pd.DataFrame) -> str:
     rows = rows[~rows["measured"]]
     names = [f"{sid} in {cond}" for sid, cond in rows.index]
     return ", ".join(f"{n} ({int(k)} failed)" for n, k in zip(names, rows["failed"], strict=True))
+
+
+__all__ = ["ReportResult", "Table", "export", "write_report"]
