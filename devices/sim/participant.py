@@ -22,11 +22,10 @@ threshold of mismatch seen or force felt (the seed's aggressive subjects), and a
 cue by steering at the speed it drives; it slows for the difficulty it perceives beyond a
 tolerance (the view turning other than it expects: the whole command, or only its feasible part
 when a cue shows where the feasible set is; Fuller 2005, Engström et al. 2018, Summala 2007)
-and speeds up gently
-(``speed_rise``); it lets go of turns the view does not follow (restraint, an internal model of
-the robots); its hand drifts where it cannot see it (Wann and Ibrahim 1992) and stops at the
-workspace's edge. Every style's parameter defaults to the driver of before (0), so logs of then
-re-run as they were. It works in the handle's metres.
+and speeds up gently (``speed_rise``); it lets go of turns the view does not follow (restraint,
+an internal model of the robots); its hand drifts where it cannot see it (Wann and Ibrahim
+1992) and stops at the workspace's edge. Every style's parameter defaults to the driver of before
+(0), so logs of then re-run as they were. It works in the handle's metres.
 
 Parameters are drawn per participant from a population file (:mod:`study.population`; the
 built-in ``protocols/populations/default.toml``), documented in docs/simulated-lab.md.

@@ -57,8 +57,9 @@ def test_a_driver_slows_only_for_the_difficulty_beyond_its_tolerance() -> None:
                  cue_expectation=1.0)  # fmt: skip
         return float(np.mean(r.signals["yh"]))
 
-    apart = {t: mean_yh("NH/V", t) / mean_yh("NH/NV", t) for t in (0.0, 0.03)}
-    assert mean_yh("NH/V", 0.03) > 1.02 * mean_yh("NH/V", 0.0)
+    yh = {(c, t): mean_yh(c, t) for c in ("NH/V", "NH/NV") for t in (0.0, 0.03)}
+    apart = {t: yh["NH/V", t] / yh["NH/NV", t] for t in (0.0, 0.03)}
+    assert yh["NH/V", 0.03] > 1.02 * yh["NH/V", 0.0]
     assert apart[0.03] > apart[0.0], apart
     assert ParticipantParams.difficulty_tolerance == 0.0  # the default keeps the driver of before
 
