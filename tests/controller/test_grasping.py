@@ -6,12 +6,15 @@ import math
 
 import numpy as np
 from hypothesis import given
+from hypothesis import strategies as st
 
 from controller.decomposition import decode, shape_jacobian, shape_map
 from controller.gains import SymmetricGain
 from controller.grasping import grasp_potential, grasping_control, grasping_control_matrix
 from controller.kinematics import product_velocity
-from tests.strategies import configurations, lengths, spd_gains, speeds
+from tests.strategies import angles, configurations, lengths, positions, spd_gains, speeds
+
+small = st.floats(-0.05, 0.05, allow_nan=False)
 
 
 @given(spd_gains(), speeds, speeds)
@@ -97,3 +100,25 @@ def test_potential_decrease_along_a_continuous_trajectory(
         integral += h / 6 * (p1 + 2 * p2_ + 2 * p3 + p4)
     assert phi(s) <= phi(start)
     assert math.isclose(phi(s) - phi(start), -integral, rel_tol=1e-5, abs_tol=1e-10)
+
+
+@given(positions, positions, angles, st.floats(0.5, 50.0), lengths, small, small)
+def test_aligned_robots_close_the_distance_at_4k_and_centre_the_camera_at_k_L4(
+    x2: float, y2: float, p: float, k: float, L: float, along: float, across: float
+) -> None:
+    """With K = k I and both robots on one heading (a = 0), eq 14 closes the shape error
+    along the camera robot's heading (the distance) at rate 4k and across it (the camera's
+    centring) at k L^4: dh/dt = J q_dot = -J D_c D_c^T J^T K h, exactly, for any h
+    (benchmarks/grasp_gain.py prints both rates for a up to 1.2 rad)."""
+    e = np.array([math.cos(p), math.sin(p)])
+    n = np.array([-math.sin(p), math.cos(p)])
+    h = along * e + across * n
+    q = (x2 + L * e[0] + h[0], y2 + L * e[1] + h[1], p, x2, y2, p)
+    K = SymmetricGain(k, 0.0, k)
+    uC = grasping_control(q, K, L)
+    u = decode(0.0, 0.0, uC[0], uC[1], 1.0, 0.0, L)
+    hdot = shape_jacobian(np.array(q), L) @ product_velocity(np.array(q), np.array(u))
+    # relative to the error, plus the round-off of building q from positions up to 10 m
+    scale = k * (abs(along) + abs(across) + 1e-5)
+    assert abs(float(hdot @ e) + 4.0 * k * along) <= 1e-9 * scale
+    assert abs(float(hdot @ n) + k * L**4 * across) <= 1e-9 * scale
