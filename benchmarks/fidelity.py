@@ -34,8 +34,6 @@ from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
 
-FAILED = ("collision", "timeout", "failure")
-
 
 @dataclass(frozen=True)
 class Study:
@@ -60,7 +58,7 @@ def _study(which: int, name: str, subjects: int, seed: int, root: Path, jobs: in
     measured = a[a["measured"]]
     conds = [c for c in CONDITIONS if c in set(a["condition"])]
     table = make_table(measured, which, conds)
-    failures = {c: float(a[(a["condition"] == c)]["outcome"].isin(FAILED).sum()) for c in conds}
+    failures = {c: float(a[a["condition"] == c]["failed"].sum()) for c in conds}
     result = compare(table, which, failures if which == 2 else None)
     ultimate = a.groupby(["subject", "condition"])["measured"].any()
     return Study(a, wall, conds, failures, result, int((~ultimate).sum()))

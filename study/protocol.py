@@ -53,6 +53,15 @@ CONDITION_NAMES = ("NH/NV", "H/NV", "NH/V", "H/V")
 #: What a protocol may declare as its primary outcome (columns of the attempts table) and test.
 PRIMARY_MEASURES = ("eL_rms", "eL_max", "ev_rms", "ew_rms", "d_rms", "d_max", "time_s")
 PRIMARY_TESTS = ("anova_2x2", "anova_oneway", "mixed_model")
+#: The outcomes the paper counts as a failure (Section 4.3), and a failure marked by hand: what
+#: an attempt record without its own ``failed`` (written before records carried it) counts.
+PAPER_FAILURES = ("collision", "timeout", "failure")
+
+
+def attempt_failed(record: dict[str, Any]) -> bool:
+    """Whether an attempt record failed: under its protocol (its ``failed``, written by the
+    session from the protocol's ``trial.failure``), else by the paper's failures."""
+    return bool(record.get("failed", record.get("outcome") in PAPER_FAILURES))
 
 
 class ProtocolError(ValueError):

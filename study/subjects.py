@@ -13,7 +13,7 @@ import numpy as np
 
 from study import __version__
 from study.orders import latin_square_order, random_order
-from study.protocol import Protocol
+from study.protocol import Protocol, attempt_failed
 from study.store import StoreError, read, write_new
 
 ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,31}")
@@ -264,10 +264,7 @@ def status(data: Path, subject: str | None = None) -> list[str]:
                     continue
                 # the record says whether it failed under its protocol (older records do not:
                 # the paper's failures then) and whether it was measured
-                failed = [
-                    r.get("failed", r["outcome"] in ("collision", "timeout", "failure"))
-                    for r in recs
-                ]
+                failed = [attempt_failed(r) for r in recs]
                 ok = any(
                     r["outcome"] == "success" or (r.get("counts") == "measured" and not f)
                     for r, f in zip(recs, failed, strict=True)

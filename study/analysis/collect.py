@@ -24,6 +24,7 @@ from study import __version__
 from study.analysis.extract import METRICS, LogSummary, summarize_log
 from study.forms import TLX_ITEMS
 from study.log import LogError
+from study.protocol import attempt_failed
 from study.store import StoreError, read, sha256_file, unlisted
 
 ATTEMPT_FILE = re.compile(r"attempt-(\d+)\.json")
@@ -184,6 +185,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "attempt": int(rec.get("attempt", 0)),
                 "outcome": rec.get("outcome"),
                 "counts": rec.get("counts"),
+                "failed": attempt_failed(rec),
                 "reason": rec.get("reason", ""),
                 "time_s": rec.get("time_s"),
                 "synthetic": bool(rec.get("synthetic", False)),
@@ -350,6 +352,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         "attempt",
         "outcome",
         "counts",
+        "failed",
         "reason",
         "time_s",
         "line2_s",

@@ -28,9 +28,6 @@ from study.analysis.collect import Study, collect
 from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
 from study.forms import TLX_ITEMS
 
-#: the outcomes of a failed attempt: the paper's failures, and one marked by hand
-FAILED = ("collision", "timeout", "failure")
-
 #: Dependent variables of the attempt-level analyses: (column, label, unit).
 MEASURES = (
     ("eL_rms", "|eL| RMS", "m"),
@@ -203,7 +200,7 @@ def write_report(
         which = 1 if segments == {"whole"} else 2
         subjects = sorted(pa["subject"].unique())
         md += [f"## Protocol `{protocol}`", ""]
-        failures = int(pa["outcome"].isin(FAILED).sum())
+        failures = int(pa["failed"].sum())
         md.append(
             f"{_n(len(subjects), 'subject')} ({', '.join(subjects)}), {_n(len(pa), 'attempt')}, "
             f"{len(measured)} measured; failures {failures}, "
@@ -792,8 +789,7 @@ def export(data: Path, out: Path, reports: Path | None = None, jobs: int = 2) ->
 def _unmeasured(attempts: pd.DataFrame) -> str:
     """The subjects and conditions with attempts but none measured (an ultimate failure, or a
     session stopped there), with their failed attempts: "S03 in NH/NV (5 failed)"; "" if none."""
-    failed = attempts["outcome"].isin(FAILED)
-    by = attempts.assign(failed=failed).groupby(["subject", "condition"], sort=True)
+    by = attempts.groupby(["subject", "condition"], sort=True)
     rows = by.agg(measured=("measured", "any"), failed=("failed", "sum"))
     rows = rows[~rows["measured"]]
     names = [f"{sid} in {cond}" for sid, cond in rows.index]

@@ -601,12 +601,48 @@ def test_a_condition_without_a_measured_attempt_is_named_with_its_failures() -> 
     from study.analysis.report import _unmeasured
 
     rows = [  # S03 failed NH/NV five times (an ultimate failure); S01 succeeded at the second
-        *[("S03", "NH/NV", "timeout", False)] * 4 + [("S03", "NH/NV", "collision", False)],
-        ("S03", "H/V", "success", True),
-        ("S01", "NH/NV", "timeout", False),
-        ("S01", "NH/NV", "success", True),
-        ("S02", "H/NV", "aborted", False),  # a session stopped there: nothing failed
+        *[("S03", "NH/NV", "timeout", True, False)] * 4,
+        ("S03", "NH/NV", "collision", True, False),
+        ("S03", "H/V", "success", False, True),
+        ("S01", "NH/NV", "timeout", True, False),
+        ("S01", "NH/NV", "success", False, True),
+        ("S02", "H/NV", "aborted", False, False),  # a session stopped there: nothing failed
     ]
-    a = pd.DataFrame(rows, columns=["subject", "condition", "outcome", "measured"])
+    a = pd.DataFrame(rows, columns=["subject", "condition", "outcome", "failed", "measured"])
     assert _unmeasured(a) == "S02 in H/NV (0 failed), S03 in NH/NV (5 failed)"
     assert _unmeasured(a[a["subject"] == "S01"]) == ""
+
+
+def test_failures_are_counted_as_each_attempt_record_says(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    """A record's own ``failed`` (its protocol's ``trial.failure``) decides; a record without it
+    (written before records carried it) counts the paper's failures."""
+    data = demo_study.copy(tmp_path)
+    failed = [
+        p for p in sorted(data.glob("S0*/*/attempt-*.json")) if json.loads(p.read_text())["failed"]
+    ]
+    assert len(failed) >= 2, "the demo's study has too few failed attempts for this test"
+
+    def rewrite(path: Path, failed: bool | None) -> None:
+        rec = json.loads(path.read_text())
+        if failed is None:
+            del rec["failed"]
+        else:
+            rec["failed"] = failed
+        path.unlink()  # a hard link to the fixture's: replace it, never edit it
+        path.write_text(json.dumps(rec))
+
+    forgiven, *older = failed
+    rewrite(forgiven, False)  # as a protocol that does not count this outcome writes it
+    for path in older:
+        rewrite(path, None)  # no "failed" at all
+    a = collect(data, None, jobs=1).attempts.set_index("log")
+    assert not a.loc[str(forgiven.relative_to(data).with_suffix(".mcap")), "failed"]
+    for path in older:
+        assert a.loc[str(path.relative_to(data).with_suffix(".mcap")), "failed"]
+    assert int(a["failed"].sum()) == len(failed) - 1
+    r = run_study("report", "--data", str(data), "--reports", str(tmp_path / "reports"))
+    assert r.returncode == 0, r.stderr
+    md = (tmp_path / "reports" / "report.md").read_text()
+    assert f"failures {len(failed) - 1}," in md
