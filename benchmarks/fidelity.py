@@ -8,10 +8,11 @@ on failure, ultimate failures) and the performance protocol's single synthetic u
 Table 2 and Table 1 beside the seed's values: every cell's ratio, how many are within +-30 %,
 and whether each ordering the seed states holds (``study.analysis.fidelity``). Also the failures
 per condition, and the largest true |eL| of every attempt (the simulated lab's ground truth).
-With ``--studies K``, Table 2's study also runs at the next K-1 seeds: each study's cells and
+With ``--studies K``, each table's study also runs at the next K-1 seeds: each study's cells and
 failures, the failures pooled over all K, in how many studies each ordering held (a study of 7
 subjects has a few failures at most, so one study says little about which condition fails most),
-and the cells that fell outside in most studies, with their ratios.
+and the cells that fell outside in most studies, with their ratios. For Table 1 that is K draws
+of its single user, each cell one attempt's RMS or largest sample.
 """
 
 from __future__ import annotations
@@ -68,7 +69,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--subjects", type=int, default=7)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--studies", type=int, default=1, help="Table 2 studies, seeds seed, seed+1...")
+    ap.add_argument(
+        "--studies", type=int, default=1, help="studies of each table, seeds seed, seed+1..."
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--keep", type=Path, help="write the studies here (default: a temporary dir)")
     ap.add_argument("--paper", default="paper", help="the Table 2 study's protocol")
@@ -95,17 +98,19 @@ def main() -> None:
                     f"{int((worst > 0.01).sum())} of {len(worst)}"
                 )
             print()
-            if which == 2 and args.studies > 1:
-                _more_studies(one, name, subjects, args, root)
+            if args.studies > 1:
+                _more_studies(one, which, name, subjects, args, root)
 
 
 def _more_studies(
-    first: Study, name: str, subjects: int, args: argparse.Namespace, root: Path
+    first: Study, which: int, name: str, subjects: int, args: argparse.Namespace, root: Path
 ) -> None:
-    """Table 2's study at ``args.studies`` seeds: each one's cells and failures, the failures
-    pooled, and how often each stated ordering held."""
+    """Table ``which``'s study at ``args.studies`` seeds (for Table 1, as many draws of its
+    single user): each one's cells and failures, the failures pooled, and how often each stated
+    ordering held."""
     studies = [first] + [
-        _study(2, name, subjects, args.seed + k, root, args.jobs) for k in range(1, args.studies)
+        _study(which, name, subjects, args.seed + k, root, args.jobs)
+        for k in range(1, args.studies)
     ]
     conds = first.conds
     print(
