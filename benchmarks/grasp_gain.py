@@ -38,7 +38,7 @@ from study.trial import TrialSetup, run_trial
 
 def rates(a: float, L: float) -> tuple[float, float]:
     """Eigenvalues of ``J D_c D_c^T J^T`` at relative heading ``a`` (per unit of k, 1/s)."""
-    q = np.array([L * np.cos(0.0), 0.0, a, 0.0, 0.0, 0.0])
+    q = np.array([L, 0.0, a, 0.0, 0.0, 0.0])  # robot 2 at the origin, heading 0
     J = shape_jacobian(q, L)
     D = quotient_distribution(q, L)
     lo, hi = np.linalg.eigvalsh(J @ D @ D.T @ J.T)

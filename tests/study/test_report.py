@@ -624,12 +624,12 @@ def test_failures_are_counted_as_each_attempt_record_says(
     ]
     assert len(failed) >= 2, "the demo's study has too few failed attempts for this test"
 
-    def rewrite(path: Path, failed: bool | None) -> None:
+    def rewrite(path: Path, value: bool | None) -> None:
         rec = json.loads(path.read_text())
-        if failed is None:
+        if value is None:
             del rec["failed"]
         else:
-            rec["failed"] = failed
+            rec["failed"] = value
         path.unlink()  # a hard link to the fixture's: replace it, never edit it
         path.write_text(json.dumps(rec))
 
