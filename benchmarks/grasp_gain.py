@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from controller.decomposition import quotient_distribution, shape_jacobian
 from controller.gains import SymmetricGain
+from controller.metrics import grasp_distance_error
 from devices.sim.profiles import PROFILES
 from study.protocol import load_protocol
 from study.trial import TrialSetup, run_trial
@@ -50,7 +51,7 @@ Array = NDArray[np.float64]
 
 def errors(s: dict[str, Array], L: float) -> tuple[Array, Array, Array]:
     """True grasp distance error, lateral shape error (across robot 2's heading) and ``a``."""
-    eL = np.hypot(s["x1"] - s["x2"], s["y1"] - s["y2"]) - L
+    eL = grasp_distance_error(s["x1"], s["y1"], s["x2"], s["y2"], L)
     hx = s["x1"] - s["x2"] - L * np.cos(s["phi2"])
     hy = s["y1"] - s["y2"] - L * np.sin(s["phi2"])
     lat = -np.sin(s["phi2"]) * hx + np.cos(s["phi2"]) * hy
