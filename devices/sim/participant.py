@@ -7,8 +7,10 @@ view, picks a near point and a far point on the route ahead, and changes its tur
     d wd / dt = k_far * d(theta_far)/dt + k_near * d(theta_near)/dt + k_int * theta_near
 
 where theta are the points' visual angles (a far point outside the field of view is seen at its
-edge). The handle's sideways position commands the turning rate (eq 15), so it plays the part of
-the steering-wheel angle of the original model. Speed: the preferred speed, slowed when the far
+edge), read with observation noise (``view_noise``; Kleinman, Baron and Levison 1970). The points
+slide along the route with the driver (``sliding_points``; on the route's samples before, which
+made them jump a sample at a time). The handle's sideways position commands the turning rate
+(eq 15), so it plays the part of the steering-wheel angle of the original model. Speed: the preferred speed, slowed when the far
 point swings off-centre (a bend ahead).
 
 Action: what the driver decides reaches the hand after a reaction delay (McRuer's crossover model
@@ -36,6 +38,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,6 +51,42 @@ from devices.sim.master import SimMaster
 C170_HORIZONTAL_FOV = 2.0 * math.atan(math.tan(math.radians(29.0)) * 0.8)
 #: N, the smallest force on the hand whose direction it reads
 FORCE_FELT = 0.2
+
+
+def route_place(route: Any, i: int, x: float, y: float) -> float:
+    """Where ``(x, y)`` is along the route, in samples (fractional): its projection on the
+    segment before or after sample ``i`` (the nearest), whichever is closer."""
+    n = len(route)
+    place = float(i)
+    best = math.inf
+    for j in (i - 1, i):
+        if 0 <= j < n - 1:
+            ax, ay = route[j][0], route[j][1]
+            dx, dy = route[j + 1][0] - ax, route[j + 1][1] - ay
+            l2 = dx * dx + dy * dy
+            t = ((x - ax) * dx + (y - ay) * dy) / l2 if l2 > 0.0 else 0.0
+            t = max(0.0, min(1.0, t))
+            ex, ey = ax + t * dx - x, ay + t * dy - y
+            d = ex * ex + ey * ey
+            if d < best:
+                best = d
+                place = j + t
+    return place
+
+
+def route_angle(route: Any, place: float, x: float, y: float, heading: float) -> float:
+    """The visual angle (rad, wrapped to +-pi) from ``(x, y)`` looking along ``heading`` of the
+    route's point at ``place`` samples (fractional: between two samples, on the segment joining
+    them; past the end, the last sample)."""
+    n = len(route)
+    rx, ry = route[n - 1][0], route[n - 1][1]
+    if place < n - 1:
+        k = int(place)
+        f = place - k
+        rx = route[k][0] + f * (route[k + 1][0] - route[k][0])
+        ry = route[k][1] + f * (route[k + 1][1] - route[k][1])
+    a = math.atan2(ry - y, rx - x) - heading
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -98,6 +137,14 @@ class ParticipantParams:
     #: rad/s: the difficulty it takes in its stride; only what it perceives beyond this slows it
     #: (0: all of it, as before)
     difficulty_tolerance: float = 0.0
+    #: 1: its near and far points slide along the route with it (where it is between two of the
+    #: route's samples, the points are too); 0: each sits on the route sample a whole number of
+    #: samples past the nearest one, as before, so both jump a sample each time the nearest one
+    #: changes (a sawtooth in the steering at the rate samples pass: 8 Hz at 0.16 m/s)
+    sliding_points: float = 0.0
+    #: rad, std of the noise on each visual angle it reads, per look (0: none): observation noise
+    #: (Kleinman, Baron and Levison 1970), here on the near and far points' angles only
+    view_noise: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -194,8 +241,16 @@ class SyntheticParticipant:
             return
         x, y, heading = view.x, view.y, view.heading  # type: ignore[attr-defined]
         i = self._ahead(x, y)
-        near = self._angle(i + int(p.near_distance / self._spacing), x, y, heading)
-        far = self._angle(i + int(p.far_distance / self._spacing), x, y, heading)
+        if p.sliding_points:
+            here = route_place(self._route, i, x, y)
+            near = route_angle(self._route, here + p.near_distance / self._spacing, x, y, heading)
+            far = route_angle(self._route, here + p.far_distance / self._spacing, x, y, heading)
+        else:
+            near = self._angle(i + int(p.near_distance / self._spacing), x, y, heading)
+            far = self._angle(i + int(p.far_distance / self._spacing), x, y, heading)
+        if p.view_noise > 0.0:  # where it reads the points to be
+            seen = self._rng.normal(0.0, p.view_noise, size=2)
+            near, far = near + float(seen[0]), far + float(seen[1])
         hf = self.half_fov
         near = max(-hf, min(hf, near))
         far = max(-hf, min(hf, far))

@@ -29,7 +29,13 @@ from controller.feedback import feasible_direction, haptic_cue, mismatch
 from controller.gains import SymmetricGain, gain_schedule
 from controller.step import ControllerState, step_core
 from devices.sim.mocap import SimMocap
-from devices.sim.participant import FORCE_FELT, ParticipantParams, SyntheticParticipant
+from devices.sim.participant import (
+    FORCE_FELT,
+    ParticipantParams,
+    SyntheticParticipant,
+    route_angle,
+    route_place,
+)
 from devices.sim.robots import SimRobots
 from study.kernel.jit import compiled, shared
 from study.logformat import TF_RATE_HZ, THINNED_NS
@@ -38,7 +44,7 @@ if TYPE_CHECKING:
     from study.logbulk import BulkLog
     from study.trial import TrialResult, TrialSetup
 
-shared(gain_schedule, step_core)
+shared(gain_schedule, step_core, route_place, route_angle)
 
 _NAMES = [f.name for f in fields(ParticipantParams)]
 # Indices into the participant's parameter vector (compile-time constants).
@@ -68,6 +74,8 @@ RESTRAINT = _NAMES.index("restraint")
 SPEED_RISE = _NAMES.index("speed_rise")
 CUE_EXPECTATION = _NAMES.index("cue_expectation")
 DIFFICULTY_TOLERANCE = _NAMES.index("difficulty_tolerance")
+SLIDING_POINTS = _NAMES.index("sliding_points")
+VIEW_NOISE = _NAMES.index("view_noise")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -638,12 +646,24 @@ def run_compiled(  # the whole loop in one function, as the Python one
                             best = i
                             best_d = dd
                     p_index = best
-                    i_near = min(best + int(pp[NEAR_DISTANCE] / spacing), n_route - 1)
-                    i_far = min(best + int(pp[FAR_DISTANCE] / spacing), n_route - 1)
-                    a = math.atan2(route[i_near, 1] - cy_, route[i_near, 0] - cx_) - heading
-                    near = (a + math.pi) % (2.0 * math.pi) - math.pi
-                    a = math.atan2(route[i_far, 1] - cy_, route[i_far, 0] - cx_) - heading
-                    far = (a + math.pi) % (2.0 * math.pi) - math.pi
+                    if pp[SLIDING_POINTS]:
+                        here = route_place(route, best, cx_, cy_)
+                        near = route_angle(
+                            route, here + pp[NEAR_DISTANCE] / spacing, cx_, cy_, heading
+                        )
+                        far = route_angle(
+                            route, here + pp[FAR_DISTANCE] / spacing, cx_, cy_, heading
+                        )
+                    else:
+                        i_near = min(best + int(pp[NEAR_DISTANCE] / spacing), n_route - 1)
+                        i_far = min(best + int(pp[FAR_DISTANCE] / spacing), n_route - 1)
+                        a = math.atan2(route[i_near, 1] - cy_, route[i_near, 0] - cx_) - heading
+                        near = (a + math.pi) % (2.0 * math.pi) - math.pi
+                        a = math.atan2(route[i_far, 1] - cy_, route[i_far, 0] - cx_) - heading
+                        far = (a + math.pi) % (2.0 * math.pi) - math.pi
+                    if pp[VIEW_NOISE] > 0.0:
+                        seen = rng.normal(0.0, pp[VIEW_NOISE], size=2)
+                        near, far = near + seen[0], far + seen[1]
                     hf = half_fov
                     near = max(-hf, min(hf, near))
                     far = max(-hf, min(hf, far))

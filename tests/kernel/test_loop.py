@@ -65,6 +65,16 @@ def test_a_collision_is_the_python_loops() -> None:
     same(compiled, python)
 
 
+@pytest.mark.parametrize("sliding", [0.0, 1.0])
+def test_a_noisy_view_is_the_python_loops(sliding: float) -> None:
+    # the angles read with noise (the rng's draws between the lapse's and the hand's), on the
+    # route's samples (the driver of before) or sliding between them
+    p = dataclasses.replace(drawn(7, 3), view_noise=0.006, sliding_points=sliding)
+    setup = TrialSetup(condition="NH/V", seed=7, participant=3, participant_params=p,
+                       time_limit=20.0)  # fmt: skip
+    same(*both(setup))
+
+
 def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
