@@ -10,8 +10,8 @@ where theta are the points' visual angles (a far point outside the field of view
 edge), read with observation noise (``view_noise``; Kleinman, Baron and Levison 1970). The points
 slide along the route with the driver (``sliding_points``; on the route's samples before, which
 made them jump a sample at a time). The handle's sideways position commands the turning rate
-(eq 15), so it plays the part of the steering-wheel angle of the original model. Speed: the preferred speed, slowed when the far
-point swings off-centre (a bend ahead).
+(eq 15), so it plays the part of the steering-wheel angle of the original model. Speed: the
+preferred speed, slowed when the far point swings off-centre (a bend ahead).
 
 Action: what the driver decides reaches the hand after a reaction delay (McRuer's crossover model
 puts the effective delay of human tracking near 0.2 s), with motor noise. The hand holds the
