@@ -21,6 +21,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 import numpy as np
 
 import study.trial
+from controller.metrics import grasp_distance_error
 from devices.pose import PoseEstimator, PoseFilterConfig
 from devices.sim.profiles import PROFILES
 from study.protocol import load_protocol
@@ -52,7 +53,7 @@ def main() -> None:
                     low_gain=paper.low_gain,
                 )  # fmt: skip
                 s = run_trial(setup).signals
-                e = np.hypot(s["x1"] - s["x2"], s["y1"] - s["y2"]) - setup.controller.L
+                e = grasp_distance_error(s["x1"], s["y1"], s["x2"], s["y2"], setup.controller.L)
                 worst.append(float(np.max(np.abs(e))))
         w = np.array(worst)
         print(
