@@ -8,8 +8,9 @@ on failure, ultimate failures) and the performance protocol's single synthetic u
 Table 2 and Table 1 beside the seed's values: every cell's ratio, how many are within +-30 %,
 and whether each ordering the seed states holds (``study.analysis.fidelity``). Also the failures
 per condition, and the largest true |eL| of every attempt (the simulated lab's ground truth).
-With ``--studies K``, each table's study also runs at the next K-1 seeds: each study's cells and
-failures, the failures pooled over all K, in how many studies each ordering held (a study of 7
+With ``--studies K``, each table's study also runs at the next K-1 seeds: each study's cells,
+failures and largest true |eL|, the failures pooled over all K and the true |eL| over all their
+attempts, in how many studies each ordering held (a study of 7
 subjects has a few failures at most, so one study says little about which condition fails most),
 and the cells that fell outside in most studies, with their ratios. For Table 1 that is K draws
 of its single user, each cell one attempt's RMS or largest sample.
@@ -90,16 +91,26 @@ def main() -> None:
             print("\n".join(result.lines()))
             print("failures per condition: " + ", ".join(f"{c} {failures[c]:.0f}" for c in conds))
             print(f"ultimate failures: {one.ultimate}")
-            worst = a["eL_true_max_run"].dropna()
-            if len(worst):
+            if len(a["eL_true_max_run"].dropna()):
                 print(
-                    f"true |eL| MAX over every attempt's whole run (ground truth, /sim/truth): "
-                    f"{worst.max() * 1000:.1f} mm; attempts over 1 cm: "
-                    f"{int((worst > 0.01).sum())} of {len(worst)}"
+                    "true |eL| MAX over every attempt's whole run (ground truth, /sim/truth): "
+                    + _true_peaks([one])
                 )
             print()
             if args.studies > 1:
                 _more_studies(one, which, name, subjects, args, root)
+
+
+def _true_peaks(studies: list[Study]) -> str:
+    """The largest true |eL| (each attempt's whole run, the simulated lab's ground truth) over
+    the studies' attempts, and how many attempts went over 1 and 1.5 cm (the seed's bounds)."""
+    worst = pd.concat([one.attempts["eL_true_max_run"] for one in studies]).dropna()
+    if not len(worst):
+        return "not in the logs"
+    return (
+        f"{worst.max() * 1000:.1f} mm; attempts over 1 cm: {int((worst > 0.01).sum())}, over "
+        f"1.5 cm: {int((worst > 0.015).sum())} of {len(worst)}"
+    )
 
 
 def _more_studies(
@@ -120,13 +131,17 @@ def _more_studies(
         f = one.failures
         print(
             f"seed {args.seed + k}: {one.result.within} of {len(one.result.cells)} cells within, "
-            "failures " + ", ".join(f"{c} {f[c]:.0f}" for c in conds) + f", ultimate {one.ultimate}"
+            "failures "
+            + ", ".join(f"{c} {f[c]:.0f}" for c in conds)
+            + f", ultimate {one.ultimate}"
+            + f", largest true |eL| {one.attempts['eL_true_max_run'].max() * 1000:.1f} mm"
         )
     pooled = {c: sum(one.failures[c] for one in studies) for c in conds}
     attempts = {
         c: sum(int((one.attempts["condition"] == c).sum()) for one in studies) for c in conds
     }
     print("failures pooled: " + ", ".join(f"{c} {pooled[c]:.0f} of {attempts[c]}" for c in conds))
+    print("true |eL| MAX over every attempt of the studies: " + _true_peaks(studies))
     for o, _ in first.result.orderings:
         if o.row == "failures":
             verdict = "holds" if o.holds(pooled) else "FAILS"
