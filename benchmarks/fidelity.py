@@ -10,9 +10,9 @@ and whether each ordering the seed states holds (``study.analysis.fidelity``). A
 per condition, and the largest true |eL| of every attempt (the simulated lab's ground truth).
 With ``--studies K``, each table's study also runs at the next K-1 seeds: each study's cells,
 failures and largest true |eL|, the failures pooled over all K and the true |eL| over all their
-attempts, in how many studies each ordering held (a study of 7
-subjects has a few failures at most, so one study says little about which condition fails most),
-and the cells that fell outside in most studies, with their ratios. For Table 1 that is K draws
+attempts, in how many studies each ordering held (a study of 7 subjects has a few failures at
+most, so one study says little about which condition fails most), and the cells that fell
+outside in most studies, with their ratios. For Table 1 that is K draws
 of its single user, each cell one attempt's RMS or largest sample.
 """
 
