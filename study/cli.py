@@ -355,11 +355,27 @@ def replay(
     fps: Annotated[
         float, typer.Option(help="Frames per second of a rendered video.", min=1, max=120)
     ] = 15.0,
+    info: Annotated[
+        bool,
+        typer.Option(
+            "--info",
+            help="Print what the log says of its trial (outcome, settings, a synthetic "
+            "participant's parameters) instead of showing it.",
+        ),
+    ] = False,
 ) -> None:
     """Look at a logged trial (window, or --out video), or prove it complete with --verify."""
     from study.log import LogError
     from study.record import verify as do_verify
 
+    if info:
+        from study.replay import describe
+
+        try:
+            typer.echo("\n".join([str(file), *describe(file)]))
+        except LogError as exc:
+            raise _fail(str(exc)) from None
+        return
     if not verify:
         from study.replay import render, show
 

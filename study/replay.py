@@ -7,6 +7,7 @@ progress bar on stderr.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -75,6 +76,59 @@ def load_replay(path: str | Path) -> ReplayData:
         line2=line2,
         robot_radius=0.13,
     )
+
+
+#: The trial record's entries :func:`describe` prints, in this order, with their labels (the
+#: course's text and the JSON of the controller and the participant are printed apart).
+_INFO = (
+    ("subject", "subject"), ("condition", "condition"), ("phase", "phase"),
+    ("attempt", "attempt"), ("protocol", "protocol"), ("kind", "kind"), ("profile", "lab"),
+    ("operator", "operator"), ("input", "input"), ("seed", "trial seed"), ("kh", "kh (N/m)"),
+    ("degrade", "gain degradation"), ("time_limit_s", "time limit (s)"),
+    ("course_name", "course"), ("software_version", "software"),
+)  # fmt: skip
+
+
+def describe(path: str | Path) -> list[str]:
+    """What a log says of its trial, as lines of text: who, which condition and protocol, how
+    it ended (its events), the controller's settings and, for a synthetic participant, the
+    parameters it was drawn with (``participant_params``). A log cut off by a crash is described
+    as far as it goes; :class:`LogError` for a file that is not a trial log."""
+    log = read_log(path, ["/events"])
+    meta = log.metadata.get("trial")
+    if meta is None:
+        raise LogError(f"{path}: no trial metadata record")
+    lines = [f"{label}: {meta[key]}" for key, label in _INFO if meta.get(key, "") != ""]
+    events = log.events()
+    ends = [(t, e, d) for t, e, d in events if e not in ("start", "line2")]
+    line2 = next((t for t, e, _ in events if e == "line2"), None)
+    if ends:
+        t, e, d = ends[-1]
+        lines.append(f"outcome: {e} at {t * 1e-9:.2f} s" + (f" ({d})" if d else ""))
+    else:
+        lines.append("outcome: none logged (the trial did not end in this file)")
+    if line2 is not None:
+        lines.append(f"line 2 at {line2 * 1e-9:.2f} s")
+    if not log.complete:
+        lines.append("the file is cut off (a crash): 'study recover' can salvage it")
+    for key, label in (("controller", "controller"), ("participant_params", "participant")):
+        try:
+            values = json.loads(meta.get(key) or "null")
+        except ValueError:
+            lines.append(f"{label}: unreadable ({key} is not JSON)")
+            continue
+        if isinstance(values, dict) and values:
+            lines.append(f"{label}:")
+            width = max(len(k) for k in values)
+            lines += [f"  {k:{width}s}  {_value(v)}" for k, v in values.items()]
+    return lines
+
+
+def _value(v: object) -> str:
+    """A metadata value, numbers to 4 significant digits."""
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return json.dumps(v) if isinstance(v, list | dict) else str(v)
 
 
 def _held(channel: SignalData, name: str, t_ns: NDArray[np.int64]) -> NDArray[np.float64]:

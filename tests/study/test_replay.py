@@ -118,3 +118,44 @@ def test_player_plays_pauses_and_changes_speed(short_log: Path) -> None:
     assert player.k == 0.0
     artists = player.tick()
     assert artists
+
+
+def test_info_says_what_the_log_says(short_log: Path, tmp_path: Path) -> None:
+    from study.trial import participant_params
+
+    def info(path: Path) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "study", "replay", str(path), "--info"],
+            capture_output=True,
+            text=True,
+        )
+
+    cli = info(short_log)
+    assert cli.returncode == 0, cli.stderr
+    lines = cli.stdout.splitlines()
+    assert "condition: H/V" in lines
+    assert "trial seed: 1" in lines
+    assert "outcome: timeout at 6.00 s (over the 6 s limit)" in lines
+    assert "the file is cut off (a crash): 'study recover' can salvage it" not in lines
+    # the synthetic participant's parameters, as it was drawn (study sim's draw for seed 1)
+    drawn = participant_params(1, 1).as_dict()
+    start = lines.index("participant:")
+    shown = dict(line.split() for line in lines[start + 1 : start + 1 + len(drawn)])
+    assert shown.keys() == drawn.keys()
+    for name, value in drawn.items():
+        assert float(shown[name]) == pytest.approx(value, rel=1e-3), name
+    # a file cut off by a crash: described as far as it goes, and said so
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(short_log.read_bytes()[: short_log.stat().st_size // 2])
+    cli = info(cut)
+    assert cli.returncode == 0, cli.stderr
+    assert "the file is cut off (a crash): 'study recover' can salvage it" in cli.stdout
+    assert "condition: H/V" in cli.stdout
+    # not a log: one line, no traceback
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a log")
+    cli = info(junk)
+    assert cli.returncode != 0
+    assert len(cli.stderr.strip().splitlines()) == 1, cli.stderr
+    assert cli.stderr.startswith("error: ")
+    assert "Traceback" not in cli.stderr
