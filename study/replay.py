@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from study.analysis.extract import END_EVENTS
 from study.console import status_line
 from study.course import Course, parse_course
 from study.log import LogError
@@ -100,7 +101,7 @@ def describe(path: str | Path) -> list[str]:
         raise LogError(f"{path}: no trial metadata record")
     lines = [f"{label}: {meta[key]}" for key, label in _INFO if meta.get(key, "") != ""]
     events = log.events()
-    ends = [(t, e, d) for t, e, d in events if e not in ("start", "line2")]
+    ends = [(t, e, d) for t, e, d in events if e in END_EVENTS]
     line2 = next((t for t, e, _ in events if e == "line2"), None)
     if ends:
         t, e, d = ends[-1]
