@@ -77,14 +77,14 @@ def route_place(route: Any, i: int, x: float, y: float) -> float:
 def route_angle(route: Any, place: float, x: float, y: float, heading: float) -> float:
     """The visual angle (rad, wrapped to +-pi) from ``(x, y)`` looking along ``heading`` of the
     route's point at ``place`` samples (fractional: between two samples, on the segment joining
-    them; past the end, the last sample)."""
+    them; a whole number: that sample itself; past the end, the last sample)."""
     n = len(route)
-    rx, ry = route[n - 1][0], route[n - 1][1]
-    if place < n - 1:
-        k = int(place)
-        f = place - k
-        rx = route[k][0] + f * (route[k + 1][0] - route[k][0])
-        ry = route[k][1] + f * (route[k + 1][1] - route[k][1])
+    k = min(int(place), n - 1)
+    rx, ry = route[k][0], route[k][1]
+    f = place - k
+    if f > 0.0 and k < n - 1:
+        rx += f * (route[k + 1][0] - rx)
+        ry += f * (route[k + 1][1] - ry)
     a = math.atan2(ry - y, rx - x) - heading
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -220,12 +220,6 @@ class SyntheticParticipant:
         self._index = best
         return best
 
-    def _angle(self, i: int, x: float, y: float, heading: float) -> float:
-        route = self._route
-        rx, ry = route[min(i, len(route) - 1)]
-        a = math.atan2(ry - y, rx - x) - heading
-        return (a + math.pi) % (2.0 * math.pi) - math.pi
-
     def see(self, now_ns: int, view: object) -> None:
         """Look through the camera (a :class:`CameraView`: the camera robot's pose) and decide."""
         p = self.p
@@ -241,13 +235,17 @@ class SyntheticParticipant:
             return
         x, y, heading = view.x, view.y, view.heading  # type: ignore[attr-defined]
         i = self._ahead(x, y)
+        # where along the route it looks from: between two samples, or (the driver of before)
+        # the nearest sample, so that its points sit a whole number of samples ahead
         if p.sliding_points:
             here = route_place(self._route, i, x, y)
-            near = route_angle(self._route, here + p.near_distance / self._spacing, x, y, heading)
-            far = route_angle(self._route, here + p.far_distance / self._spacing, x, y, heading)
+            ahead_near, ahead_far = p.near_distance / self._spacing, p.far_distance / self._spacing
         else:
-            near = self._angle(i + int(p.near_distance / self._spacing), x, y, heading)
-            far = self._angle(i + int(p.far_distance / self._spacing), x, y, heading)
+            here = float(i)
+            ahead_near = int(p.near_distance / self._spacing)
+            ahead_far = int(p.far_distance / self._spacing)
+        near = route_angle(self._route, here + ahead_near, x, y, heading)
+        far = route_angle(self._route, here + ahead_far, x, y, heading)
         if p.view_noise > 0.0:  # where it reads the points to be
             seen = self._rng.normal(0.0, p.view_noise, size=2)
             near, far = near + float(seen[0]), far + float(seen[1])

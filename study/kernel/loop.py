@@ -646,21 +646,16 @@ def run_compiled(  # the whole loop in one function, as the Python one
                             best = i
                             best_d = dd
                     p_index = best
-                    if pp[SLIDING_POINTS]:
+                    if pp[SLIDING_POINTS]:  # SyntheticParticipant.see
                         here = route_place(route, best, cx_, cy_)
-                        near = route_angle(
-                            route, here + pp[NEAR_DISTANCE] / spacing, cx_, cy_, heading
-                        )
-                        far = route_angle(
-                            route, here + pp[FAR_DISTANCE] / spacing, cx_, cy_, heading
-                        )
+                        ahead_near = pp[NEAR_DISTANCE] / spacing
+                        ahead_far = pp[FAR_DISTANCE] / spacing
                     else:
-                        i_near = min(best + int(pp[NEAR_DISTANCE] / spacing), n_route - 1)
-                        i_far = min(best + int(pp[FAR_DISTANCE] / spacing), n_route - 1)
-                        a = math.atan2(route[i_near, 1] - cy_, route[i_near, 0] - cx_) - heading
-                        near = (a + math.pi) % (2.0 * math.pi) - math.pi
-                        a = math.atan2(route[i_far, 1] - cy_, route[i_far, 0] - cx_) - heading
-                        far = (a + math.pi) % (2.0 * math.pi) - math.pi
+                        here = float(best)
+                        ahead_near = float(int(pp[NEAR_DISTANCE] / spacing))
+                        ahead_far = float(int(pp[FAR_DISTANCE] / spacing))
+                    near = route_angle(route, here + ahead_near, cx_, cy_, heading)
+                    far = route_angle(route, here + ahead_far, cx_, cy_, heading)
                     if pp[VIEW_NOISE] > 0.0:
                         seen = rng.normal(0.0, pp[VIEW_NOISE], size=2)
                         near, far = near + seen[0], far + seen[1]
