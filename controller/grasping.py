@@ -31,6 +31,7 @@ def grasping_control_trig(
     sa: float,
     K: SymmetricGain,
     L: float,
+    centring: float = 1.0,
 ) -> tuple[float, float]:
     r"""Quotient command :math:`u_C` of eq 14 from ``h`` and precomputed sines and cosines.
 
@@ -45,6 +46,13 @@ def grasping_control_trig(
     :math:`e_i = (\cos\phi_i, \sin\phi_i)` and :math:`g\times e_2 = g_1\sin\phi_2 -
     g_2\cos\phi_2`. Along the closed loop :math:`\dot\varphi_h = -\|u_C\|^2`.
 
+    ``centring`` (:math:`\gamma`, default 1: eq 14 as printed) multiplies the second quotient
+    component: :math:`u_C = -\mathrm{diag}(1, \gamma)\,D_c^T (\partial h/\partial q)^T g`, the
+    gradient in the metric :math:`\mathrm{diag}(1, 1/\gamma)` of the quotient coordinates. Then
+    :math:`\dot\varphi_h = -(u_{C1}^2 + u_{C2}^2/\gamma)`, still negative unless
+    :math:`u_C = 0`, and with the robots on one heading the camera centres at
+    :math:`\gamma k L^4` per second instead of :math:`k L^4` (docs/controller.md).
+
     Parameters
     ----------
     h1, h2 : grasp shape error of eq 4, m
@@ -52,6 +60,7 @@ def grasping_control_trig(
     ca, sa : cos and sin of ``phi1 - phi2``
     K : potential gain, SPD
     L : squeezing distance, m
+    centring : weight gamma > 0 of the second quotient component (1: as printed)
     """
     g1 = K.k11 * h1 + K.k12 * h2  # K.apply(h1, h2), written out for the compiled loop
     g2 = K.k12 * h1 + K.k22 * h2
@@ -60,12 +69,12 @@ def grasping_control_trig(
     LL = L * L
     return (
         -(c1 * g1 + s1 * g2 + ca * along2 - LL * sa * cross2),
-        sa * along2 + LL * ca * cross2,
+        centring * (sa * along2 + LL * ca * cross2),
     )
 
 
 def grasping_control(
-    q: Vector | tuple[float, ...], K: SymmetricGain, L: float
+    q: Vector | tuple[float, ...], K: SymmetricGain, L: float, centring: float = 1.0
 ) -> tuple[float, float]:
     """Quotient command ``uC`` of eq 14 at ``q`` (see :func:`grasping_control_trig`)."""
     h1, h2 = shape_map(q, L)
@@ -82,11 +91,14 @@ def grasping_control(
         math.sin(a),
         K,
         L,
+        centring,
     )
 
 
-def grasping_control_matrix(q: Vector, K: SymmetricGain, L: float) -> Vector:
-    """Eq 14 evaluated literally with numpy matrices (reference for tests and benchmarks)."""
+def grasping_control_matrix(q: Vector, K: SymmetricGain, L: float, centring: float = 1.0) -> Vector:
+    """Eq 14 evaluated literally with numpy matrices (reference for tests and benchmarks), its
+    second component weighted by ``centring`` (see :func:`grasping_control_trig`)."""
     h = np.array(shape_map(q, L))
     grad = K.matrix() @ h
-    return np.asarray(-quotient_distribution(q, L).T @ shape_jacobian(q, L).T @ grad)
+    weight = np.diag([1.0, centring])
+    return np.asarray(-weight @ quotient_distribution(q, L).T @ shape_jacobian(q, L).T @ grad)

@@ -39,6 +39,9 @@ class ControllerConfig:
     eta1 : forward scaling of eq 15, (m/s)/m (chosen; the seed gives no value)
     eta2 : turning scaling of eq 15, (rad/s)/m (chosen)
     grasp_gain : gain K of the potential ``phi_h = h^T K h / 2`` of eq 14 (chosen)
+    centring_gain : weight gamma of eq 14's second quotient component, the camera's centring
+        (1: eq 14 as printed; see docs/controller.md): with the robots on one heading the
+        camera centres at ``gamma k L^4`` per second while the distance closes at ``4 k``
     dt : controller period, s (seed Section 4.1: about 500 Hz)
     force_limit : largest force the master device gives, N (Omega 3: 12 N continuous)
     bootstrap_eps : |u1L| below this (m/s) counts as ``u1L = 0`` for the bootstrapping of
@@ -64,6 +67,7 @@ class ControllerConfig:
     max_turn_rate: float = 4.0
     command_scale: float = 1.0
     rate_filter: float = 0.0
+    centring_gain: float = 1.0
 
     def __post_init__(self) -> None:
         _positive("command_scale", self.command_scale, "command metres per handle metre")
@@ -73,6 +77,7 @@ class ControllerConfig:
         _positive("dt", self.dt, "s")
         _positive("force_limit", self.force_limit, "N")
         _positive("bootstrap_eps", self.bootstrap_eps, "m/s")
+        _positive("centring_gain", self.centring_gain, "(a weight)")
         if not (self.max_turn_rate > 0.0):
             raise ControllerConfigError(
                 f"max_turn_rate: must be > 0 rad/s, got {self.max_turn_rate}"
@@ -189,7 +194,7 @@ def controller_step(
     return step_core(
         q, phi2_rate, xh, yh, gains.lam, gains.feedforward, gains.kh, config.L, config.dt,
         config.bootstrap_eps, config.eta1, config.eta2, config.grasp_gain, config.force_limit,
-        config.max_turn_rate, config.rate_filter, state,
+        config.max_turn_rate, config.rate_filter, config.centring_gain, state,
     )  # fmt: skip
 
 
@@ -210,6 +215,7 @@ def step_core(
     force_limit: float,
     max_turn_rate: float,
     rate_filter: float,
+    centring_gain: float,
     state: ControllerState,
 ) -> ControllerOutput:
     """:func:`controller_step` with the gains and the configuration as plain values: scalar
@@ -265,7 +271,7 @@ def step_core(
 
     h1 = q[0] - q[3] - L * c2
     h2 = q[1] - q[4] - L * s2
-    uC1, uC2 = grasping_control_trig(h1, h2, c1, s1, c2, s2, ca, sa, grasp_gain, L)
+    uC1, uC2 = grasping_control_trig(h1, h2, c1, s1, c2, s2, ca, sa, grasp_gain, L, centring_gain)
     u = decode(u1L, u2L, uC1, uC2, ca, sa, L)
 
     fx, fy = feasible_direction(ca, sa, eta1, eta2, L)

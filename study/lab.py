@@ -24,7 +24,7 @@ from devices.sim.camera import SimCamera
 from devices.sim.master import SimMaster
 from devices.sim.mocap import SimMocap
 from devices.sim.participant import ParticipantParams, SyntheticParticipant
-from devices.sim.profiles import PROFILES, LabProfile
+from devices.sim.profiles import PROFILES, LabProfile, profile_named
 from devices.sim.robots import SimRobots
 from study.logformat import THINNED_NS, mocap_row
 from study.scheduler import Rate, StopSchedule
@@ -71,7 +71,7 @@ class Lab:
 
 
 def _profile(name: str) -> LabProfile:
-    profile = PROFILES.get(name)
+    profile = profile_named(name)
     if profile is None:
         from study.trial import TrialError
 

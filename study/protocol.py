@@ -230,7 +230,7 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         raise ProtocolError(f"{source}: not valid TOML: {exc}") from None
     _known(data, "", {"name", "description", "course", "order", "practice", "haptic", "gains",
                       "trial", "forms", "conditions", "analysis", "participants",
-                      "command"})  # fmt: skip
+                      "command", "grasp"})  # fmt: skip
     name = _get(data, "name", "")
     if not isinstance(name, str) or not name:
         raise ProtocolError("name: must be a non-empty string")
@@ -315,6 +315,12 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         given["rate_filter"] = _num(
             command, "rate_filter_s", "command", minimum=0.0, maximum=1.0, unit="s"
         )
+    grasp = data.get("grasp", {})
+    if not isinstance(grasp, dict):
+        raise ProtocolError("grasp: must be a table (centring_gain)")
+    _known(grasp, "grasp", {"centring_gain"})
+    if "centring_gain" in grasp:
+        given["centring_gain"] = _num(grasp, "centring_gain", "grasp", above=0.0, maximum=100.0)
     controller = dataclasses.replace(CALIBRATED, **given)
 
     trial = _table(data, "trial")

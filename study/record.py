@@ -25,6 +25,7 @@ from controller import (
     TrackingGains,
     controller_step,
 )
+from devices.sim.profiles import revised_name, revision_of
 from study import __version__
 from study.course import parse_course
 from study.log import LogError, TrialLog
@@ -65,6 +66,7 @@ def trial_metadata(
         "seed": str(setup.seed),
         "participant": str(setup.participant),
         "profile": setup.profile,
+        "profile_revision": str(revision_of(setup.profile)),
         "time_limit_s": repr(setup.time_limit),
         "degrade": json.dumps(setup.degrade),
         "window_s": repr(setup.window),
@@ -95,7 +97,8 @@ def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
             condition=meta["condition"],
             seed=int(meta["seed"]),
             participant=int(meta["participant"]),
-            profile=meta["profile"],
+            # a log of an earlier revision re-runs on the profile as it was then
+            profile=revised_name(meta["profile"], int(meta.get("profile_revision", "1"))),
             course=parse_course(meta["course"]),
             controller=ControllerConfig(**cfg),
             high_gain=SymmetricGain(*json.loads(meta["high_gain"])),

@@ -8,6 +8,7 @@ seed gives no wheel, motor or noise figures, so every number below is chosen and
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 
@@ -27,6 +28,10 @@ class RobotProfile:
     #: on the robot): a first-order random process (0: none)
     traction_std: float = 0.0
     traction_time: float = 1.0  #: s, its correlation time
+    #: its law at each instant: "normal" (unbounded), or "uniform": the same process mapped
+    #: through the normal distribution function to a uniform law of the same std, bounded at
+    #: +-sqrt(3) std (see devices.sim.robots.traction)
+    traction_shape: str = "normal"
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,10 @@ _OMEGA3 = MasterProfile(
     resolution=1e-5,
 )
 
+#: Relative std of each wheel's slow traction variation in the lab profile: Table 1's |eL|RMS of
+#: 2.2 mm with one expert and the high gain is the lab's own (docs/calibration.md).
+TRACTION_STD = 0.06
+
 LAB = LabProfile(
     name="lab",
     robot=RobotProfile(
@@ -97,8 +106,11 @@ LAB = LabProfile(
         # High floor friction (the seed neglects slip): 0.5 % per millisecond, random.
         slip_std=0.005,
         footprint_radius=0.13,
-        traction_std=0.06,
+        # Floors, tyre load and the sponge's pull vary slowly, and within bounds: a wheel's
+        # rolling radius and slip change by a few per cent, not by a third (docs/simulated-lab.md).
+        traction_std=TRACTION_STD,
         traction_time=1.0,
+        traction_shape="uniform",
     ),
     mocap=MocapProfile(
         rate_hz=240,
@@ -137,3 +149,35 @@ IDEAL = LabProfile(
 )
 
 PROFILES = {"ideal": IDEAL, "lab": LAB}
+
+#: What each profile's name meant in earlier revisions, for re-running the logs they recorded
+#: (a log's metadata says ``profile_revision``; one without it is revision 1). Revision 2 bounded
+#: the lab's traction variation (uniform, std TRACTION_STD; revision 1: normal, std 0.06).
+PROFILE_REVISION = 2
+EARLIER_PROFILES = {
+    ("lab", 1): dataclasses.replace(
+        LAB,
+        robot=dataclasses.replace(LAB.robot, traction_std=0.06, traction_shape="normal"),
+    ),
+}
+
+
+def profile_named(name: str) -> LabProfile | None:
+    """The profile ``name``, or ``NAME@REVISION`` as that revision defined it (see
+    :func:`revised_name`); None: no such profile."""
+    base, _, rev = name.partition("@")
+    if rev:
+        return EARLIER_PROFILES.get((base, int(rev))) if rev.isdigit() else None
+    return PROFILES.get(name)
+
+
+def revised_name(name: str, revision: int) -> str:
+    """The name that gives profile ``name`` as revision ``revision`` defined it: ``NAME@1`` if
+    it has changed since, else ``name``."""
+    return f"{name}@{revision}" if (name, revision) in EARLIER_PROFILES else name
+
+
+def revision_of(name: str) -> int:
+    """The revision a profile name stands for (``NAME@1``: 1; a plain name: the current)."""
+    rev = name.partition("@")[2]
+    return int(rev) if rev.isdigit() else PROFILE_REVISION

@@ -14,11 +14,18 @@ from devices.sim.profiles import RobotProfile
 Pose6 = tuple[float, float, float, float, float, float]
 
 
-def traction(rng: np.random.Generator, n: int, dt: float, std: float, tau: float) -> np.ndarray:
+def traction(
+    rng: np.random.Generator, n: int, dt: float, std: float, tau: float, shape: str = "normal"
+) -> np.ndarray:
     """``n`` steps of four wheels' traction variation: Ornstein-Uhlenbeck processes of
     stationary std ``std`` and correlation time ``tau`` s, started from their stationary law,
     drawn exactly every 10 ms and interpolated linearly between (numpy only: importing
-    scipy.signal here would cost a trial seconds of start-up)."""
+    scipy.signal here would cost a trial seconds of start-up).
+
+    ``shape="uniform"`` maps each value x through the normal distribution function, to
+    ``sqrt(3) std erf(x / (sqrt(2) std))``: a uniform law of the same std within +-sqrt(3) std,
+    whose correlation at a lag is ``(6/pi) asin(rho/2)`` for the process's ``rho`` (at most 0.02
+    less). The same random numbers either way."""
     every = max(1, round(0.01 / dt))
     m = n // every + 2
     a = math.exp(-dt * every / tau)
@@ -30,6 +37,12 @@ def traction(rng: np.random.Generator, n: int, dt: float, std: float, tau: float
 
     # each wheel's recursion x <- a x + kick, in Python floats (the same numbers as ever)
     c = np.array([list(accumulate(kicks[1:, i].tolist(), step, initial=x[i])) for i in range(4)]).T
+    if shape == "uniform":
+        bound, scale = math.sqrt(3.0) * std, 1.0 / (math.sqrt(2.0) * std)
+        erf = math.erf
+        c = np.array([[bound * erf(v * scale) for v in row] for row in c.tolist()])
+    elif shape != "normal":
+        raise ValueError(f"traction shape: must be 'normal' or 'uniform', got {shape!r}")
     at = np.arange(n) / every
     grid = np.arange(m, dtype=float)
     return np.column_stack([np.interp(at, grid, c[:, i]) for i in range(4)])
@@ -71,9 +84,9 @@ class SimRobots:
         if profile.slip_std > 0:
             slip = 1.0 - np.abs(rng.normal(0.0, profile.slip_std, size=(n, 4)))
         if profile.traction_std > 0:  # drawn after the fast slip, so that stream is unchanged
-            slip = (np.ones((n, 4)) if slip is None else slip) * (
-                1.0 + traction(rng, n, self.dt, profile.traction_std, profile.traction_time)
-            )
+            p = profile
+            wander = traction(rng, n, self.dt, p.traction_std, p.traction_time, p.traction_shape)
+            slip = (np.ones((n, 4)) if slip is None else slip) * (1.0 + wander)
         #: the wheels' ground-speed factors per plant step (n, 4), None: none (the compiled loop
         #: reads this array; the Python loop a list of it, faster to index: ``lists``)
         self.slip = slip

@@ -15,6 +15,8 @@ from controller.kinematics import product_velocity
 from tests.strategies import angles, configurations, lengths, positions, spd_gains, speeds
 
 small = st.floats(-0.05, 0.05, allow_nan=False)
+#: eq 14's weight on the second quotient component (1: as printed)
+centrings = st.one_of(st.just(1.0), st.floats(0.2, 5.0))
 
 
 @given(spd_gains(), speeds, speeds)
@@ -25,31 +27,33 @@ def test_potential_is_positive_definite(K: SymmetricGain, h1: float, h2: float) 
     assert grasp_potential(0.0, 0.0, K) == 0.0
 
 
-@given(configurations, spd_gains(), lengths)
+@given(configurations, spd_gains(), lengths, centrings)
 def test_closed_form_matches_eq_14_as_written(
-    q: tuple[float, ...], K: SymmetricGain, L: float
+    q: tuple[float, ...], K: SymmetricGain, L: float, gamma: float
 ) -> None:
     np.testing.assert_allclose(
-        grasping_control(q, K, L),
-        grasping_control_matrix(np.array(q), K, L),
+        grasping_control(q, K, L, gamma),
+        grasping_control_matrix(np.array(q), K, L, gamma),
         rtol=1e-12,
         atol=1e-12,
     )
 
 
-@given(configurations, spd_gains(), lengths, speeds, speeds)
+@given(configurations, spd_gains(), lengths, speeds, speeds, centrings)
 def test_potential_decreases_at_rate_uC_squared_whatever_uL(
-    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float
+    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float, gamma: float
 ) -> None:
+    """d phi_h / dt = -(uC1^2 + uC2^2 / gamma) whatever the locked command: |uC|^2 as printed
+    (gamma = 1), and negative definite in uC for every weight gamma > 0."""
     qa = np.array(q)
-    uC = grasping_control(q, K, L)
+    uC = grasping_control(q, K, L, gamma)
     a = q[2] - q[5]
     u = decode(uL1, uL2, uC[0], uC[1], math.cos(a), math.sin(a), L)
     qdot = product_velocity(qa, np.array(u))
     # Chain rule with the analytic gradient ...
     grad = K.matrix() @ np.array(shape_map(q, L))
     rate = float(grad @ shape_jacobian(qa, L) @ qdot)
-    expected = -(uC[0] ** 2 + uC[1] ** 2)
+    expected = -(uC[0] ** 2 + uC[1] ** 2 / gamma)
     assert math.isclose(rate, expected, rel_tol=1e-9, abs_tol=1e-9)
     # ... and by differentiating phi_h(q(t)) numerically along qdot.
     eps = 1e-6
@@ -102,23 +106,23 @@ def test_potential_decrease_along_a_continuous_trajectory(
     assert math.isclose(phi(s) - phi(start), -integral, rel_tol=1e-5, abs_tol=1e-10)
 
 
-@given(positions, positions, angles, st.floats(0.5, 50.0), lengths, small, small)
+@given(positions, positions, angles, st.floats(0.5, 50.0), lengths, small, small, centrings)
 def test_aligned_robots_close_the_distance_at_4k_and_centre_the_camera_at_k_L4(
-    x2: float, y2: float, p: float, k: float, L: float, along: float, across: float
+    x2: float, y2: float, p: float, k: float, L: float, along: float, across: float, gamma: float
 ) -> None:
     """With K = k I and both robots on one heading (a = 0), eq 14 closes the shape error
     along the camera robot's heading (the distance) at rate 4k and across it (the camera's
-    centring) at k L^4: dh/dt = J q_dot = -J D_c D_c^T J^T K h, exactly, for any h
-    (benchmarks/grasp_gain.py prints both rates for a up to 1.2 rad)."""
+    centring) at gamma k L^4: dh/dt = J q_dot = -J D_c diag(1, gamma) D_c^T J^T K h, exactly,
+    for any h (benchmarks/grasp_gain.py prints both rates for a up to 1.2 rad)."""
     e = np.array([math.cos(p), math.sin(p)])
     n = np.array([-math.sin(p), math.cos(p)])
     h = along * e + across * n
     q = (x2 + L * e[0] + h[0], y2 + L * e[1] + h[1], p, x2, y2, p)
     K = SymmetricGain(k, 0.0, k)
-    uC = grasping_control(q, K, L)
+    uC = grasping_control(q, K, L, gamma)
     u = decode(0.0, 0.0, uC[0], uC[1], 1.0, 0.0, L)
     hdot = shape_jacobian(np.array(q), L) @ product_velocity(np.array(q), np.array(u))
     # relative to the error, plus the round-off of building q from positions up to 10 m
-    scale = k * (abs(along) + abs(across) + 1e-5)
+    scale = k * gamma * (abs(along) + abs(across) + 1e-5)
     assert abs(float(hdot @ e) + 4.0 * k * along) <= 1e-9 * scale
-    assert abs(float(hdot @ n) + k * L**4 * across) <= 1e-9 * scale
+    assert abs(float(hdot @ n) + gamma * k * L**4 * across) <= 1e-9 * scale

@@ -51,16 +51,19 @@ def test_a_driver_slows_only_for_the_difficulty_beyond_its_tolerance() -> None:
     assert all(np.array_equal(calm.signals[k], none.signals[k]) for k in none.signals)
 
     # With a tolerance near what a cue leaves unpredicted, the cued condition is slowed less
-    # and the blind one keeps most of its slowdown: the caution tells the conditions apart more.
-    def mean_yh(condition: str, tolerance: float) -> float:
-        r = _run(condition, seconds=40.0, caution=15.0, difficulty_tolerance=tolerance,
+    # and the blind one keeps most of its slowdown: the share of the caution's slowdown that the
+    # tolerance leaves is 0.17-0.35 with the cue and 0.52-0.58 without it at trial seeds 3-7. (The
+    # ratio of the two conditions' speeds is not a reliable sign of it: at 40 s both speed up.)
+    def mean_yh(condition: str, caution: float, tolerance: float) -> float:
+        r = _run(condition, seconds=40.0, caution=caution, difficulty_tolerance=tolerance,
                  cue_expectation=1.0)  # fmt: skip
         return float(np.mean(r.signals["yh"]))
 
-    yh = {(c, t): mean_yh(c, t) for c in ("NH/V", "NH/NV") for t in (0.0, 0.03)}
-    apart = {t: yh["NH/V", t] / yh["NH/NV", t] for t in (0.0, 0.03)}
-    assert yh["NH/V", 0.03] > 1.02 * yh["NH/V", 0.0]
-    assert apart[0.03] > apart[0.0], apart
+    kept = {}
+    for c in ("NH/V", "NH/NV"):
+        free, slowed = mean_yh(c, 0.0, 0.0), mean_yh(c, 15.0, 0.0)
+        kept[c] = (free - mean_yh(c, 15.0, 0.03)) / (free - slowed)
+    assert 0.0 < kept["NH/V"] < 0.4 < 0.5 < kept["NH/NV"] < 1.0, kept
     assert ParticipantParams.difficulty_tolerance == 0.0  # the default keeps the driver of before
 
 

@@ -150,3 +150,32 @@ def test_the_traction_variation_has_its_std_and_correlation_time() -> None:
         r = np.mean([np.corrcoef(x[:-lag, i], x[lag:, i])[0, 1] for i in range(4)])
         assert abs(r - math.exp(-lag_s / tau)) < 0.06, (lag_s, r)
     assert np.max(np.abs(np.diff(x, axis=0))) < 0.01 * std * 10  # no jumps at the 10 ms draws
+
+
+def test_the_bounded_traction_variation_is_uniform_with_the_same_std_and_correlation() -> None:
+    """``shape="uniform"``: the same random numbers mapped to a uniform law of the same std,
+    never beyond +-sqrt(3) std, flat between (each tenth of the range holds a tenth of the
+    time), its autocorrelation (6/pi) asin(rho/2) of the normal process's rho = exp(-lag/tau),
+    and an increasing function of the normal process, value by value."""
+    import math
+
+    from devices.sim.robots import traction
+
+    tau, std, dt, n = 1.0, 0.06, 0.001, 2_000_000
+    normal = traction(np.random.default_rng(5), n, dt, std, tau)
+    x = traction(np.random.default_rng(5), n, dt, std, tau, "uniform")
+    bound = math.sqrt(3.0) * std
+    assert np.max(np.abs(x)) <= bound
+    assert np.allclose(x.std(axis=0), std, rtol=0.1)
+    share, _ = np.histogram(x, bins=10, range=(-bound, bound))
+    assert np.allclose(share / x.size, 0.1, atol=0.02)
+    for lag_s in (0.5, 1.0, 2.0):
+        lag = round(lag_s / dt)
+        r = np.mean([np.corrcoef(x[:-lag, i], x[lag:, i])[0, 1] for i in range(4)])
+        rho = math.exp(-lag_s / tau)
+        assert abs(r - 6.0 / math.pi * math.asin(rho / 2.0)) < 0.06, (lag_s, r)
+    # drawn every 10 ms and interpolated: at the draws it is the normal value mapped
+    at = slice(0, n, 10)
+    assert np.allclose(x[at], bound * np.vectorize(math.erf)(normal[at] / (std * math.sqrt(2))))
+    with pytest.raises(ValueError, match="traction shape"):
+        traction(np.random.default_rng(5), 100, dt, std, tau, "cauchy")

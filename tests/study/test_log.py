@@ -290,9 +290,11 @@ def _alter_one_command(
     topic: str = "/controller",
     meta: dict[str, str] | None = None,
     after: int = 10**9,
+    drop: tuple[str, ...] = (),
 ) -> None:
     """Copy a log (valid CRCs: the mcap package writes it), changing the first field of one
-    ``topic`` message after ``after`` ns by 1e-6 (and the metadata's kind and ``meta``)."""
+    ``topic`` message after ``after`` ns by 1e-6 (and the metadata's kind and ``meta``, without
+    the metadata keys ``drop``)."""
     with src.open("rb") as f, dst.open("wb") as g:
         w = Writer(g)
         schemas: dict[int, int] = {}
@@ -315,6 +317,8 @@ def _alter_one_command(
                 if kind is not None:
                     meta["kind"] = kind
                 meta.update(changes)
+                for key in drop:
+                    meta.pop(key, None)
                 w.add_metadata(rec.name, meta)
             elif isinstance(rec, Message):
                 data = rec.data
@@ -389,6 +393,30 @@ def test_verify_compares_every_channel_and_the_hashes(
     bad = verify(altered)
     assert not bad.ok
     assert any(problem in p for p in bad.problems) or bad.max_trajectory_diff, bad
+
+
+def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path: Path) -> None:
+    """The lab profile's traction variation was revised (normal, 6 %, to bounded): a log that
+    names "lab" without a ``profile_revision`` (as every log before it did) re-runs on the lab
+    of revision 1 and verifies; the same log claiming the current revision does not."""
+    from devices.sim.profiles import PROFILE_REVISION, PROFILES, profile_named
+
+    then, now = profile_named("lab@1"), PROFILES["lab"]
+    assert then is not None
+    assert then.robot.traction_shape == "normal"
+    assert then.robot != now.robot
+    assert then.master == now.master
+    path = tmp_path / "then.mcap"
+    record_trial(TrialSetup(condition="NH/NV", seed=4, profile="lab@1", time_limit=3.0), path)
+    assert read_log(path).metadata["trial"]["profile_revision"] == "1"
+    old = tmp_path / "old.mcap"  # as the software before the revision wrote it
+    _alter_one_command(path, old, alter=False, meta={"profile": "lab"}, drop=("profile_revision",))
+    assert "profile_revision" not in read_log(old).metadata["trial"]
+    assert verify(old).ok
+    claimed = tmp_path / "claimed.mcap"
+    current = {"profile": "lab", "profile_revision": str(PROFILE_REVISION)}
+    _alter_one_command(path, claimed, alter=False, meta=current)
+    assert not verify(claimed).ok
 
 
 def test_a_persons_master_channel_must_be_what_the_controller_read(

@@ -80,6 +80,12 @@ def test_a_protocol_sets_the_command_space() -> None:
     assert parse_protocol(plain, PROTOCOLS).controller.rate_filter == 0.0  # plain differences
     with pytest.raises(ProtocolError, match="command: must be a table"):
         parse_protocol("command = 3\n" + bare, PROTOCOLS)
+    # [grasp]: eq 14's weight on the camera's centring (1, as printed, without it)
+    assert paper.centring_gain == 1.0
+    weighted = bare.replace("[trial]", "[grasp]\ncentring_gain = 1.5\n\n[trial]", 1)
+    assert parse_protocol(weighted, PROTOCOLS).controller.centring_gain == 1.5
+    with pytest.raises(ProtocolError, match="grasp: must be a table"):
+        parse_protocol("grasp = 3\n" + bare, PROTOCOLS)
 
 
 @pytest.mark.parametrize(
@@ -148,6 +154,8 @@ def test_a_protocol_sets_the_command_space() -> None:
         ("scale = 2.5", "scale = -2", r"command.scale: must be > 0 command metres"),
         ("rate_filter_s = 0.05", "rate_filter_s = -1", r"command.rate_filter_s: must be >= 0 s"),
         ("rate_filter_s = 0.05", "rate_filter_s = 5", r"command.rate_filter_s: must be <= 1 s"),
+        ("[trial]", "[grasp]\ncentring_gain = 0\n\n[trial]", r"grasp.centring_gain: must be > 0"),
+        ("[trial]", "[grasp]\ncentring = 2\n\n[trial]", r"grasp.centring: unknown key"),
     ],
 )
 def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:
