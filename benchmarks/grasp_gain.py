@@ -15,6 +15,8 @@ Run: ``.venv/bin/python benchmarks/grasp_gain.py [drivers]``.
    grasp error's RMS above 5 Hz (the distance loop ringing).
 3. How the lab's grasp error depends on the relative heading: |eL| RMS and its 99th percentile
    by bins of |a| (k = 10), and the error's kurtosis (3 for a Gaussian).
+4. The weight gamma on eq 14's centring (``centring_gain``, 1 as printed) at k = 10 on the lab:
+   the centring's rate with the robots on one heading (gamma k L^4) and the same figures as 2.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 import numpy as np
 from numpy.typing import NDArray
 
+from controller import ControllerConfig
 from controller.decomposition import quotient_distribution, shape_jacobian
 from controller.gains import SymmetricGain
 from controller.metrics import grasp_distance_error
@@ -78,35 +81,41 @@ def main() -> None:
         for d in range(drivers)
     ]
     pooled: list[tuple[Array, Array]] = []
+
+    def measure(profile: str, ctrl: ControllerConfig, pool: bool = False) -> str:
+        """The figures of 2 over every driver and condition (``pool``: keep eL and a for 3)."""
+        rms, top, lats, peaks, outcomes = [], [], [], [], set()
+        for d, p in enumerate(people):
+            for cond in ("NH/NV", "H/V"):
+                setup = TrialSetup(
+                    condition=cond, seed=200 + d, participant=d, participant_params=p,
+                    profile=profile, controller=ctrl, high_gain=perf.high_gain,
+                    low_gain=perf.low_gain, degrade=False, kh=52.0,
+                )  # fmt: skip
+                r = run_trial(setup)
+                outcomes.add(r.outcome)
+                eL, lat, a = errors(r.signals, L)
+                if pool:
+                    pooled.append((eL, a))
+                rms.append(np.sqrt(np.mean(eL**2)))
+                top.append(np.max(np.abs(eL)))
+                lats.append(np.sqrt(np.mean(lat**2)))
+                spectrum = np.fft.rfft(eL)
+                f = np.fft.rfftfreq(eL.size, float(np.median(np.diff(r.signals["t"]))))
+                fast = np.abs(spectrum[f > 5.0]) ** 2  # Parseval: its share of the RMS
+                peaks.append(np.sqrt(2.0 * fast.sum()) / eL.size)
+        return (
+            f"|eL| RMS {np.mean(rms) * 1e3:5.2f} mm, largest (median) {np.median(top) * 1e3:5.1f}"
+            f" mm, lateral RMS {np.mean(lats) * 1e3:5.1f} mm, above 5 Hz "
+            f"{np.mean(peaks) * 1e3:4.2f} mm RMS ({', '.join(sorted(outcomes))})"
+        )
+
     print(f"2. the expert, {drivers} drivers x NH/NV and H/V, whole trials")
     for profile in ("lab", "lab without traction"):
         for k in (5.0, 10.0, 15.0, 20.0, 30.0):
             ctrl = dataclasses.replace(perf.controller, grasp_gain=SymmetricGain(k, 0.0, k))
-            rms, top, lats, peaks, outcomes = [], [], [], [], set()
-            for d, p in enumerate(people):
-                for cond in ("NH/NV", "H/V"):
-                    setup = TrialSetup(
-                        condition=cond, seed=200 + d, participant=d, participant_params=p,
-                        profile=profile, controller=ctrl, high_gain=perf.high_gain,
-                        low_gain=perf.low_gain, degrade=False, kh=52.0,
-                    )  # fmt: skip
-                    r = run_trial(setup)
-                    outcomes.add(r.outcome)
-                    eL, lat, a = errors(r.signals, L)
-                    if profile == "lab" and k == k0:
-                        pooled.append((eL, a))
-                    rms.append(np.sqrt(np.mean(eL**2)))
-                    top.append(np.max(np.abs(eL)))
-                    lats.append(np.sqrt(np.mean(lat**2)))
-                    spectrum = np.fft.rfft(eL)
-                    f = np.fft.rfftfreq(eL.size, float(np.median(np.diff(r.signals["t"]))))
-                    fast = np.abs(spectrum[f > 5.0]) ** 2  # Parseval: its share of the RMS
-                    peaks.append(np.sqrt(2.0 * fast.sum()) / eL.size)
-            print(
-                f"   {profile:21s} k {k:4.0f}: |eL| RMS {np.mean(rms) * 1e3:5.2f} mm, largest "
-                f"(median) {np.median(top) * 1e3:5.1f} mm, lateral RMS {np.mean(lats) * 1e3:5.1f}"
-                f" mm, above 5 Hz {np.mean(peaks) * 1e3:4.2f} mm RMS ({', '.join(sorted(outcomes))})"
-            )
+            figures = measure(profile, ctrl, pool=profile == "lab" and k == k0)
+            print(f"   {profile:21s} k {k:4.0f}: {figures}")
     eL = np.concatenate([e for e, _ in pooled])
     a = np.abs(np.concatenate([x for _, x in pooled]))
     print(f"3. the lab at k = {k0:g}: |eL| by |a|")
@@ -119,6 +128,10 @@ def main() -> None:
                 f"{np.percentile(np.abs(eL[m]), 99) * 1e3:.1f} mm"
             )
     print(f"   kurtosis of eL: {np.mean(eL**4) / np.mean(eL**2) ** 2:.1f} (Gaussian: 3)")
+    print(f"4. the centring weight gamma on the lab at k = {k0:g}")
+    for gamma in (1.0, 1.25, 1.5, 2.0):
+        ctrl = dataclasses.replace(perf.controller, centring_gain=gamma)
+        print(f"   gamma {gamma:4.2f} (centring {gamma * k0 * L**4:.1f}/s): {measure('lab', ctrl)}")
 
 
 if __name__ == "__main__":
