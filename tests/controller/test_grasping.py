@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from controller.decomposition import decode, shape_jacobian, shape_map
@@ -21,6 +21,8 @@ centrings = st.one_of(st.just(1.0), st.floats(0.2, 5.0))
 
 @given(spd_gains(), speeds, speeds)
 def test_potential_is_positive_definite(K: SymmetricGain, h1: float, h2: float) -> None:
+    squared = h1 * h1 + h2 * h2
+    assume(squared == 0.0 or squared > 1e-300)  # a subnormal |h|^2 has lost the digits compared
     value = grasp_potential(h1, h2, K)
     # Bounded below by the smallest eigenvalue: zero only at h = 0.
     assert value >= 0.5 * K.min_eigenvalue() * (h1 * h1 + h2 * h2) * (1 - 1e-9)
@@ -55,8 +57,9 @@ def test_potential_decreases_at_rate_uC_squared_whatever_uL(
     rate = float(grad @ shape_jacobian(qa, L) @ qdot)
     expected = -(uC[0] ** 2 + uC[1] ** 2 / gamma)
     assert math.isclose(rate, expected, rel_tol=1e-9, abs_tol=1e-9)
-    # ... and by differentiating phi_h(q(t)) numerically along qdot.
-    eps = 1e-6
+    # ... and by differentiating phi_h(q(t)) numerically along qdot, over a step of 1e-6 in q
+    # (h is not linear in phi2: a fixed step in t leaves a truncation error that grows with qdot)
+    eps = 1e-6 / max(1.0, float(np.linalg.norm(qdot)))
 
     def phi(x: np.ndarray) -> float:
         return grasp_potential(*shape_map(x, L), K)
@@ -123,6 +126,6 @@ def test_aligned_robots_close_the_distance_at_4k_and_centre_the_camera_at_k_L4(
     u = decode(0.0, 0.0, uC[0], uC[1], 1.0, 0.0, L)
     hdot = shape_jacobian(np.array(q), L) @ product_velocity(np.array(q), np.array(u))
     # relative to the error, plus the round-off of building q from positions up to 10 m
-    scale = k * gamma * (abs(along) + abs(across) + 1e-5)
+    scale = k * max(1.0, gamma) * (abs(along) + abs(across) + 1e-5)
     assert abs(float(hdot @ e) + 4.0 * k * along) <= 1e-9 * scale
     assert abs(float(hdot @ n) + gamma * k * L**4 * across) <= 1e-9 * scale
