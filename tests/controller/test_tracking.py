@@ -59,8 +59,11 @@ def test_lyapunov_derivative_with_feedforward(
         u1L, math.cos(a), math.sin(a), phi2_rate, e[0], e[1], vd_rate, wd_rate, lam, L
     )
     # Differentiate e(t) numerically along the closed loop: u1L moves at u1L_rate,
-    # phi1 at u2L (phi1' = u2L, eq 12), phi2 at phi2_rate and the command at its rates.
-    h = 1e-6
+    # phi1 at u2L (phi1' = u2L, eq 12), phi2 at phi2_rate and the command at its rates, over a
+    # step of 1e-6 in the fastest of them (eq 20's u2L ~ 1/u1L reaches hundreds of rad/s, and e
+    # is not linear in a: a fixed step in t leaves a truncation error that grows with it).
+    fastest = max(abs(u1L_rate), abs(u2L - phi2_rate), abs(vd_rate), abs(wd_rate), 1.0)
+    h = 1e-6 / fastest
 
     def e_at(t: float) -> np.ndarray:
         return _errors(
