@@ -84,6 +84,7 @@ def load_replay(path: str | Path) -> ReplayData:
 _INFO = (
     ("subject", "subject"), ("condition", "condition"), ("phase", "phase"),
     ("attempt", "attempt"), ("protocol", "protocol"), ("kind", "kind"), ("profile", "lab"),
+    ("profile_revision", "lab revision"),
     ("operator", "operator"), ("input", "input"), ("seed", "trial seed"), ("kh", "kh (N/m)"),
     ("degrade", "gain degradation"), ("time_limit_s", "time limit (s)"),
     ("course_name", "course"), ("software_version", "software"),

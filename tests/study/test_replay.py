@@ -135,6 +135,10 @@ def test_info_says_what_the_log_says(short_log: Path, tmp_path: Path) -> None:
     lines = cli.stdout.splitlines()
     assert "condition: H/V" in lines
     assert "trial seed: 1" in lines
+    assert "lab: lab" in lines
+    from devices.sim.profiles import PROFILE_REVISION
+
+    assert f"lab revision: {PROFILE_REVISION}" in lines
     assert "outcome: timeout at 6.00 s (over the 6 s limit)" in lines
     assert "the file is cut off (a crash): 'study recover' can salvage it" not in lines
     # the synthetic participant's parameters, as it was drawn (study sim's draw for seed 1)
