@@ -14,6 +14,10 @@ from devices.sim.profiles import RobotProfile
 Pose6 = tuple[float, float, float, float, float, float]
 
 
+#: math.erf over an array (numpy has no erf; scipy.special's import costs a trial 0.15 s)
+_ERF = np.frompyfunc(math.erf, 1, 1)
+
+
 def traction(
     rng: np.random.Generator, n: int, dt: float, std: float, tau: float, shape: str = "normal"
 ) -> np.ndarray:
@@ -39,8 +43,7 @@ def traction(
     c = np.array([list(accumulate(kicks[1:, i].tolist(), step, initial=x[i])) for i in range(4)]).T
     if shape == "uniform":
         bound, scale = math.sqrt(3.0) * std, 1.0 / (math.sqrt(2.0) * std)
-        erf = math.erf
-        c = np.array([[bound * erf(v * scale) for v in row] for row in c.tolist()])
+        c = bound * _ERF(c * scale).astype(np.float64)
     elif shape != "normal":
         raise ValueError(f"traction shape: must be 'normal' or 'uniform', got {shape!r}")
     at = np.arange(n) / every
