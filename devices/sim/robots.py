@@ -43,7 +43,7 @@ def traction(
     c = np.array([list(accumulate(kicks[1:, i].tolist(), step, initial=x[i])) for i in range(4)]).T
     if shape == "uniform":
         bound, scale = math.sqrt(3.0) * std, 1.0 / (math.sqrt(2.0) * std)
-        c = bound * _ERF(c * scale).astype(np.float64)
+        c = bound * np.asarray(_ERF(c * scale), dtype=np.float64)
     elif shape != "normal":
         raise ValueError(f"traction shape: must be 'normal' or 'uniform', got {shape!r}")
     at = np.arange(n) / every
