@@ -29,7 +29,7 @@ from study.store import StoreError, read, sha256_file, unlisted
 
 ATTEMPT_FILE = re.compile(r"attempt-(\d+)\.json")
 #: Cached summaries are only reused by the same extraction code.
-CACHE_VERSION = f"2-{__version__}"  # 2: the true-eL metrics
+CACHE_VERSION = f"3-{__version__}"  # 2: the true-eL metrics; 3: the simulated lab's revision
 HAPTIC = {"NH/NV": False, "H/NV": True, "NH/V": False, "H/V": True}
 VISUAL = {"NH/NV": False, "H/NV": False, "NH/V": True, "H/V": True}
 
@@ -193,6 +193,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "haptic_display": str(rec.get("haptic_display", "device")),
                 "log": _rel(data, rec_path.with_name(str(rec.get("log", "")))),
                 "kh": None,
+                "lab": "",
                 "line2_s": None,
                 "segment": None,
             }
@@ -333,6 +334,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "line2_s": s.line2_s,
                 "segment": s.segment,
                 "kh": m["kh"],
+                "lab": m.get("lab", ""),
                 "usable": True,
             }
         )
@@ -358,6 +360,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         "line2_s",
         "segment",
         "kh",
+        "lab",
         "synthetic",
         "operator",
         "haptic_display",

@@ -61,7 +61,8 @@ TRUE_METRICS = ("eL_true_rms", "eL_true_max", "eL_true_max_run")
 class LogSummary:
     """What the report needs of one attempt's log."""
 
-    meta: dict[str, Any]  #: subject, condition, attempt, protocol, kh, L, degrade, course_sha256
+    #: subject, condition, attempt, protocol, kh, L, degrade, course_sha256, lab
+    meta: dict[str, Any]
     outcome: str
     reason: str
     time_s: float  #: completion time T (s from the start to the end event)
@@ -170,6 +171,12 @@ def summarize_log(path: Path) -> LogSummary:
             "degrade": degrade,
             "kind": meta.get("kind", ""),
             "course_sha256": meta.get("course_sha256", ""),
+            # which simulated lab it ran on: profile and revision (a log before revisions: 1)
+            "lab": (
+                f"{meta.get('profile', '')} revision {meta.get('profile_revision', '1')}"
+                if meta.get("kind", "") == "simulation"
+                else ""
+            ),
         }
     except (KeyError, ValueError, TypeError) as exc:
         raise LogError(f"trial metadata incomplete or invalid: {exc}") from None

@@ -498,6 +498,15 @@ def _grasp_note(measured: pd.DataFrame) -> str:
         "eL in this table is computed from the pose estimate the controller used (motion "
         "capture, as the experimenter has it on hardware)."
     )
+    labs = measured.get("lab", pd.Series(dtype=str)).fillna("").astype(str)
+    counts = labs[labs != ""].value_counts().sort_index()
+    if len(counts) > 1:  # a study run across a change of the simulated lab
+        each = ", ".join(f"{lab} ({n} attempts)" for lab, n in counts.items())
+        text += (
+            f" The measured attempts ran on {len(counts)} versions of the simulated lab: {each};"
+            " the lab changed between them (docs/simulated-lab.md, Profile revisions), so their"
+            " errors are not one population."
+        )
     true_run = measured.get("eL_true_max_run", pd.Series(dtype=float)).dropna()
     if true_run.empty:
         return text + " These logs hold no ground truth."

@@ -413,6 +413,10 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     _alter_one_command(path, old, alter=False, meta={"profile": "lab"}, drop=("profile_revision",))
     assert "profile_revision" not in read_log(old).metadata["trial"]
     assert verify(old).ok
+    from study.analysis.extract import summarize_log
+
+    assert summarize_log(old).meta["lab"] == "lab revision 1"  # what the report groups by
+    assert summarize_log(path).meta["lab"] == "lab@1 revision 1"
     claimed = tmp_path / "claimed.mcap"
     current = {"profile": "lab", "profile_revision": str(PROFILE_REVISION)}
     _alter_one_command(path, claimed, alter=False, meta=current)

@@ -89,6 +89,26 @@ def test_the_true_grasp_error_is_summarised_beside_the_estimated_one(tmp_path: P
     assert all(math.isnan(summarize_log(none).metrics[k]) for k in TRUE_METRICS)
 
 
+def test_the_grasp_note_says_when_the_attempts_ran_on_different_labs() -> None:
+    """A study whose attempts span a revision of the simulated lab says so, with each lab's
+    count; one lab (or the real rig's logs, which name none) says nothing of it."""
+    from study.analysis.report import _grasp_note
+
+    def note(labs: list[str]) -> str:
+        n = len(labs)
+        frame = pd.DataFrame({"lab": labs, "eL_max": [0.008] * n, "eL_true_max_run": [0.009] * n})
+        return _grasp_note(frame)
+
+    mixed = note(["lab revision 1"] * 3 + ["lab revision 2"] * 5)
+    assert (
+        "ran on 2 versions of the simulated lab: lab revision 1 (3 attempts), lab revision 2 "
+        "(5 attempts)" in mixed
+    )
+    assert "versions of the simulated lab" not in note(["lab revision 2"] * 8)
+    assert "versions of the simulated lab" not in note([""] * 8)
+    assert "largest true |eL| of a measured attempt is 9.0 mm" in mixed
+
+
 def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> None:
     path = tmp_path / "a.mcap"
     _write_log(path, subject="A", condition="H/V", e=0.002, ev=0.01, d=0.005, end_s=3.0)
@@ -201,6 +221,7 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
     assert "Greenhouse-Geisser" in md
     assert "eL in this table is computed from the pose estimate" in md
     assert "The simulated lab's ground truth (`/sim/truth`): the largest true |eL|" in md
+    assert "versions of the simulated lab" not in md  # every attempt on the current lab
     assert "no pairwise difference can reach significance" in md  # N <= 4, 6 pairs
     pdir = reports / "paper"
     for ext in ("md", "tex", "csv"):
@@ -490,6 +511,10 @@ def test_export_writes_one_tidy_row_per_attempt(demo_study: DemoStudy, tmp_path:
             (demo_study.data / "S02" / f"tlx-{one['condition'].replace('/', '-')}.json").read_text()
         )
         assert one["tlx_mental"] == tlx["ratings"]["mental"]
+        from devices.sim.profiles import PROFILE_REVISION
+
+        usable = frame[frame["usable"].astype(bool)]
+        assert set(usable["lab"]) == {f"lab revision {PROFILE_REVISION}"}  # from each log
 
 
 @pytest.mark.parametrize(
