@@ -171,9 +171,11 @@ def summarize_log(path: Path) -> LogSummary:
             "degrade": degrade,
             "kind": meta.get("kind", ""),
             "course_sha256": meta.get("course_sha256", ""),
-            # which simulated lab it ran on: profile and revision (a log before revisions: 1)
+            # which simulated lab it ran on: profile and revision (a log before revisions: 1;
+            # a re-run's "lab@1" is the profile "lab" of revision 1)
             "lab": (
-                f"{meta.get('profile', '')} revision {meta.get('profile_revision', '1')}"
+                f"{meta.get('profile', '').partition('@')[0]} revision "
+                f"{meta.get('profile_revision', '1')}"
                 if meta.get("kind", "") == "simulation"
                 else ""
             ),

@@ -416,7 +416,7 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     from study.analysis.extract import summarize_log
 
     assert summarize_log(old).meta["lab"] == "lab revision 1"  # what the report groups by
-    assert summarize_log(path).meta["lab"] == "lab@1 revision 1"
+    assert summarize_log(path).meta["lab"] == "lab revision 1"  # the same lab, named as a re-run
     claimed = tmp_path / "claimed.mcap"
     current = {"profile": "lab", "profile_revision": str(PROFILE_REVISION)}
     _alter_one_command(path, claimed, alter=False, meta=current)
