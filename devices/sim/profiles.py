@@ -177,6 +177,12 @@ def revised_name(name: str, revision: int) -> str:
     return f"{name}@{revision}" if (name, revision) in EARLIER_PROFILES else name
 
 
+def lab_label(name: str, revision: int) -> str:
+    """What a study calls the lab a log ran on: the profile's name (``NAME@1`` is ``NAME``) and
+    the revision, such as ``lab revision 2``."""
+    return f"{name.partition('@')[0]} revision {revision}"
+
+
 def revision_of(name: str) -> int:
     """The revision a profile name stands for (``NAME@1``: 1; a plain name: the current)."""
     rev = name.partition("@")[2]

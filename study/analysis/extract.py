@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.metrics import grasp_distance_error, rms, trial_metrics
+from devices.sim.profiles import lab_label
 from study.log import LogError
 from study.logread import read_log
 
@@ -171,11 +172,9 @@ def summarize_log(path: Path) -> LogSummary:
             "degrade": degrade,
             "kind": meta.get("kind", ""),
             "course_sha256": meta.get("course_sha256", ""),
-            # which simulated lab it ran on: profile and revision (a log before revisions: 1;
-            # a re-run's "lab@1" is the profile "lab" of revision 1)
+            # which simulated lab it ran on (a log from before revisions: revision 1)
             "lab": (
-                f"{meta.get('profile', '').partition('@')[0]} revision "
-                f"{meta.get('profile_revision', '1')}"
+                lab_label(meta.get("profile", ""), int(meta.get("profile_revision", "1")))
                 if meta.get("kind", "") == "simulation"
                 else ""
             ),
