@@ -12,7 +12,8 @@ With ``--studies K``, each table's study also runs at the next K-1 seeds: each s
 failures and largest true |eL|, the failures pooled over all K and the true |eL| over all their
 attempts, in how many studies each ordering held (a study of 7 subjects has a few failures at
 most, so one study says little about which condition fails most), and the cells that fell
-outside in most studies, with their ratios. For Table 1 that is K draws
+outside in most studies, with their ratios, and each cell's median ratio over the K studies
+(what the pool does in the middle, apart from one draw's luck). For Table 1 that is K draws
 of its single user, each cell one attempt's RMS or largest sample.
 """
 
@@ -162,7 +163,31 @@ def _more_studies(
     print("cells outside most often (studies, their ratios): " + ("; ".join(
         f"{row} {cond} {len(r)} ({min(r):.2f}-{max(r):.2f})" for (row, cond), r in worst[:8]
     ) or "none"))  # fmt: skip
+    _medians(studies)
     print()
+
+
+def _medians(studies: list[Study]) -> None:
+    """Each cell's median over the studies against the seed's: what the pool (for Table 1, the
+    single user's population) does in the middle, apart from one draw's luck. A MAX cell is one
+    attempt's largest sample, so single draws spread widely about it."""
+    first = studies[0].result
+    rows = list(dict.fromkeys(c.row for c in first.cells))
+    conds = list(dict.fromkeys(c.condition for c in first.cells))
+    ratios: dict[tuple[str, str], list[float]] = {}
+    for one in studies:
+        for c in one.result.cells:
+            ratios.setdefault((c.row, c.condition), []).append(c.ratio)
+    medians = {k: float(pd.Series(v).median()) for k, v in ratios.items()}
+    tol = first.tolerance
+    inside = sum(1 for m in medians.values() if abs(m - 1.0) <= tol)
+    print(f"median ratio over the {len(studies)} studies: " + " / ".join(conds))
+    for row in rows:
+        cells = [medians.get((row, c), float("nan")) for c in conds]
+        print(f"  {row:<20}" + "".join(
+            f"{m:7.2f}{'*' if not abs(m - 1.0) <= tol else ' '}" for m in cells
+        ))  # fmt: skip
+    print(f"medians within +-{tol:.0%}: {inside} of {len(medians)} cells (* outside)")
 
 
 if __name__ == "__main__":
