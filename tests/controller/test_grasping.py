@@ -125,7 +125,9 @@ def test_aligned_robots_close_the_distance_at_4k_and_centre_the_camera_at_k_L4(
     uC = grasping_control(q, K, L, gamma)
     u = decode(0.0, 0.0, uC[0], uC[1], 1.0, 0.0, L)
     hdot = shape_jacobian(np.array(q), L) @ product_velocity(np.array(q), np.array(u))
-    # relative to the error, plus the round-off of building q from positions up to 10 m
-    scale = k * max(1.0, gamma) * (abs(along) + abs(across) + 1e-5)
-    assert abs(float(hdot @ e) + 4.0 * k * along) <= 1e-9 * scale
-    assert abs(float(hdot @ n) + gamma * k * L**4 * across) <= 1e-9 * scale
+    # relative to the error, plus the round-off of building q from positions up to 10 m: h
+    # carries a few ulps of 10 m (1e-14 m), which the fastest of the two rates multiplies
+    rate = k * max(4.0, gamma * L**4)
+    bound = 1e-9 * k * max(1.0, gamma) * (abs(along) + abs(across)) + 1e-13 * rate
+    assert abs(float(hdot @ e) + 4.0 * k * along) <= bound
+    assert abs(float(hdot @ n) + gamma * k * L**4 * across) <= bound
