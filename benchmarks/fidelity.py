@@ -20,6 +20,7 @@ of its single user, each cell one attempt's RMS or largest sample.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tempfile
 import time
@@ -161,10 +162,19 @@ def _more_studies(
                 outside.setdefault((c.row, c.condition), []).append(c.ratio)
     worst = sorted(outside.items(), key=lambda kv: -len(kv[1]))
     print("cells outside most often (studies, their ratios): " + ("; ".join(
-        f"{row} {cond} {len(r)} ({min(r):.2f}-{max(r):.2f})" for (row, cond), r in worst[:8]
+        f"{row} {cond} {len(r)} ({_spread(r)})" for (row, cond), r in worst[:8]
     ) or "none"))  # fmt: skip
     _medians(studies)
     print()
+
+
+def _spread(ratios: list[float]) -> str:
+    """The range of a cell's ratios over studies; a study with no value for it (no measured
+    attempt in that condition) is counted apart."""
+    finite = [r for r in ratios if math.isfinite(r)]
+    text = f"{min(finite):.2f}-{max(finite):.2f}" if finite else "no value"
+    missing = len(ratios) - len(finite)
+    return text + (f", {missing} without a value" if missing and finite else "")
 
 
 def _medians(studies: list[Study]) -> None:
