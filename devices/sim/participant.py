@@ -14,7 +14,9 @@ made them jump a sample at a time). The handle's sideways position commands the 
 preferred speed, slowed when the far point swings off-centre (a bend ahead).
 
 Action: what the driver decides reaches the hand after a reaction delay (McRuer's crossover model
-puts the effective delay of human tracking near 0.2 s), with motor noise. The hand holds the
+puts the effective delay of human tracking near 0.2 s), with motor noise, through the muscles'
+activation (a first-order lag, ``activation_time``), so the hand's pull moves smoothly between
+the decisions it takes at the camera's rate. The hand holds the
 handle through an impedance (stiffness, damping), so the device's haptic force moves it; in
 haptic conditions the driver also yields to the force by a personal degree, and in visual
 conditions it moves its command toward the feasible line it sees (10 Hz cue) by another.
@@ -145,6 +147,10 @@ class ParticipantParams:
     #: rad, std of the noise on each visual angle it reads, per look (0: none): observation noise
     #: (Kleinman, Baron and Levison 1970), here on the near and far points' angles only
     view_noise: float = 0.0
+    #: s, the time constant of the muscles' activation between what the driver decides and how
+    #: its hand pulls (a first-order lag; Zajac 1989): its decisions come at the camera's rate,
+    #: its pull follows them smoothly (0: none, the pull steps with each decision, as before)
+    activation_time: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -188,6 +194,9 @@ class SyntheticParticipant:
         self._queue: deque[tuple[int, float, float]] = deque()
         self._delay_ns = round(params.reaction_delay * 1e9)
         self.target = (0.0, 0.0)  # hand target on the handle (xh, yh), m
+        self._pull = (0.0, 0.0)  # where the muscles' activation has got to on the way there
+        tau = params.activation_time
+        self._activation = 1.0 - math.exp(-master.dt / tau) if tau > 0.0 else 1.0
         self._cue: tuple[float, float] | None = None  # feasible direction seen on the screen
         self._felt = (0.0, 0.0)
         self.hand_force_last = (0.0, 0.0)  #: the force of the last :meth:`act`, N
@@ -358,6 +367,10 @@ class SyntheticParticipant:
         fx, fy = self._felt = (m.fx, m.fy)
         p = self.p
         tx, ty = self.target
+        a = self._activation
+        if a < 1.0:  # the activation follows the decision with a first-order lag
+            px, py = self._pull
+            tx, ty = self._pull = (px + a * (tx - px), py + a * (ty - py))
         force = (
             p.hand_stiffness * (tx - m.x) - p.hand_damping * m.vx,
             p.hand_stiffness * (ty - m.y) - p.hand_damping * m.vy,

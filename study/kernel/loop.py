@@ -76,6 +76,7 @@ CUE_EXPECTATION = _NAMES.index("cue_expectation")
 DIFFICULTY_TOLERANCE = _NAMES.index("difficulty_tolerance")
 SLIDING_POINTS = _NAMES.index("sliding_points")
 VIEW_NOISE = _NAMES.index("view_noise")
+ACTIVATION_TIME = _NAMES.index("activation_time")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -483,6 +484,9 @@ def run_compiled(  # the whole loop in one function, as the Python one
     q_head = 0
     q_tail = 0
     tgt_x = tgt_y = 0.0
+    pull_x = pull_y = 0.0  # SyntheticParticipant._pull
+    act_tau = pp[ACTIVATION_TIME]
+    activation = 1.0 - math.exp(-m_dt / act_tau) if act_tau > 0.0 else 1.0
     has_cue = False
     cue_x = cue_y = 0.0
     felt_x = felt_y = 0.0
@@ -596,8 +600,13 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     tgt_y = queue[q_head, 2]
                     q_head = (q_head + 1) % qcap
                 felt_x, felt_y = mfx, mfy
-                hfx = pp[HAND_STIFFNESS] * (tgt_x - mx) - pp[HAND_DAMPING] * mvx
-                hfy = pp[HAND_STIFFNESS] * (tgt_y - my) - pp[HAND_DAMPING] * mvy
+                hx, hy = tgt_x, tgt_y
+                if activation < 1.0:
+                    pull_x += activation * (tgt_x - pull_x)
+                    pull_y += activation * (tgt_y - pull_y)
+                    hx, hy = pull_x, pull_y
+                hfx = pp[HAND_STIFFNESS] * (hx - mx) - pp[HAND_DAMPING] * mvx
+                hfy = pp[HAND_STIFFNESS] * (hy - my) - pp[HAND_DAMPING] * mvy
                 felt_sq += felt_x * felt_x + felt_y * felt_y
                 hand_sq += hfx * hfx + hfy * hfy
                 acts += 1

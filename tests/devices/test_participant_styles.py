@@ -160,3 +160,36 @@ def test_a_cue_that_shows_the_feasible_set_explains_the_robots_lag() -> None:
     blind = [_run("NH/NV", seconds=20.0, caution=5.0, cue_expectation=e) for e in (0.0, 1.0)]
     assert all(np.array_equal(blind[0].signals[k], blind[1].signals[k]) for k in blind[0].signals)
     assert ParticipantParams.cue_expectation == 0.0  # the default keeps the driver of before
+
+
+def test_the_hand_pulls_through_a_first_order_activation() -> None:
+    """With ``activation_time`` tau the hand's pull follows a step of its decision as
+    1 - exp(-t / tau) (the handle held still, the force is the stiffness times that); without
+    it the pull steps at once, as the driver of before did."""
+    from devices.sim.master import SimMaster
+    from devices.sim.participant import SyntheticParticipant
+
+    route = np.column_stack([np.linspace(0.0, 10.0, 501), np.zeros(501)])
+
+    def pulls(tau: float, steps: int) -> list[float]:
+        p = dataclasses.replace(participant_params(3, 2), activation_time=tau)
+        master = SimMaster(PROFILES["lab"].master, 1000)
+        driver = SyntheticParticipant(
+            p, route, 1.6, 1.2, 0.575, False, False, np.random.default_rng(1), master=master
+        )
+        driver.target = (0.01, -0.02)  # a decision that has just reached the hand
+        out = []
+        for k in range(steps):
+            master.x = master.y = master.vx = master.vy = 0.0  # the handle held at the centre
+            fx, fy = driver.act(k * 1_000_000)
+            assert abs(fy + 2.0 * fx) < 1e-12  # it pulls toward the target
+            out.append(fx / (p.hand_stiffness * 0.01))  # the share of the step reached
+        return out
+
+    tau = 0.04
+    got = pulls(tau, 200)
+    want = [1.0 - np.exp(-0.001 * (k + 1) / tau) for k in range(200)]  # after k + 1 steps of 1 ms
+    assert np.allclose(got, want, rtol=1e-12, atol=1e-15)
+    assert abs(got[39] - (1.0 - np.exp(-1.0))) < 0.01  # one time constant: 63 %
+    assert pulls(0.0, 3) == [1.0, 1.0, 1.0]
+    assert ParticipantParams.activation_time == 0.0  # the default keeps the driver of before

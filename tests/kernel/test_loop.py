@@ -75,6 +75,16 @@ def test_a_noisy_view_is_the_python_loops(sliding: float) -> None:
     same(*both(setup))
 
 
+@pytest.mark.parametrize("activation", [0.0, 0.1])
+def test_the_hands_activation_is_the_python_loops(activation: float) -> None:
+    # the pools' drivers pull through a 40 ms activation; none (the driver of before) and a
+    # slow one are the Python loop's too
+    p = dataclasses.replace(drawn(4, 2), activation_time=activation)
+    setup = TrialSetup(condition="H/V", seed=4, participant=2, participant_params=p,
+                       time_limit=20.0)  # fmt: skip
+    same(*both(setup))
+
+
 def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
