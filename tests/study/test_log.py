@@ -423,6 +423,31 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     assert not verify(claimed).ok
 
 
+def test_a_log_from_before_the_hands_activation_re_runs_without_it(tmp_path: Path) -> None:
+    """Logs recorded before ``activation_time`` existed have no such key in their participant
+    parameters; they re-run with the driver of then (no lag) and verify, and the same log
+    claiming the pools' 40 ms does not."""
+    import dataclasses
+    import json
+
+    from study.trial import participant_params
+
+    p = dataclasses.replace(participant_params(4, 1), activation_time=0.0)
+    path = tmp_path / "then.mcap"
+    record_trial(TrialSetup(condition="H/V", seed=4, participant=1, participant_params=p,
+                            time_limit=3.0), path)  # fmt: skip
+    params = json.loads(read_log(path).metadata["trial"]["participant_params"])
+    del params["activation_time"]  # as the software before it wrote it
+    old = tmp_path / "old.mcap"
+    _alter_one_command(path, old, alter=False, meta={"participant_params": json.dumps(params)})
+    assert "activation_time" not in read_log(old).metadata["trial"]["participant_params"]
+    assert verify(old).ok
+    params["activation_time"] = 0.04
+    claimed = tmp_path / "claimed.mcap"
+    _alter_one_command(path, claimed, alter=False, meta={"participant_params": json.dumps(params)})
+    assert not verify(claimed).ok
+
+
 def test_a_persons_master_channel_must_be_what_the_controller_read(
     logged: tuple[Path, object], tmp_path: Path
 ) -> None:
