@@ -16,10 +16,10 @@ preferred speed, slowed when the far point swings off-centre (a bend ahead).
 Action: what the driver decides reaches the hand after a reaction delay (McRuer's crossover model
 puts the effective delay of human tracking near 0.2 s), with motor noise, through the muscles'
 activation (a first-order lag, ``activation_time``), so the hand's pull moves smoothly between
-the decisions it takes at the camera's rate. The hand holds the
-handle through an impedance (stiffness, damping), so the device's haptic force moves it; in
-haptic conditions the driver also yields to the force by a personal degree, and in visual
-conditions it moves its command toward the feasible line it sees (10 Hz cue) by another.
+the decisions it takes at the camera's rate. The hand holds the handle through an impedance
+(stiffness, damping), so the device's haptic force moves it; in haptic conditions the driver
+also yields to the force by a personal degree, and in visual conditions it moves its command
+toward the feasible line it sees (10 Hz cue) by another.
 
 Styles (docs/calibration.md gives the sources): it corrects toward a cue only beyond a personal
 threshold of mismatch seen or force felt (the seed's aggressive subjects), and answers the visual
