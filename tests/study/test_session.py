@@ -104,7 +104,9 @@ def test_failures_are_redone_until_the_ultimate_failure(tmp_path: Path) -> None:
         assert tlx["performance_index"] == 100
     # Meanwhile the participant learned (the default pool's [learning]): its steering gains rose
     # with every run it completed (the four practice runs first, then the attempts in the
-    # planned order), and each timeout in a condition made it faster in that condition's next.
+    # planned order), and each timeout in a condition made it faster in that condition's next;
+    # a practice run that collided (the subject is drawn anew each run: its plan's seed is
+    # random) made it slower in that condition.
     plan = load_plan(data, "F")
     drawn = synthetic_params(plan, proto.population)
     learning = proto.population.learning
@@ -112,15 +114,19 @@ def test_failures_are_redone_until_the_ultimate_failure(tmp_path: Path) -> None:
         slug = name.replace("/", "-")
         practice = read_log(data / "F" / slug / "practice-01.mcap").metadata["trial"]
         assert json.loads(practice["participant_params"]) == learning.practised(drawn, j).as_dict()
+        hit = json.loads((data / "F" / slug / "practice-01.json").read_text())["outcome"]
+        hits = int(hit == "collision")
         for k in range(1, 6):
             meta = read_log(data / "F" / slug / f"attempt-{k:02d}.mcap").metadata["trial"]
             now = json.loads(meta["participant_params"])
             runs = len(plan.order) + 5 * j + k - 1
-            assert now == learning.practised(drawn, runs, 0, k - 1).as_dict()
+            assert now == learning.practised(drawn, runs, hits, k - 1).as_dict()
             g = 1 + learning.skill_gain * (1 - (1 + runs) ** -learning.exponent)
             assert now["k_near"] == pytest.approx(g * drawn.k_near, rel=1e-12)
             fast = (1 + learning.timeout_speedup) ** (k - 1)
-            assert now["preferred_speed"] == pytest.approx(fast * drawn.preferred_speed, rel=1e-12)
+            slow = (1 - learning.collision_slowdown) ** hits
+            want = fast * slow * drawn.preferred_speed
+            assert now["preferred_speed"] == pytest.approx(want, rel=1e-12)
 
 
 def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: Path) -> None:
