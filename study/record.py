@@ -25,7 +25,7 @@ from controller import (
     TrackingGains,
     controller_step,
 )
-from devices.sim.profiles import revised_name, revision_of
+from devices.sim.profiles import logged_revision, revised_name, revision_of
 from study import __version__
 from study.course import parse_course
 from study.log import LogError, TrialLog
@@ -98,7 +98,7 @@ def setup_from_metadata(meta: dict[str, str]) -> TrialSetup:
             seed=int(meta["seed"]),
             participant=int(meta["participant"]),
             # a log of an earlier revision re-runs on the profile as it was then
-            profile=revised_name(meta["profile"], int(meta.get("profile_revision", "1"))),
+            profile=revised_name(meta["profile"], logged_revision(meta)),
             course=parse_course(meta["course"]),
             controller=ControllerConfig(**cfg),
             high_gain=SymmetricGain(*json.loads(meta["high_gain"])),

@@ -9,6 +9,7 @@ seed gives no wheel, motor or noise figures, so every number below is chosen and
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 
@@ -181,6 +182,12 @@ def lab_label(name: str, revision: int) -> str:
     """What a study calls the lab a log ran on: the profile's name (``NAME@1`` is ``NAME``) and
     the revision, such as ``lab revision 2``."""
     return f"{name.partition('@')[0]} revision {revision}"
+
+
+def logged_revision(meta: Mapping[str, str]) -> int:
+    """The revision of the profile a log's trial metadata names: its ``profile_revision``, or 1
+    for a log written before profiles had revisions."""
+    return int(meta.get("profile_revision", "1"))
 
 
 def revision_of(name: str) -> int:

@@ -113,7 +113,7 @@ def test_synthetic_participants_finish_most_of_the_time(study) -> None:  # type:
         finished[condition] = len(successes) / len(rows)
         # 20 drivers of the pool, unpractised: lapses of attention make some fail in every
         # condition, and in NH/NV, where nothing explains the robots' lag, the cautious ones
-        # run over 100 s too (measured: 10 of 20 finish NH/NV, 18-19 the cued conditions)
+        # run over 100 s too (measured: 9 of 20 finish NH/NV, 17-20 the cued conditions)
         least = 0.4 if condition == "NH/NV" else 0.8
         assert finished[condition] >= least, (condition, [r[2] for r in rows])
         times = [r[3] for r in successes]
@@ -124,9 +124,9 @@ def test_synthetic_participants_finish_most_of_the_time(study) -> None:  # type:
 
 def test_grasp_error_stays_within_1_6_centimetres(study) -> None:  # type: ignore[no-untyped-def]
     """The lab's traction variation, calibrated on the seed's |eL|RMS, brings maxima near 1 cm as
-    in its Table 2; the seed's study stays below 1.5 cm, these 80 trials reach 1.48 cm with the
-    traction bounded (profile revision 2; 1.84 cm with revision 1's normal law, 1.9 cm at
-    dacf4ac): docs/calibration.md."""
+    in its Table 2; the seed's study stays below 1.5 cm, these 80 trials reach 1.37 cm (1.48 cm
+    before the hand's activation lag; 1.84 cm with revision 1's normal law, 1.9 cm at dacf4ac):
+    docs/calibration.md."""
     assert max(r[4] for r in study) < 0.016
 
 
