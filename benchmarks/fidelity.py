@@ -14,7 +14,10 @@ attempts, in how many studies each ordering held (a study of 7 subjects has a fe
 most, so one study says little about which condition fails most), and the cells that fell
 outside in most studies, with their ratios, and each cell's median ratio over the K studies
 (what the pool does in the middle, apart from one draw's luck). For Table 1 that is K draws
-of its single user, each cell one attempt's RMS or largest sample.
+of its single user, each cell one attempt's RMS or largest sample. Last, the draws against each
+other (``study.analysis.fidelity.agreement``): how many cells one study matches of another, the
+other standing where the seed stands. The seed's tables are one draw of its people too, so that
+is what a single draw can be expected to match of them if the model were its people.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
 from study.analysis.collect import collect
-from study.analysis.fidelity import Comparison, compare
+from study.analysis.fidelity import Comparison, agreement, compare
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
@@ -165,6 +168,13 @@ def _more_studies(
         f"{row} {cond} {len(r)} ({_spread(r)})" for (row, cond), r in worst[:8]
     ) or "none"))  # fmt: skip
     _medians(studies)
+    same = agreement([one.result for one in studies])
+    print(
+        f"draws against draws (each of the {len(studies)} studies where the seed stands, "
+        f"{same.pairs} pairs): {same.mean:.1f} of {same.cells} cells within +-"
+        f"{first.result.tolerance:.0%} (range {same.least}-{same.most}), all {same.cells} in "
+        f"{same.all_within:.0%} of pairs: what a draw matches of another draw of this model"
+    )
     print()
 
 

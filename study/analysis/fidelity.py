@@ -177,3 +177,47 @@ def compare(
 
 def _complete(values: Mapping[str, float], conds: Sequence[str]) -> bool:
     return all(c in values and math.isfinite(values[c]) for c in conds)
+
+
+@dataclass(frozen=True)
+class Agreement:
+    """How well draws of one model agree with each other (:func:`agreement`)."""
+
+    pairs: int  #: ordered pairs of draws compared
+    cells: int  #: cells in each comparison
+    mean: float  #: cells within the tolerance, averaged over the pairs
+    least: int
+    most: int
+    all_within: float  #: share of the pairs that agree on every cell
+
+
+def agreement(draws: Sequence[Comparison]) -> Agreement:
+    """Each of ``draws`` (comparisons of studies of one model with the seed) against each other,
+    the other standing where the seed stands: for every ordered pair, the cells whose values are
+    within the tolerance of each other (the ratio first / second, as :meth:`Cell.ratio` is ours /
+    the seed's). The seed's tables are one draw too, of its subjects or of its single user, so
+    this is what one draw of the model can be expected to match of them if the model were the
+    seed's people: the mark for :attr:`Comparison.within`, apart from the model's errors."""
+    if len(draws) < 2:
+        raise ValueError("agreement needs two draws or more")
+    tol = draws[0].tolerance
+    values = [{(c.row, c.condition): c.value for c in d.cells} for d in draws]
+    keys = [(c.row, c.condition) for c in draws[0].cells]
+    counts = []
+    for i, mine in enumerate(values):
+        for j, theirs in enumerate(values):
+            if i != j:
+                counts.append(
+                    sum(
+                        Cell(k[0], k[1], mine.get(k, math.nan), theirs.get(k, math.nan)).within(tol)
+                        for k in keys
+                    )
+                )
+    return Agreement(
+        pairs=len(counts),
+        cells=len(keys),
+        mean=sum(counts) / len(counts),
+        least=min(counts),
+        most=max(counts),
+        all_within=sum(n == len(keys) for n in counts) / len(counts),
+    )

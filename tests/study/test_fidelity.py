@@ -5,7 +5,15 @@ from __future__ import annotations
 
 import pytest
 
-from study.analysis.fidelity import SEED_TABLE1, SEED_TABLE2, SEED_TABLES, compare
+from study.analysis.fidelity import (
+    SEED_TABLE1,
+    SEED_TABLE2,
+    SEED_TABLES,
+    Cell,
+    Comparison,
+    agreement,
+    compare,
+)
 from study.analysis.tables import CONDITIONS, TABLE1_ROWS, TABLE2_ROWS, Table
 
 
@@ -67,3 +75,34 @@ def test_a_swapped_pair_of_conditions_breaks_the_ordering() -> None:
 def test_the_failure_ordering(failures: dict[str, float], holds: bool) -> None:
     (_, ok) = compare(_table(2), 2, failures).orderings[1]
     assert ok is holds
+
+
+def _draw(values: list[float], tolerance: float = 0.30) -> Comparison:
+    """A comparison of one made-up study whose cells hold ``values`` (the seed's values do not
+    matter to agreement)."""
+    cells = tuple(Cell("|eL|RMS (m)", CONDITIONS[k], v, 1.0) for k, v in enumerate(values))
+    return Comparison(1, cells, (), tolerance)
+
+
+def test_draws_agree_by_the_ratio_of_each_pair_counted_both_ways() -> None:
+    # one cell at 1.0, 1.2 and 1.5: 1.0/1.2 = 0.83, 1.2/1.0 = 1.2, 1.2/1.5 = 0.8, 1.5/1.2 = 1.25
+    # agree; 1.0/1.5 = 0.67 and 1.5/1.0 = 1.5 do not: 4 of the 6 ordered pairs
+    a = agreement([_draw([1.0]), _draw([1.2]), _draw([1.5])])
+    assert (a.pairs, a.cells, a.least, a.most) == (6, 1, 0, 1)
+    assert a.mean == pytest.approx(4 / 6)
+    assert a.all_within == pytest.approx(4 / 6)
+
+
+def test_identical_draws_agree_on_every_cell_and_a_missing_value_on_none() -> None:
+    same = agreement([_draw([1.0, 2.0, 3.0, 4.0])] * 3)
+    assert (same.pairs, same.mean, same.least, same.all_within) == (6, 4.0, 4, 1.0)
+    gap = agreement([_draw([1.0, 2.0, 3.0, 4.0]), _draw([1.0, 2.0, float("nan"), 4.0])])
+    assert (gap.mean, gap.most, gap.all_within) == (3.0, 3, 0.0)
+    # the tolerance is the draws': 1.25 / 1.0 is within 30 %, not 20 %; 1.0 / 1.25 = 0.8 both
+    assert agreement([_draw([1.0]), _draw([1.25])]).mean == 1.0
+    assert agreement([_draw([1.0], 0.2), _draw([1.25], 0.2)]).mean == 0.5
+
+
+def test_agreement_needs_two_draws() -> None:
+    with pytest.raises(ValueError, match="two draws"):
+        agreement([_draw([1.0])])
