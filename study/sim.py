@@ -68,7 +68,8 @@ def format_text(setup: TrialSetup, result: TrialResult) -> str:
         f"outcome: {result.outcome} ({result.reason}) at {result.time:.2f} s",
     ]
     if result.line2_time is not None:
-        head.append(f"line 2 crossed at {result.line2_time:.2f} s (gain degradation starts)")
+        what = "gain degradation starts" if setup.degrade else "no degradation in this trial"
+        head.append(f"line 2 crossed at {result.line2_time:.2f} s ({what})")
     cols: list[tuple[str, TrialMetrics]] = [("whole trial", result.metrics)]
     if result.metrics_degraded is not None:
         cols.append(("after line 2", result.metrics_degraded))

@@ -114,9 +114,10 @@ def fig_timeseries(
     scale: float = 1.0,
 ) -> Figure:
     """Figures 11-22: one signal of every subject against time, one panel per condition (top to
-    bottom), with a dashed line in the subject's colour where its gain degradation starts. Every
-    panel has the same y scale, so the conditions compare at a glance; ``scale`` converts the
-    log's unit to the label's (m to mm)."""
+    bottom), with a dashed line in the subject's colour where its gain degradation starts (in a
+    trial that degrades: not in the performance protocol's, Section 4.2). Every panel has the
+    same y scale, so the conditions compare at a glance; ``scale`` converts the log's unit to
+    the label's (m to mm)."""
     fig, axes = plt.subplots(
         len(conditions),
         1,
@@ -126,6 +127,7 @@ def fig_timeseries(
         squeeze=False,
     )
     colours = plt.get_cmap("tab10")
+    degraded = False
     for j, c in enumerate(conditions):
         ax = axes[j, 0]
         for i, (sid, by_cond) in enumerate(runs.items()):
@@ -134,14 +136,14 @@ def fig_timeseries(
                 continue
             colour = colours(i % 10)
             ax.plot(run.series["t"], scale * run.series[key], color=colour, lw=0.6, label=sid)
-            if run.line2_s is not None:
+            if run.line2_s is not None and run.segment == "degraded":
                 ax.axvline(run.line2_s, color=colour, lw=0.8, ls="--")
+                degraded = True
         ax.set_ylabel(c)
         ax.tick_params(labelsize=8)
-    axes[0, 0].set_title(
-        f"{label}, per subject; one y scale for every condition (dashed: gain degradation starts)",
-        fontsize=10,
-    )
+    note = " (dashed: gain degradation starts)" if degraded else ""
+    title = f"{label}, per subject; one y scale for every condition{note}"
+    axes[0, 0].set_title(title, fontsize=10)
     axes[0, 0].legend(ncol=min(8, max(1, len(runs))), fontsize=7, loc="upper right")
     axes[-1, 0].set_xlabel("t (s)")
     fig.subplots_adjust(left=0.09, right=0.99, bottom=0.07, top=0.95, hspace=0.12)

@@ -91,6 +91,20 @@ def test_sim_prints_outcome_and_table_1_metrics() -> None:
     assert "outcome: success" in out
     assert "||d|| MAX (m)" in out
     assert "after line 2" in out
+    assert "(gain degradation starts)" in out
+
+
+def test_sim_text_says_when_a_trial_does_not_degrade() -> None:
+    import dataclasses
+
+    from study.sim import format_text, simulate
+    from study.trial import run_trial
+
+    setup, _ = simulate("H/V", 1, "lab", 1)
+    whole = dataclasses.replace(setup, degrade=False)
+    text = format_text(whole, run_trial(whole))
+    assert "(no degradation in this trial)" in text
+    assert "gain degradation starts" not in text
 
 
 def test_sim_json_depends_only_on_the_inputs() -> None:

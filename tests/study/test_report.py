@@ -344,6 +344,30 @@ def test_time_series_share_one_y_scale_across_conditions_in_mm(demo_study: DemoS
     assert limits.pop()[1] >= 1000.0 * top * 0.99  # drawn in mm
 
 
+def test_the_degradation_line_only_where_the_trial_degraded(demo_study: DemoStudy) -> None:
+    # the performance protocol (Section 4.2) crosses line 2 too, but does not degrade
+    import dataclasses
+
+    import matplotlib.pyplot
+
+    from study.analysis import figures
+    from study.analysis.collect import collect
+
+    study = collect(demo_study.data, None, 1)
+    measured = study.attempts[study.attempts["measured"]]
+    conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
+    for segment, dashed in (("degraded", True), ("whole", False)):
+        runs: dict[str, dict[str, object]] = {}
+        for r in measured.itertuples():
+            summary = dataclasses.replace(study.summaries[str(r.sha256)], segment=segment)
+            runs.setdefault(str(r.subject), {})[str(r.condition)] = summary
+        fig = figures.fig_timeseries("eL", "eL (mm)", runs, conds, 1000.0)  # type: ignore[arg-type]
+        lines = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_linestyle() == "--"]
+        assert len(lines) == (len(measured) if dashed else 0)
+        assert ("gain degradation starts" in fig.axes[0].get_title()) == dashed
+        matplotlib.pyplot.close(fig)
+
+
 def test_metrics_from_the_logs_equal_the_sessions_own(demo_study: DemoStudy) -> None:
     study = collect(demo_study.data, None, jobs=1)
     a = study.attempts[study.attempts["measured"]]
