@@ -9,6 +9,7 @@ fraction of the first run's time and a changed file is always re-read.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -125,8 +126,20 @@ def _draw(i: int) -> str | None:
     return None
 
 
+@functools.cache
+def _analysis_code() -> str:
+    """The hash of this package's analysis code (``study/analysis/*.py``): a report or figure
+    made by other code is made again, released version or not."""
+    h = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
 def _key(*parts: Any) -> str:
-    return hashlib.sha256(json.dumps([__version__, *parts], default=str).encode()).hexdigest()
+    return hashlib.sha256(
+        json.dumps([__version__, _analysis_code(), *parts], default=str).encode()
+    ).hexdigest()
 
 
 def write_report(
@@ -316,7 +329,7 @@ def write_report(
                 caption = FIGURE_CAPTIONS.get(stem.name, stem.name)
                 md += [f"![{caption}]({rel}.png)", "", f"*{caption}* ([PDF]({rel}.pdf))", ""]
 
-    drawn, reused, failed = _render_figures(jobs_list, cache_dir, jobs)
+    drawn, reused, failed = _render_figures(jobs_list, cache_dir, jobs, reuse=cache)
     files += [
         s.with_suffix(e) for s, _, _ in jobs_list if s not in failed for e in (".png", ".pdf")
     ]
@@ -442,8 +455,13 @@ def _in_mm(wide: pd.DataFrame, label: str, unit: str) -> tuple[pd.DataFrame, str
 
 
 def _render_figures(
-    jobs_list: list[tuple[Path, Callable[[], Any], str]], cache_dir: Path, jobs: int
+    jobs_list: list[tuple[Path, Callable[[], Any], str]],
+    cache_dir: Path,
+    jobs: int,
+    reuse: bool = True,
 ) -> tuple[int, int, dict[Path, str]]:
+    """Draw the figures whose inputs (or drawing code) changed, or every one without ``reuse``;
+    (drawn, reused, {stem: why not drawn})."""
     index_path = cache_dir / "figures.json"
     try:
         index: dict[str, str] = json.loads(index_path.read_text())
@@ -452,7 +470,8 @@ def _render_figures(
     todo = [
         (stem, make, key)
         for stem, make, key in jobs_list
-        if index.get(str(stem)) != key
+        if not reuse
+        or index.get(str(stem)) != key
         or not all(stem.with_suffix(e).exists() for e in (".png", ".pdf"))
     ]
     global _FIGURE_JOBS
