@@ -651,25 +651,28 @@ def test_no_cache_draws_every_figure_and_new_analysis_code_remakes_the_report(
 ) -> None:
     from study.analysis import report
 
+    # jobs=1: a pool forked from this test process (which may hold other tests' threads) can
+    # deadlock; the command forks from a fresh process
     reports = tmp_path / "reports"
-    first = report.write_report(demo_study.data, reports, jobs=2)
+    first = report.write_report(demo_study.data, reports, jobs=1)
     n = first.figures_drawn
     assert n > 0
     assert first.figures_reused == 0
     # nothing changed: the whole report is kept; without the cache every figure is drawn again
     assert (
-        "unchanged since the last report" in report.write_report(demo_study.data, reports).lines[-1]
+        "unchanged since the last report"
+        in report.write_report(demo_study.data, reports, jobs=1).lines[-1]
     )
-    again = report.write_report(demo_study.data, reports, jobs=2, cache=False)
+    again = report.write_report(demo_study.data, reports, jobs=1, cache=False)
     assert (again.figures_drawn, again.figures_reused) == (n, 0)
     # the same inputs under other analysis code (an upgrade of this package): made again too
-    warm = report.write_report(demo_study.data, reports, jobs=2)
+    warm = report.write_report(demo_study.data, reports, jobs=1)
     assert warm.figures_drawn == 0  # the figures of the run before serve
     code = report._analysis_code()
     assert len(code) == 64
     assert report._analysis_code() == code  # the same files, the same hash
     monkeypatch.setattr(report, "_analysis_code", lambda: "other code")
-    upgraded = report.write_report(demo_study.data, reports, jobs=2)
+    upgraded = report.write_report(demo_study.data, reports, jobs=1)
     assert not any("unchanged since the last report" in line for line in upgraded.lines)
     assert (upgraded.figures_drawn, upgraded.figures_reused) == (n, 0)
 
