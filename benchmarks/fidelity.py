@@ -36,7 +36,7 @@ _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
 from study.analysis.collect import collect
-from study.analysis.fidelity import Comparison, agreement, compare
+from study.analysis.fidelity import Comparison, agreement, compare, median_ratios
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
@@ -194,11 +194,7 @@ def _medians(studies: list[Study]) -> None:
     first = studies[0].result
     rows = list(dict.fromkeys(c.row for c in first.cells))
     conds = list(dict.fromkeys(c.condition for c in first.cells))
-    ratios: dict[tuple[str, str], list[float]] = {}
-    for one in studies:
-        for c in one.result.cells:
-            ratios.setdefault((c.row, c.condition), []).append(c.ratio)
-    medians = {k: float(pd.Series(v).median()) for k, v in ratios.items()}
+    medians = median_ratios([one.result for one in studies])
     tol = first.tolerance
     inside = sum(1 for m in medians.values() if abs(m - 1.0) <= tol)
     print(f"median ratio over the {len(studies)} studies: " + " / ".join(conds))

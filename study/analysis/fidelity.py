@@ -10,6 +10,7 @@ stated ordering holds. ``benchmarks/fidelity.py`` runs the synthetic studies and
 from __future__ import annotations
 
 import math
+import statistics
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -177,6 +178,20 @@ def compare(
 
 def _complete(values: Mapping[str, float], conds: Sequence[str]) -> bool:
     return all(c in values and math.isfinite(values[c]) for c in conds)
+
+
+def median_ratios(draws: Sequence[Comparison]) -> dict[tuple[str, str], float]:
+    """Each cell's median ratio (ours / the seed's) over ``draws``, comparisons of studies of
+    one model: what the model does in the middle, apart from one draw's luck. A draw without a
+    value for a cell counts as no value (NaN), which the median skips."""
+    ratios: dict[tuple[str, str], list[float]] = {}
+    for d in draws:
+        for c in d.cells:
+            ratios.setdefault((c.row, c.condition), []).append(c.ratio)
+    return {
+        k: statistics.median(f) if (f := [r for r in v if math.isfinite(r)]) else math.nan
+        for k, v in ratios.items()
+    }
 
 
 @dataclass(frozen=True)

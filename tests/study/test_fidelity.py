@@ -3,6 +3,8 @@ hand: the seed's own values, scaled copies at the tolerance's edge, and broken o
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from study.analysis.fidelity import (
@@ -13,6 +15,7 @@ from study.analysis.fidelity import (
     Comparison,
     agreement,
     compare,
+    median_ratios,
 )
 from study.analysis.tables import CONDITIONS, TABLE1_ROWS, TABLE2_ROWS, Table
 
@@ -106,3 +109,12 @@ def test_identical_draws_agree_on_every_cell_and_a_missing_value_on_none() -> No
 def test_agreement_needs_two_draws() -> None:
     with pytest.raises(ValueError, match="two draws"):
         agreement([_draw([1.0])])
+
+
+def test_median_ratios_over_draws_skip_a_missing_value() -> None:
+    # the seed's value is 1.0 in _draw, so a cell's ratio is its value
+    draws = [_draw([1.0, 2.0]), _draw([3.0, float("nan")]), _draw([2.5, 4.0]), _draw([0.5, 1.0])]
+    got = median_ratios(draws)
+    assert got[("|eL|RMS (m)", "NH/NV")] == pytest.approx(1.75)  # of 0.5, 1.0, 2.5, 3.0
+    assert got[("|eL|RMS (m)", "H/NV")] == pytest.approx(2.0)  # of 1.0, 2.0, 4.0
+    assert math.isnan(median_ratios([_draw([float("nan")])])[("|eL|RMS (m)", "NH/NV")])
