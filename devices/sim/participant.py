@@ -151,6 +151,11 @@ class ParticipantParams:
     #: its hand pulls (a first-order lag; Zajac 1989): its decisions come at the camera's rate,
     #: its pull follows them smoothly (0: none, the pull steps with each decision, as before)
     activation_time: float = 0.0
+    #: 1/s, how fast it corrects the drift of its hand along the speed axis from the robots'
+    #: speed it sees in the camera's view (the optic flow; Larish and Flach 1990), in every
+    #: condition; where the visual cue shows the drift faster, at the cue's rate (0: only what
+    #: the cue shows, as before)
+    speed_correction: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -329,8 +334,11 @@ class SyntheticParticipant:
             # random offset (Ornstein-Uhlenbeck), seen and corrected when the cue shows it.
             a = min(1.0, dt / p.drift_time)
             kick = self._rng.normal(0.0, p.hand_drift * math.sqrt(2.0 * a), size=2)
-            keep = max(0.0, 1.0 - a - (min(1.0, p.visual_compliance * dt) if self.visual else 0.0))
-            self._drift = (self._drift[0] * keep + kick[0], self._drift[1] * keep + kick[1])
+            shown = min(1.0, p.visual_compliance * dt) if self.visual else 0.0
+            keep = max(0.0, 1.0 - a - shown)
+            # its speed it also sees in the view's flow, whether or not a cue is shown
+            keep_y = max(0.0, 1.0 - a - max(shown, min(1.0, p.speed_correction * dt)))
+            self._drift = (self._drift[0] * keep + kick[0], self._drift[1] * keep_y + kick[1])
             tx, ty = tx + self._drift[0], ty + self._drift[1]
         r = math.hypot(tx, ty)
         if r > self._reach:  # nor does its hand, drifting or not: it stops at the edge

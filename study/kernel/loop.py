@@ -77,6 +77,7 @@ DIFFICULTY_TOLERANCE = _NAMES.index("difficulty_tolerance")
 SLIDING_POINTS = _NAMES.index("sliding_points")
 VIEW_NOISE = _NAMES.index("view_noise")
 ACTIVATION_TIME = _NAMES.index("activation_time")
+SPEED_CORRECTION = _NAMES.index("speed_correction")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -737,11 +738,12 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     if pp[HAND_DRIFT] > 0.0 and vdt > 0.0:
                         ad = min(1.0, vdt / pp[DRIFT_TIME])
                         kick = rng.normal(0.0, pp[HAND_DRIFT] * math.sqrt(2.0 * ad), size=2)
-                        keep = max(
-                            0.0,
-                            1.0 - ad - (min(1.0, pp[VISUAL_COMPLIANCE] * vdt) if visual else 0.0),
+                        seen_d = min(1.0, pp[VISUAL_COMPLIANCE] * vdt) if visual else 0.0
+                        keep = max(0.0, 1.0 - ad - seen_d)
+                        keep_y = max(
+                            0.0, 1.0 - ad - max(seen_d, min(1.0, pp[SPEED_CORRECTION] * vdt))
                         )
-                        drift_x, drift_y = drift_x * keep + kick[0], drift_y * keep + kick[1]
+                        drift_x, drift_y = drift_x * keep + kick[0], drift_y * keep_y + kick[1]
                         tx, ty = tx + drift_x, ty + drift_y
                     rr = numeric.hypot(tx, ty)
                     if rr > reach:

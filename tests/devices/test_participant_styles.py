@@ -5,8 +5,10 @@ down for what it finds difficult, and no hand goes past the workspace's edge."""
 from __future__ import annotations
 
 import dataclasses
+from typing import cast
 
 import numpy as np
+import pytest
 
 from devices.sim.participant import ParticipantParams
 from devices.sim.profiles import PROFILES
@@ -193,3 +195,51 @@ def test_the_hand_pulls_through_a_first_order_activation() -> None:
     assert abs(got[39] - (1.0 - np.exp(-1.0))) < 0.01  # one time constant: 63 %
     assert pulls(0.0, 3) == [1.0, 1.0, 1.0]
     assert ParticipantParams.activation_time == 0.0  # the default keeps the driver of before
+
+
+class _StillRng:
+    """A generator that draws no noise and no lapse: the drift's own decay shows alone."""
+
+    def normal(self, loc: float, scale: float, size: int) -> np.ndarray:
+        return np.zeros(size)
+
+    def random(self) -> float:
+        return 1.0
+
+
+@pytest.mark.parametrize("visual", [False, True])
+def test_the_speed_part_of_the_hands_drift_is_seen_in_the_views_flow(visual: bool) -> None:
+    """Per look of dt the drift decays by 1 - dt / drift_time; its speed part (yh) also by
+    ``speed_correction`` dt, in every condition (the optic flow shows the speed), and by the
+    visual cue's rate instead where the cue shows it faster; with none, as before."""
+    from types import SimpleNamespace
+
+    from devices.sim.master import SimMaster
+    from devices.sim.participant import SyntheticParticipant
+
+    route = np.column_stack([np.linspace(0.0, 10.0, 501), np.zeros(501)])
+    step = 33_333_333  # ns: a look at 30 Hz
+    dt = step * 1e-9
+
+    def decay(correction: float, compliance: float) -> tuple[float, float]:
+        p = dataclasses.replace(
+            participant_params(3, 2), hand_drift=0.005, drift_time=1.2, motor_noise=0.0,
+            view_noise=0.0, lapse_rate=0.0, speed_correction=correction,
+            visual_compliance=compliance,
+        )  # fmt: skip
+        m = SimMaster(PROFILES["lab"].master, 1000)
+        still = cast(np.random.Generator, _StillRng())
+        driver = SyntheticParticipant(p, route, 1.6, 1.2, 0.575, False, visual, still, master=m)
+        view = SimpleNamespace(x=0.0, y=0.0, heading=0.0)
+        driver.see(0, view)
+        driver._drift = (0.004, 0.004)
+        driver.see(step, view)
+        return driver._drift[0] / 0.004, driver._drift[1] / 0.004
+
+    a = dt / 1.2
+    shown = 3.0 * dt if visual else 0.0
+    assert decay(0.0, 3.0) == pytest.approx((1 - a - shown, 1 - a - shown), abs=1e-12)
+    assert decay(6.0, 3.0) == pytest.approx((1 - a - shown, 1 - a - 6.0 * dt), abs=1e-12)
+    slow = decay(1.0, 3.0)  # the cue, where shown, sees it faster than the flow does
+    assert slow == pytest.approx((1 - a - shown, 1 - a - max(shown, dt)), abs=1e-12)
+    assert ParticipantParams.speed_correction == 0.0  # the default keeps the driver of before

@@ -423,26 +423,31 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     assert not verify(claimed).ok
 
 
-def test_a_log_from_before_the_hands_activation_re_runs_without_it(tmp_path: Path) -> None:
-    """Logs recorded before ``activation_time`` existed have no such key in their participant
-    parameters; they re-run with the driver of then (no lag) and verify, and the same log
-    claiming the pools' 40 ms does not."""
+@pytest.mark.parametrize(("key", "pools"), [("activation_time", 0.04), ("speed_correction", 2.0)])
+def test_a_log_from_before_a_parameter_re_runs_without_it(
+    tmp_path: Path, key: str, pools: float
+) -> None:
+    """Logs recorded before a participant parameter existed (the hand's activation, the speed
+    seen in the view's flow) have no such key in their participant parameters; they re-run with
+    the driver of then (the parameter's default, 0) and verify, and the same log claiming the
+    pools' value does not."""
     import dataclasses
     import json
 
     from study.trial import participant_params
 
-    p = dataclasses.replace(participant_params(4, 1), activation_time=0.0)
+    p = dataclasses.replace(participant_params(4, 1), **{key: 0.0})
+    p = dataclasses.replace(p, hand_drift=max(p.hand_drift, 0.008))  # a drift to correct
     path = tmp_path / "then.mcap"
-    record_trial(TrialSetup(condition="H/V", seed=4, participant=1, participant_params=p,
+    record_trial(TrialSetup(condition="H/NV", seed=4, participant=1, participant_params=p,
                             time_limit=3.0), path)  # fmt: skip
     params = json.loads(read_log(path).metadata["trial"]["participant_params"])
-    del params["activation_time"]  # as the software before it wrote it
+    del params[key]  # as the software before it wrote it
     old = tmp_path / "old.mcap"
     _alter_one_command(path, old, alter=False, meta={"participant_params": json.dumps(params)})
-    assert "activation_time" not in read_log(old).metadata["trial"]["participant_params"]
+    assert key not in read_log(old).metadata["trial"]["participant_params"]
     assert verify(old).ok
-    params["activation_time"] = 0.04
+    params[key] = pools
     claimed = tmp_path / "claimed.mcap"
     _alter_one_command(path, claimed, alter=False, meta={"participant_params": json.dumps(params)})
     assert not verify(claimed).ok

@@ -1,0 +1,81 @@
+"""How often a synthetic driver turns robot 1 around (prints; asserts nothing).
+
+Run: ``.venv/bin/python benchmarks/branch.py [--draws 12] [--speed-correction X]``. The
+tracking control has two branches that move the camera alike (docs/controller.md, eq 14's
+claim): robot 1 ahead of the camera robot, or turned around (the relative heading past 90
+degrees, u1L negative), and a command that swings through turning on the spot can carry the
+pair from one to the other. The seed's robots never turned around. For each protocol's pool
+(the performance protocol's expert, the paper protocol's drivers) this draws participants as a
+study does and runs each in the four conditions (the protocol's gains, the paper protocol's
+degraded after line 2, the fixed haptic gain), and prints per condition how many attempts ran
+on the reversed branch, the share of time they spent there, and the timeouts.
+``--speed-correction X`` overrides the pools' ``speed_correction`` (0: the driver of before).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+from multiprocessing import get_context
+from pathlib import Path
+
+_here = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
+sys.path.insert(0, str(_here.parent))
+
+import numpy as np
+
+from study.protocol import load_protocol
+from study.session import _setup
+from study.trial import CONDITIONS, run_trial
+
+Job = tuple[str, int, str, float | None]
+
+
+def _one(job: Job) -> tuple[str, str, float, str]:
+    name, seed, condition, correction = job
+    protocol = load_protocol(name)
+    p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
+    if correction is not None:
+        p = dataclasses.replace(p, speed_correction=correction)
+    degrade = protocol.low_gain != protocol.high_gain
+    kh = protocol.haptic_gain or protocol.haptic_default_gain
+    setup = _setup(protocol, condition, 1000 + seed, "lab", p, kh, degrade, protocol.time_limit_s)
+    result = run_trial(setup)
+    a = result.signals["phi1"] - result.signals["phi2"]
+    turned = np.abs((a + math.pi) % (2.0 * math.pi) - math.pi) > 0.5 * math.pi
+    return name, condition, float(np.mean(turned)), result.outcome
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--draws", type=int, default=12)
+    ap.add_argument("--speed-correction", type=float, default=None)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    names = ("performance", "paper")
+    jobs = [
+        (n, s, c, args.speed_correction)
+        for n in names
+        for s in range(1, args.draws + 1)
+        for c in CONDITIONS
+    ]
+    with get_context("spawn").Pool(args.jobs) as pool:
+        results = pool.map(_one, jobs)
+    correction = args.speed_correction
+    override = "" if correction is None else f", speed_correction {correction}"
+    print(f"{args.draws} draws of each pool, one attempt per condition{override}")
+    for n in names:
+        print(f"{n}: attempts with robot 1 turned around (share of their time), timeouts")
+        for c in CONDITIONS:
+            mine = [r for r in results if r[0] == n and r[1] == c]
+            turned = [r[2] for r in mine if r[2] > 0.0]
+            share = f" ({np.mean(turned) * 100:.0f} % of the time)" if turned else ""
+            timeouts = sum(r[3] == "timeout" for r in mine)
+            print(f"  {c:6s} {len(turned):2d} of {len(mine)}{share}, {timeouts} timeouts")
+
+
+if __name__ == "__main__":
+    main()
