@@ -8,7 +8,9 @@ pair from one to the other. The seed's robots never turned around. For each prot
 (the performance protocol's expert, the paper protocol's drivers) this draws participants as a
 study does and runs each in the four conditions (the protocol's gains, the paper protocol's
 degraded after line 2, the fixed haptic gain), and prints per condition how many attempts ran
-on the reversed branch, the share of time they spent there, and the timeouts.
+on the reversed branch, the share of time they spent there, and the timeouts, with robot 1's
+turning command: its RMS and the share of time at the controller's turning limit (median over
+the attempts).
 ``--speed-correction X`` overrides the pools' ``speed_correction`` (0: the driver of before).
 """
 
@@ -34,19 +36,22 @@ from study.trial import CONDITIONS, run_trial
 Job = tuple[str, int, str, float | None]
 
 
-def _one(job: Job) -> tuple[str, str, float, str]:
+def _one(job: Job) -> tuple[str, str, float, str, float, float]:
     name, seed, condition, correction = job
     protocol = load_protocol(name)
     p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
     if correction is not None:
         p = dataclasses.replace(p, speed_correction=correction)
-    degrade = protocol.low_gain != protocol.high_gain
     kh = protocol.haptic_gain or protocol.haptic_default_gain
+    degrade = protocol.degrade_at_line2
     setup = _setup(protocol, condition, 1000 + seed, "lab", p, kh, degrade, protocol.time_limit_s)
     result = run_trial(setup)
     a = result.signals["phi1"] - result.signals["phi2"]
     turned = np.abs((a + math.pi) % (2.0 * math.pi) - math.pi) > 0.5 * math.pi
-    return name, condition, float(np.mean(turned)), result.outcome
+    u2 = result.signals["u2_l"]
+    limited = np.abs(u2) >= 0.999 * protocol.controller.max_turn_rate
+    rms = float(np.sqrt(np.mean(u2**2)))
+    return name, condition, float(np.mean(turned)), result.outcome, rms, float(np.mean(limited))
 
 
 def main() -> None:
@@ -74,7 +79,11 @@ def main() -> None:
             turned = [r[2] for r in mine if r[2] > 0.0]
             share = f" ({np.mean(turned) * 100:.0f} % of the time)" if turned else ""
             timeouts = sum(r[3] == "timeout" for r in mine)
-            print(f"  {c:6s} {len(turned):2d} of {len(mine)}{share}, {timeouts} timeouts")
+            rms, limited = np.median([r[4] for r in mine]), np.median([r[5] for r in mine])
+            print(
+                f"  {c:6s} {len(turned):2d} of {len(mine)}{share}, {timeouts} timeouts; robot 1's "
+                f"turning {rms:.2f} rad/s RMS, {limited * 100:.0f} % of the time at the limit"
+            )
 
 
 if __name__ == "__main__":
