@@ -243,3 +243,25 @@ def test_the_speed_part_of_the_hands_drift_is_seen_in_the_views_flow(visual: boo
     slow = decay(1.0, 3.0)  # the cue, where shown, sees it faster than the flow does
     assert slow == pytest.approx((1 - a - shown, 1 - a - max(shown, dt)), abs=1e-12)
     assert ParticipantParams.speed_correction == 0.0  # the default keeps the driver of before
+
+
+def test_the_expert_keeps_robot_1_ahead_of_the_camera() -> None:
+    """The performance protocol's expert, without the visual cue, never puts the pair on the
+    tracking control's other branch (robot 1 turned around, the relative heading past 90
+    degrees), as the seed's robots never were; the driver of before, whose hand's drift along
+    the speed axis nothing corrected, did (benchmarks/branch.py: 18 of 24 draws' NH/NV)."""
+    from study.session import _setup
+
+    protocol = load_protocol("performance")
+
+    def turned(seed: int, correction: float | None) -> float:
+        p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
+        if correction is not None:
+            p = dataclasses.replace(p, speed_correction=correction)
+        setup = _setup(protocol, "NH/NV", 1000 + seed, "lab", p, 52.0, False, 100.0)
+        s = run_trial(setup).signals
+        a = s["phi1"] - s["phi2"]
+        return float(np.mean(np.abs((a + np.pi) % (2 * np.pi) - np.pi) > np.pi / 2))
+
+    assert [turned(seed, None) for seed in (1, 3, 4)] == [0.0, 0.0, 0.0]
+    assert min(turned(seed, 0.0) for seed in (1, 3, 4)) > 0.1  # 83, 80 and 21 % of the time
