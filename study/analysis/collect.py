@@ -6,12 +6,16 @@ measured or practice. A log that cannot be used (unreadable, cut off, changed si
 recorded, disagreeing with its record) is listed in ``problems`` with its file and reason and
 left out; nothing here raises on bad data.
 
-Log summaries are cached under ``<cache>/logs/<sha256>.npz``, keyed by the log file's content
-hash (every log is hashed on every run, so a changed file is never served from the cache).
+Log summaries are cached under ``<cache>/logs/<sha256>-<code>.npz``, keyed by the log file's
+content hash (every log is hashed on every run, so a changed file is never served from the
+cache) and by the hash of the code that summarises it (:data:`SUMMARY_CODE`), so a summary made
+by other code is made again, released version or not.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import re
 from dataclasses import dataclass, field
 from multiprocessing import get_context
@@ -28,8 +32,34 @@ from study.protocol import attempt_failed
 from study.store import StoreError, read, sha256_file, unlisted
 
 ATTEMPT_FILE = re.compile(r"attempt-(\d+)\.json")
-#: Cached summaries are only reused by the same extraction code.
-CACHE_VERSION = f"3-{__version__}"  # 2: the true-eL metrics; 3: the simulated lab's revision
+#: The modules a log's summary comes from (study.analysis.extract and what it uses to read and
+#: measure a log).
+SUMMARY_MODULES = (
+    "study.analysis.extract",
+    "controller.metrics",
+    "devices.sim.profiles",
+    "study.log",
+    "study.logread",
+)
+
+
+def code_hash(paths: list[Path]) -> str:
+    """The sha256 of these source files' names and contents, in the order given."""
+    h = hashlib.sha256()
+    for path in paths:
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _summary_code() -> str:
+    paths = [Path(str(importlib.import_module(name).__file__)) for name in SUMMARY_MODULES]
+    return code_hash(paths)[:16]
+
+
+#: Cached summaries are only reused by the same extraction code: the package's version and the
+#: hash of :data:`SUMMARY_MODULES` (before it, a number bumped by hand).
+SUMMARY_CODE = f"{__version__}-{_summary_code()}"
+CACHE_VERSION = SUMMARY_CODE
 HAPTIC = {"NH/NV": False, "H/NV": True, "NH/V": False, "H/V": True}
 VISUAL = {"NH/NV": False, "H/NV": False, "NH/V": True, "H/V": True}
 

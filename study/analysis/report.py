@@ -25,7 +25,7 @@ import pandas as pd
 
 from study import __version__
 from study.analysis import stats
-from study.analysis.collect import Study, collect
+from study.analysis.collect import Study, code_hash, collect
 from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
 from study.forms import TLX_ITEMS
 
@@ -130,10 +130,7 @@ def _draw(i: int) -> str | None:
 def _analysis_code() -> str:
     """The hash of this package's analysis code (``study/analysis/*.py``): a report or figure
     made by other code is made again, released version or not."""
-    h = hashlib.sha256()
-    for path in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(path.name.encode() + b"\0" + path.read_bytes())
-    return h.hexdigest()
+    return code_hash(sorted(Path(__file__).parent.glob("*.py")))
 
 
 def _key(*parts: Any) -> str:

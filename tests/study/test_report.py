@@ -726,3 +726,30 @@ def test_failures_are_counted_as_each_attempt_record_says(
     assert r.returncode == 0, r.stderr
     md = (tmp_path / "reports" / "report.md").read_text()
     assert f"failures {len(failed) - 1}," in md
+
+
+def test_log_summaries_made_by_other_code_are_made_again(
+    demo_study: DemoStudy, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The summaries' cache is keyed by the hash of the code that makes them (extract.py and
+    what it reads and measures a log with), so new extraction code never serves old summaries;
+    the same code serves them all."""
+    from study.analysis import collect as c
+
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("x = 1\n")
+    b.write_text("y = 2\n")
+    before = c.code_hash([a, b])
+    assert c.code_hash([a, b]) == before
+    b.write_text("y = 3\n")
+    assert c.code_hash([a, b]) != before  # one file's content
+    assert c.code_hash([b, a]) != c.code_hash([a, b])  # which file is which
+    assert c.SUMMARY_CODE.endswith(c._summary_code())
+    cache = tmp_path / "cache"
+    cold = c.collect(demo_study.data, cache, jobs=1)
+    assert (cold.cache_misses, cold.cache_hits) == (len(cold.summaries), 0)
+    warm = c.collect(demo_study.data, cache, jobs=1)
+    assert (warm.cache_misses, warm.cache_hits) == (0, len(cold.summaries))
+    monkeypatch.setattr(c, "CACHE_VERSION", "0.1.0-othercode")
+    upgraded = c.collect(demo_study.data, cache, jobs=1)
+    assert (upgraded.cache_misses, upgraded.cache_hits) == (len(cold.summaries), 0)
