@@ -738,10 +738,10 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     if pp[HAND_DRIFT] > 0.0 and vdt > 0.0:
                         ad = min(1.0, vdt / pp[DRIFT_TIME])
                         kick = rng.normal(0.0, pp[HAND_DRIFT] * math.sqrt(2.0 * ad), size=2)
-                        seen_d = min(1.0, pp[VISUAL_COMPLIANCE] * vdt) if visual else 0.0
-                        keep = max(0.0, 1.0 - ad - seen_d)
+                        shown = min(1.0, pp[VISUAL_COMPLIANCE] * vdt) if visual else 0.0
+                        keep = max(0.0, 1.0 - ad - shown)
                         keep_y = max(
-                            0.0, 1.0 - ad - max(seen_d, min(1.0, pp[SPEED_CORRECTION] * vdt))
+                            0.0, 1.0 - ad - max(shown, min(1.0, pp[SPEED_CORRECTION] * vdt))
                         )
                         drift_x, drift_y = drift_x * keep + kick[0], drift_y * keep_y + kick[1]
                         tx, ty = tx + drift_x, ty + drift_y
