@@ -50,6 +50,7 @@ METRICS = (
     "eL_true_rms",
     "eL_true_max",
     "eL_true_max_run",
+    "turned_around_s",
 )
 #: The true grasp error (the simulated lab's ground truth, ``/sim/truth``; nan on the real rig,
 #: where none exists): RMS and MAX over the analysed segment, and MAX over the whole run. The
@@ -141,6 +142,18 @@ def _true_grasp_error(truth: Any, L: float, segment_start_s: float | None) -> di
     return out
 
 
+def turned_around_s(
+    t: NDArray[np.floating[Any]], phi1: NDArray[np.floating[Any]], phi2: NDArray[np.floating[Any]]
+) -> float:
+    """Seconds of the run with robot 1 turned around: headed more than 90 degrees away from the
+    camera robot, the tracking control's other branch (docs/controller.md, eq 14's claim), which
+    the seed's robots never were. Each sample counts until the next."""
+    if t.size < 2:
+        return 0.0
+    a = np.abs((phi1 - phi2 + math.pi) % (2.0 * math.pi) - math.pi)
+    return float(np.sum(np.diff(t)[a[:-1] > 0.5 * math.pi]))
+
+
 def _thin(t: NDArray[np.floating[Any]], rate_hz: float) -> NDArray[np.intp]:
     if t.size < 2:
         return np.arange(t.size)
@@ -205,6 +218,7 @@ def summarize_log(path: Path) -> LogSummary:
         segment, mask = "whole", np.ones(n, dtype=bool)
     metrics = segment_metrics(eL[mask], ev[mask], ew[mask], d[mask], xh[mask], yh[mask])
     metrics |= _true_grasp_error(log.signals.get("/sim/truth"), L, line2_s if degrade else 0.0)
+    metrics["turned_around_s"] = turned_around_s(t, est["phi1"][:n], est["phi2"][:n])
     k = _thin(t, SERIES_HZ)
     series = dict(zip(SERIES, (t[k], eL[k], ev[k], ew[k], d[k], xh[k], yh[k]), strict=True))
     j = _thin(t, TRACK_HZ)

@@ -236,7 +236,7 @@ def write_report(
             _write(stem.with_suffix(".tex"), to_latex(table)),
             _write(stem.with_suffix(".csv"), to_csv(table)),
         ]
-        md += [to_markdown(table), "", _grasp_note(measured), ""]
+        md += [to_markdown(table), "", _grasp_note(measured) + _branch_note(measured), ""]
         console.append(
             f"{protocol}: Table {which} ("
             + ", ".join(f"{c} N={n}" for c, n in zip(table.columns, table.n, strict=True))
@@ -534,6 +534,27 @@ def _grasp_note(measured: pd.DataFrame) -> str:
         f"(the estimate's largest in the analysed segments: {1000 * est.max():.1f} mm); "
         f"{over} of {len(true_run)} measured attempts exceed 1 cm at some time. Per attempt: "
         "`eL_true_rms`, `eL_true_max` (segment) and `eL_true_max_run` in `study export`."
+    )
+
+
+def _branch_note(measured: pd.DataFrame) -> str:
+    """Whether robot 1 was ever turned around (the tracking control's other branch) in a
+    measured attempt: the seed's robots never were."""
+    turned = measured.get("turned_around_s", pd.Series(dtype=float)).dropna()
+    if turned.empty:
+        return ""
+    hit = turned[turned > 0.0]
+    if hit.empty:
+        return " Robot 1 never turned around (more than 90 degrees off the camera robot's)."
+    rows = measured.loc[hit.index, ["subject", "condition", "attempt"]].astype(str).to_numpy()
+    which = ", ".join(
+        f"{subject} {condition} attempt {attempt} ({seconds:.1f} s)"
+        for (subject, condition, attempt), seconds in zip(rows, hit.to_numpy(), strict=True)
+    )
+    return (
+        f" Robot 1 turned around (more than 90 degrees from the camera robot's heading: the "
+        f"tracking control's other branch, docs/controller.md) in {len(hit)} of {len(turned)} "
+        f"measured attempts: {which}."
     )
 
 

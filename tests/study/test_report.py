@@ -753,3 +753,69 @@ def test_log_summaries_made_by_other_code_are_made_again(
     monkeypatch.setattr(c, "CACHE_VERSION", "0.1.0-othercode")
     upgraded = c.collect(demo_study.data, cache, jobs=1)
     assert (upgraded.cache_misses, upgraded.cache_hits) == (len(cold.summaries), 0)
+
+
+def test_the_time_robot_1_spent_turned_around_is_counted() -> None:
+    """Hand-computed: each sample with robot 1 headed more than 90 degrees off the camera
+    robot's (the relative heading wrapped to (-pi, pi]) counts until the next sample."""
+    from hypothesis import given
+    from hypothesis import strategies as st
+
+    from study.analysis.extract import turned_around_s
+
+    t = np.array([0.0, 1.0, 2.5, 3.0, 4.0])
+    a = np.array([0.0, 2.0, -2.0, 2 * np.pi - 0.1, 3.0])  # the last sample counts for nothing
+    assert turned_around_s(t, a, np.zeros(5)) == pytest.approx(1.5 + 0.5)
+    assert turned_around_s(t[:1], a[:1], a[:1]) == 0.0
+
+    @given(
+        st.lists(st.floats(-10.0, 10.0), min_size=2, max_size=30),
+        st.integers(-3, 3),
+    )
+    def properties(phis: list[float], turns: int) -> None:
+        phi1 = np.array(phis)
+        phi2 = np.linspace(-1.0, 1.0, phi1.size)
+        t = np.arange(phi1.size) * 0.002
+        s = turned_around_s(t, phi1, phi2)
+        assert 0.0 <= s <= t[-1] + 1e-12
+        assert turned_around_s(t, phi2, phi1) == pytest.approx(s)  # either robot's view
+        assert turned_around_s(t, phi1 + 2 * np.pi * turns, phi2) == pytest.approx(s)
+
+    properties()
+
+
+def test_a_log_summary_and_the_report_say_when_robot_1_turned_around(tmp_path: Path) -> None:
+    """A real recorded trial of the performance protocol's expert without its speed seen in the
+    view's flow (the driver of before) turns robot 1 around in NH/NV; its summary's
+    ``turned_around_s`` is the time the trial's own estimate says, and the note under the table
+    names the attempt; with the flow it never turns around."""
+    import dataclasses
+
+    from study.analysis.extract import turned_around_s
+    from study.analysis.report import _branch_note
+    from study.protocol import load_protocol
+    from study.record import record_trial
+    from study.session import _setup
+
+    protocol = load_protocol("performance")
+    drawn = protocol.population.draw(np.random.default_rng([1, 1, 0]))
+    seconds = {}
+    for correction in (0.0, drawn.speed_correction):
+        p = dataclasses.replace(drawn, speed_correction=correction)
+        setup = _setup(protocol, "NH/NV", 1001, "lab", p, 52.0, False, 25.0)
+        path = tmp_path / f"c{correction}.mcap"
+        result = record_trial(setup, path)
+        s = result.signals
+        want = turned_around_s(s["t"], s["phi1_est"], s["phi2_est"])
+        seconds[correction] = summarize_log(path).metrics["turned_around_s"]
+        assert seconds[correction] == pytest.approx(want, abs=0.01)
+    assert seconds[0.0] > 5.0  # from about 15 s on
+    assert seconds[drawn.speed_correction] == 0.0
+    frame = pd.DataFrame(
+        {"subject": ["A", "B"], "condition": ["NH/NV", "H/V"], "attempt": [2, 1],
+         "turned_around_s": [seconds[0.0], 0.0]}
+    )  # fmt: skip
+    note = _branch_note(frame)
+    assert f"in 1 of 2 measured attempts: A NH/NV attempt 2 ({seconds[0.0]:.1f} s)" in note
+    assert "never turned around" in _branch_note(frame.iloc[1:])
+    assert _branch_note(frame.drop(columns="turned_around_s")) == ""  # logs of before
