@@ -778,8 +778,9 @@ def test_the_time_robot_1_spent_turned_around_is_counted() -> None:
         t = np.arange(phi1.size) * 0.002
         s = turned_around_s(t, phi1, phi2)
         assert 0.0 <= s <= t[-1] + 1e-12
-        assert turned_around_s(t, phi2, phi1) == pytest.approx(s)  # either robot's view
-        assert turned_around_s(t, phi1 + 2 * np.pi * turns, phi2) == pytest.approx(s)
+        one = 0.0021  # a sample exactly at 90 degrees may round either way
+        assert turned_around_s(t, phi2, phi1) == pytest.approx(s, abs=one)  # either robot's view
+        assert turned_around_s(t, phi1 + 2 * np.pi * turns, phi2) == pytest.approx(s, abs=one)
 
     properties()
 
