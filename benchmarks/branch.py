@@ -9,8 +9,8 @@ pair from one to the other. The seed's robots never turned around. For each prot
 study does and runs each in the four conditions (the protocol's gains, the paper protocol's
 degraded after line 2, the fixed haptic gain), and prints per condition how many attempts ran
 on the reversed branch, the share of time they spent there, and the timeouts, with robot 1's
-turning command: its RMS and the share of time at the controller's turning limit (median over
-the attempts).
+turning command: its RMS, the share of time at the controller's turning limit, and the share
+with its commanded wheel speeds past the wheels' limit (medians over the attempts).
 ``--speed-correction X`` overrides the pools' ``speed_correction`` (0: the driver of before).
 """
 
@@ -29,6 +29,7 @@ sys.path.insert(0, str(_here.parent))
 
 import numpy as np
 
+from devices.sim.profiles import PROFILES
 from study.protocol import load_protocol
 from study.session import _setup
 from study.trial import CONDITIONS, run_trial
@@ -36,7 +37,7 @@ from study.trial import CONDITIONS, run_trial
 Job = tuple[str, int, str, float | None]
 
 
-def _one(job: Job) -> tuple[str, str, float, str, float, float]:
+def _one(job: Job) -> tuple[str, str, float, str, float, float, float]:
     name, seed, condition, correction = job
     protocol = load_protocol(name)
     p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
@@ -51,7 +52,19 @@ def _one(job: Job) -> tuple[str, str, float, str, float, float]:
     u2 = result.signals["u2_l"]
     limited = np.abs(u2) >= 0.999 * protocol.controller.max_turn_rate
     rms = float(np.sqrt(np.mean(u2**2)))
-    return name, condition, float(np.mean(turned)), result.outcome, rms, float(np.mean(limited))
+    robot = PROFILES["lab"].robot
+    v1, w1 = result.signals["v1"], result.signals["w1"]
+    wheel = (np.abs(v1) + 0.5 * robot.track * np.abs(w1)) / robot.wheel_radius
+    past = float(np.mean(wheel > robot.wheel_speed_limit))
+    return (
+        name,
+        condition,
+        float(np.mean(turned)),
+        result.outcome,
+        rms,
+        float(np.mean(limited)),
+        past,
+    )
 
 
 def main() -> None:
@@ -79,10 +92,11 @@ def main() -> None:
             turned = [r[2] for r in mine if r[2] > 0.0]
             share = f" ({np.mean(turned) * 100:.0f} % of the time)" if turned else ""
             timeouts = sum(r[3] == "timeout" for r in mine)
-            rms, limited = np.median([r[4] for r in mine]), np.median([r[5] for r in mine])
+            rms, limited, past = (np.median([r[k] for r in mine]) for k in (4, 5, 6))
             print(
                 f"  {c:6s} {len(turned):2d} of {len(mine)}{share}, {timeouts} timeouts; robot 1's "
-                f"turning {rms:.2f} rad/s RMS, {limited * 100:.0f} % of the time at the limit"
+                f"turning {rms:.2f} rad/s RMS, {limited * 100:.0f} % of the time at the limit, "
+                f"its wheels past theirs {past * 100:.0f} %"
             )
 
 
