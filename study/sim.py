@@ -70,6 +70,16 @@ def format_text(setup: TrialSetup, result: TrialResult) -> str:
     if result.line2_time is not None:
         what = "gain degradation starts" if setup.degrade else "no degradation in this trial"
         head.append(f"line 2 crossed at {result.line2_time:.2f} s ({what})")
+    sig = result.signals
+    if "phi1_est" in sig and "phi2_est" in sig:
+        from study.analysis.extract import turned_around_s
+
+        turned = turned_around_s(sig["t"], sig["phi1_est"], sig["phi2_est"])
+        if turned > 0.0:
+            head.append(
+                f"robot 1 turned around for {turned:.1f} s (more than 90 degrees off the camera "
+                "robot's heading: the tracking control's other branch, docs/controller.md)"
+            )
     cols: list[tuple[str, TrialMetrics]] = [("whole trial", result.metrics)]
     if result.metrics_degraded is not None:
         cols.append(("after line 2", result.metrics_degraded))

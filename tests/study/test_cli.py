@@ -107,6 +107,29 @@ def test_sim_text_says_when_a_trial_does_not_degrade() -> None:
     assert "gain degradation starts" not in text
 
 
+def test_sim_text_says_when_robot_1_turned_around() -> None:
+    """The performance protocol's expert without its speed seen in the view's flow (the driver
+    of before) turns robot 1 around in NH/NV; the text says for how long; with it, nothing."""
+    import dataclasses
+
+    import numpy as np
+
+    from study.protocol import load_protocol
+    from study.session import _setup
+    from study.sim import format_text
+    from study.trial import run_trial
+
+    protocol = load_protocol("performance")
+    drawn = protocol.population.draw(np.random.default_rng([1, 1, 0]))
+    texts = []
+    for correction in (0.0, drawn.speed_correction):
+        p = dataclasses.replace(drawn, speed_correction=correction)
+        setup = _setup(protocol, "NH/NV", 1001, "lab", p, 52.0, False, 25.0)
+        texts.append(format_text(setup, run_trial(setup)))
+    assert "robot 1 turned around for " in texts[0]
+    assert "turned around" not in texts[1]
+
+
 def test_sim_json_depends_only_on_the_inputs() -> None:
     import json
 
