@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import re
+import threading
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -41,6 +42,13 @@ SUMMARY_MODULES = (
     "study.log",
     "study.logread",
 )
+
+
+def fork_is_safe() -> bool:
+    """Whether this process may fork its worker pools: only while it runs no other thread. A
+    thread holding a lock when the process forks leaves the child waiting on it for ever (as a
+    test runner's or a notebook's threads can); with any, the work is done in this process."""
+    return threading.active_count() == 1
 
 
 def code_hash(paths: list[Path]) -> str:
@@ -307,7 +315,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     errors: dict[str, str] = {}
     if todo:
         misses = len(todo)
-        if jobs > 1 and len(todo) > 1:
+        if jobs > 1 and len(todo) > 1 and fork_is_safe():
             with get_context("fork").Pool(min(jobs, len(todo))) as pool:
                 results = pool.map(_summarize_job, todo, chunksize=1)
         else:

@@ -25,7 +25,7 @@ import pandas as pd
 
 from study import __version__
 from study.analysis import stats
-from study.analysis.collect import Study, code_hash, collect
+from study.analysis.collect import Study, code_hash, collect, fork_is_safe
 from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
 from study.forms import TLX_ITEMS
 
@@ -473,7 +473,7 @@ def _render_figures(
     ]
     global _FIGURE_JOBS
     _FIGURE_JOBS = [(stem, make) for stem, make, _ in todo]
-    if jobs > 1 and len(todo) > 1:
+    if jobs > 1 and len(todo) > 1 and fork_is_safe():
         with get_context("fork").Pool(min(jobs, len(todo))) as pool:
             errors = pool.map(_draw, range(len(todo)), chunksize=1)
     else:

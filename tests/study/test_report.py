@@ -820,3 +820,34 @@ def test_a_log_summary_and_the_report_say_when_robot_1_turned_around(tmp_path: P
     assert f"in 1 of 2 measured attempts: A NH/NV attempt 2 ({seconds[0.0]:.1f} s)" in note
     assert "never turned around" in _branch_note(frame.iloc[1:])
     assert _branch_note(frame.drop(columns="turned_around_s")) == ""  # logs of before
+
+
+def test_a_process_with_other_threads_reads_and_draws_without_forking(
+    demo_study: DemoStudy, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A fork while another thread holds a lock can leave the child waiting for ever (a test
+    runner's or a notebook's threads); with another thread alive, the logs are read and the
+    figures drawn in this process, to the same report."""
+    import threading
+
+    from study.analysis import collect as c
+    from study.analysis import report
+
+    def no_fork(method: str) -> None:
+        raise AssertionError(f"forked a {method} pool beside another thread")
+
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    other.start()
+    try:
+        assert not c.fork_is_safe()
+        monkeypatch.setattr(c, "get_context", no_fork)
+        monkeypatch.setattr(report, "get_context", no_fork)
+        out = report.write_report(demo_study.data, tmp_path / "reports", jobs=2, cache=False)
+    finally:
+        release.set()
+        other.join()
+    assert out.figures_drawn > 0
+    assert (tmp_path / "reports" / "paper" / "table2.csv").read_text() == (
+        demo_study.reports / "paper" / "table2.csv"
+    ).read_text()
