@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import sys
 from multiprocessing import get_context
 from pathlib import Path
@@ -30,6 +29,7 @@ sys.path.insert(0, str(_here.parent))
 import numpy as np
 
 from devices.sim.profiles import PROFILES
+from study.analysis.extract import turned_around_s
 from study.protocol import load_protocol
 from study.session import _setup
 from study.trial import CONDITIONS, run_trial
@@ -47,8 +47,8 @@ def _one(job: Job) -> tuple[str, str, float, str, float, float, float]:
     degrade = protocol.degrade_at_line2
     setup = _setup(protocol, condition, 1000 + seed, "lab", p, kh, degrade, protocol.time_limit_s)
     result = run_trial(setup)
-    a = result.signals["phi1"] - result.signals["phi2"]
-    turned = np.abs((a + math.pi) % (2.0 * math.pi) - math.pi) > 0.5 * math.pi
+    s = result.signals
+    turned = turned_around_s(s["t"], s["phi1"], s["phi2"]) / s["t"][-1]  # share of the run
     u2 = result.signals["u2_l"]
     limited = np.abs(u2) >= 0.999 * protocol.controller.max_turn_rate
     rms = float(np.sqrt(np.mean(u2**2)))
@@ -59,7 +59,7 @@ def _one(job: Job) -> tuple[str, str, float, str, float, float, float]:
     return (
         name,
         condition,
-        float(np.mean(turned)),
+        turned,
         result.outcome,
         rms,
         float(np.mean(limited)),

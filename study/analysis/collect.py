@@ -8,7 +8,7 @@ left out; nothing here raises on bad data.
 
 Log summaries are cached under ``<cache>/logs/<sha256>-<code>.npz``, keyed by the log file's
 content hash (every log is hashed on every run, so a changed file is never served from the
-cache) and by the hash of the code that summarises it (:data:`SUMMARY_CODE`), so a summary made
+cache) and by the hash of the code that summarises it (:data:`CACHE_VERSION`), so a summary made
 by other code is made again, released version or not.
 """
 
@@ -66,8 +66,7 @@ def _summary_code() -> str:
 
 #: Cached summaries are only reused by the same extraction code: the package's version and the
 #: hash of :data:`SUMMARY_MODULES` (before it, a number bumped by hand).
-SUMMARY_CODE = f"{__version__}-{_summary_code()}"
-CACHE_VERSION = SUMMARY_CODE
+CACHE_VERSION = f"{__version__}-{_summary_code()}"
 HAPTIC = {"NH/NV": False, "H/NV": True, "NH/V": False, "H/V": True}
 VISUAL = {"NH/NV": False, "H/NV": False, "NH/V": True, "H/V": True}
 

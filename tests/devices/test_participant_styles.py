@@ -249,7 +249,7 @@ def test_the_expert_keeps_robot_1_ahead_of_the_camera() -> None:
     """The performance protocol's expert, without the visual cue, never puts the pair on the
     tracking control's other branch (robot 1 turned around, the relative heading past 90
     degrees), as the seed's robots never were; the driver of before, whose hand's drift along
-    the speed axis nothing corrected, did (benchmarks/branch.py: 18 of 24 draws' NH/NV)."""
+    the speed axis nothing corrected, did (benchmarks/branch.py: 21 of 24 draws' NH/NV)."""
     from study.session import _setup
 
     protocol = load_protocol("performance")

@@ -744,7 +744,7 @@ def test_log_summaries_made_by_other_code_are_made_again(
     b.write_text("y = 3\n")
     assert c.code_hash([a, b]) != before  # one file's content
     assert c.code_hash([b, a]) != c.code_hash([a, b])  # which file is which
-    assert c.SUMMARY_CODE.endswith(c._summary_code())
+    assert c.CACHE_VERSION.endswith(c._summary_code())
     cache = tmp_path / "cache"
     cold = c.collect(demo_study.data, cache, jobs=1)
     assert (cold.cache_misses, cold.cache_hits) == (len(cold.summaries), 0)
