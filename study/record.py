@@ -6,6 +6,7 @@ import dataclasses
 import hashlib
 import importlib
 import json
+import signal
 import struct
 import tempfile
 from pathlib import Path
@@ -32,7 +33,13 @@ from study.log import LogError, TrialLog
 from study.logbulk import BulkLog
 from study.logformat import GAIN_FIELDS, PROFILE
 from study.logread import LogData, SignalData, read_log
-from study.trial import TrialResult, TrialSetup, participant_params, run_trial
+from study.trial import (
+    TrialResult,
+    TrialSetup,
+    interrupted_compiled,
+    participant_params,
+    run_trial,
+)
 
 
 def trial_metadata(
@@ -136,8 +143,18 @@ def record_trial(
         # of its import would leave it half loaded for the writing of the log.
         importlib.import_module("study.kernel.loop")
         importlib.import_module("study.kernel.records")
-        with BulkLog(path, meta, **given) as whole:
-            return run_trial(setup, log=whole, **options)  # (it handles Ctrl-C itself)
+        held = _hold_stops()  # the file, once created, is finished: a stop waits till then
+        try:
+            whole = BulkLog(path, meta, **given)
+        except BaseException:
+            _release_stops(held)
+            raise
+        with whole:
+            try:
+                _release_stops(held)  # a stop that waited is raised here
+                return run_trial(setup, log=whole, **options)  # (it handles Ctrl-C itself)
+            except KeyboardInterrupt:  # before the loop's own handling
+                return interrupted_compiled(setup, whole)
     lab = options.get("lab")
     if lab is None and options.get("replay_master") is None:
         # The simulated lab is built before the file exists (drawing its noise takes a few
@@ -149,12 +166,34 @@ def record_trial(
         meta["kind"] = lab.kind  # a real rig's log is re-checked, not re-simulated
         if lab.pictures:
             log_options.setdefault("images", True)  # the real camera's pictures go in the log
-    with TrialLog(path, meta, **log_options) as log:
+    held = _hold_stops()
+    try:
+        log = TrialLog(path, meta, **log_options)
+    except BaseException:
+        _release_stops(held)
+        raise
+    with log:
         try:
+            _release_stops(held)
             return run_trial(setup, log=log, **options)
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)
             log.event(0, "abort", "interrupted before the trial started")
             raise
+
+
+_STOPS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _hold_stops() -> set[int | signal.Signals]:
+    """Hold Ctrl-C and SIGTERM back (until :func:`_release_stops`) while a log's file is created
+    and its ``with`` entered: a stop landing in between would leave the file unfinished, or
+    finished without its abort. Returns the signal mask to restore."""
+    return signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+
+
+def _release_stops(previous: set[int | signal.Signals]) -> None:
+    """Restore the mask :func:`_hold_stops` returned; a stop held back is raised here."""
+    signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _plain(options: dict[str, Any]) -> bool:

@@ -201,11 +201,7 @@ def run_trial(
 
             return compiled_trial(setup, whole)
         except KeyboardInterrupt:  # Ctrl-C or SIGTERM: as the Python loop's interrupted trial
-            if whole is not None:  # nothing of the run is kept (it runs again whole)
-                whole.discard()
-                whole.event(0, "abort", "interrupted")
-            params = setup.participant_params or participant_params(setup.seed, setup.participant)
-            return _result(setup, array("d"), ("abort", "interrupted", 0), -1, params)
+            return interrupted_compiled(setup, whole)
     if bulk:
         raise TrialError("a log written whole (BulkLog) is the compiled loop's only")
     assert not isinstance(log, BulkLog)
@@ -449,6 +445,16 @@ def _run_schedule(
     finally:
         if gc_was_enabled:
             gc.enable()
+
+
+def interrupted_compiled(setup: TrialSetup, whole: BulkLog | None) -> TrialResult:
+    """What an interrupted compiled trial returns: the Python loop's "interrupted" abort at
+    time 0. Nothing of the run is kept (it runs again whole); its log holds the abort event."""
+    if whole is not None:
+        whole.discard()
+        whole.event(0, "abort", "interrupted")
+    params = setup.participant_params or participant_params(setup.seed, setup.participant)
+    return _result(setup, array("d"), ("abort", "interrupted", 0), -1, params)
 
 
 def _result(

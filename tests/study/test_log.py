@@ -282,6 +282,50 @@ def test_sigterm_finishes_the_file(tmp_path: Path, loop: str) -> None:
         assert len(data.signal("/controller")) > 0
 
 
+_STOP_AT_CREATION = """
+import os, signal, sys
+import study.record as record
+from study.cli import _terminate_as_interrupt
+from study.trial import TrialSetup
+name, path = sys.argv[1], sys.argv[2]
+made = getattr(record, name)
+class Stopped(made):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)  # the instant after the file is created
+setattr(record, name, Stopped)
+options = {} if name == "BulkLog" else {"compiled": False}
+try:
+    with _terminate_as_interrupt():
+        r = record.record_trial(TrialSetup(seed=1), path, trial_options=options)
+    print("outcome:", r.outcome, r.reason, r.time)
+except KeyboardInterrupt:
+    print("interrupted")
+"""
+
+
+@pytest.mark.parametrize("made", ["BulkLog", "TrialLog"])
+def test_a_stop_as_the_file_is_created_finishes_it(tmp_path: Path, made: str) -> None:
+    """SIGTERM landing just after the log's file is created (before the trial's own handling:
+    the window a CI run once hit) waits until the file is sure to be finished: the file is
+    complete and ends in its abort, the compiled trial returns its interrupted abort, and the
+    Python loop's record_trial passes the interrupt on."""
+    path = tmp_path / "t.mcap"
+    run = subprocess.run(
+        [sys.executable, "-c", _STOP_AT_CREATION, made, str(path)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert "Traceback" not in run.stderr, run.stderr
+    data = read_log(path)
+    assert data.complete
+    assert [e[1] for e in data.events()] == ["abort"]
+    if made == "BulkLog":
+        assert run.stdout.strip() == "outcome: abort interrupted 0.0"
+    else:
+        assert run.stdout.strip() == "interrupted"
+        assert data.events()[0][2] == "interrupted before the trial started"
+
+
 def _alter_one_command(
     src: Path,
     dst: Path,
