@@ -1,0 +1,124 @@
+"""Where the expert's Table 1 maxima come from: the tails of its errors (prints; asserts nothing).
+
+Run: ``.venv/bin/python benchmarks/tails.py [--draws 12]``. Table 1's MAX rows over its RMS rows
+say how heavy each error's tails are in one attempt: the seed's are 3.3-3.7 for |eL|, 3.4-5.3 for
+|ev| and 2.7-3.5 for |ew|. This draws the performance protocol's synthetic expert as
+``benchmarks/expert_spread.py`` does (the protocol's controller, gains and fixed haptic gain, the
+whole run, no practice) and prints per condition and error, as medians over the draws:
+
+- MAX/RMS, ours and the seed's;
+- the same for a Gaussian process with our error's own power spectrum (the error's Fourier
+  phases drawn at random: a surrogate; Theiler et al. 1992): where ours is above it, the tails
+  come from events (bends, saturations), not from how fast the error varies; where the two agree
+  and the seed's is lower, ours varies too fast (more independent excursions in a run);
+- the kurtosis (3 for a Gaussian);
+- for ev and ew, the share of the error's power in the bands below 0.5 Hz, 0.5-2 Hz, 2-6 Hz and
+  above 6 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from multiprocessing import get_context
+from pathlib import Path
+
+_here = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
+sys.path.insert(0, str(_here.parent))
+
+import numpy as np
+from scipy.stats import kurtosis
+
+from controller.metrics import grasp_distance_error
+from study.analysis.fidelity import SEED_TABLE1
+from study.protocol import load_protocol
+from study.session import _setup
+from study.trial import CONDITIONS, run_trial
+
+ERRORS = ("eL", "ev", "ew")
+BANDS = ((0.0, 0.5), (0.5, 2.0), (2.0, 6.0), (6.0, np.inf))
+SEED_ROWS = {
+    "eL": ("|eL|RMS (m)", "|eL|MAX (m)"),
+    "ev": ("|ev|RMS (m/s)", "|ev|MAX (m/s)"),
+    "ew": ("|ew|RMS (rad/s)", "|ew|MAX (rad/s)"),
+}
+
+
+def peak_ratio(x: np.ndarray) -> float:
+    """Largest |x| over its RMS."""
+    return float(np.max(np.abs(x)) / np.sqrt(np.mean(x**2)))
+
+
+def surrogate(x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A Gaussian process with the power spectrum of ``x`` (and its mean): its Fourier
+    amplitudes kept, its phases drawn uniformly."""
+    spectrum = np.fft.rfft(x - x.mean())
+    phases = rng.uniform(0.0, 2.0 * np.pi, spectrum.size)
+    phases[0] = 0.0
+    if x.size % 2 == 0:
+        phases[-1] = 0.0  # the Nyquist term stays real
+    drawn: np.ndarray = np.fft.irfft(np.abs(spectrum) * np.exp(1j * phases), n=x.size)
+    return np.asarray(drawn + float(x.mean()), dtype=float)
+
+
+def band_shares(x: np.ndarray, dt: float) -> list[float]:
+    """Shares of the power of ``x`` (its mean removed) in :data:`BANDS`."""
+    power = np.abs(np.fft.rfft(x - x.mean())) ** 2
+    f = np.fft.rfftfreq(x.size, dt)
+    total = power[1:].sum()
+    return [float(power[(f >= lo) & (f < hi)].sum() / total) for lo, hi in BANDS]
+
+
+def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
+    seed, condition = job
+    protocol = load_protocol("performance")
+    p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
+    kh = protocol.haptic_gain or protocol.haptic_default_gain
+    setup = _setup(protocol, condition, 1000 + seed, "lab", p, kh, False, protocol.time_limit_s)
+    s = run_trial(setup).signals
+    L = protocol.controller.L
+    series = {
+        "eL": grasp_distance_error(s["x1"], s["y1"], s["x2"], s["y2"], L),
+        "ev": s["ev"],
+        "ew": s["ew"],
+    }
+    dt = float(np.median(np.diff(s["t"])))
+    rng = np.random.default_rng([seed, 7])
+    out: dict[str, list[float]] = {}
+    for name, x in series.items():
+        x = np.asarray(x, dtype=float)
+        out[name] = [
+            peak_ratio(x),
+            peak_ratio(surrogate(x, rng)),
+            float(kurtosis(x, fisher=False)),
+            *band_shares(x, dt),
+        ]
+    return condition, out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--draws", type=int, default=12)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    jobs = [(s, c) for s in range(1, args.draws + 1) for c in CONDITIONS]
+    with get_context("spawn").Pool(args.jobs) as pool:
+        results = pool.map(_one, jobs)
+    print(f"performance protocol's expert, {args.draws} draws, medians (the whole run)")
+    print("error  condition   MAX/RMS ours  same spectrum, Gaussian  seed's   kurtosis   power")
+    print(f"{'':58s}<0.5 0.5-2 2-6 >6 Hz")
+    for name in ERRORS:
+        rms_row, max_row = SEED_ROWS[name]
+        for k, c in enumerate(CONDITIONS):
+            v = np.median(np.array([r[1][name] for r in results if r[0] == c]), axis=0)
+            seed_ratio = SEED_TABLE1[max_row][k] / SEED_TABLE1[rms_row][k]
+            bands = " ".join(f"{b:4.2f}" for b in v[3:]) if name != "eL" else ""
+            print(
+                f"{name:5s}  {c:6s}      {v[0]:5.2f}         {v[1]:5.2f}               "
+                f"{seed_ratio:5.2f}    {v[2]:5.2f}    {bands}"
+            )
+
+
+if __name__ == "__main__":
+    main()
