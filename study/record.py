@@ -187,13 +187,17 @@ _STOPS = {signal.SIGINT, signal.SIGTERM}
 def _hold_stops() -> set[int | signal.Signals]:
     """Hold Ctrl-C and SIGTERM back (until :func:`_release_stops`) while a log's file is created
     and its ``with`` entered: a stop landing in between would leave the file unfinished, or
-    finished without its abort. Returns the signal mask to restore."""
+    finished without its abort. Returns the signal mask to restore (empty where the platform
+    has no signal masks: nothing is held there)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return set()
     return signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
 
 
 def _release_stops(previous: set[int | signal.Signals]) -> None:
     """Restore the mask :func:`_hold_stops` returned; a stop held back is raised here."""
-    signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _plain(options: dict[str, Any]) -> bool:
