@@ -9,8 +9,10 @@ import json
 import signal
 import struct
 import tempfile
+import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -143,15 +145,11 @@ def record_trial(
         # of its import would leave it half loaded for the writing of the log.
         importlib.import_module("study.kernel.loop")
         importlib.import_module("study.kernel.records")
-        held = _hold_stops()  # the file, once created, is finished: a stop waits till then
-        try:
-            whole = BulkLog(path, meta, **given)
-        except BaseException:
-            _release_stops(held)
-            raise
+        # the file, once created, is finished: a stop waits until it is sure to be
+        whole, held = _created_holding_stops(lambda: BulkLog(path, meta, **given))
         with whole:
             try:
-                _release_stops(held)  # a stop that waited is raised here
+                held.release()  # a stop that waited is raised here
                 return run_trial(setup, log=whole, **options)  # (it handles Ctrl-C itself)
             except KeyboardInterrupt:  # before the loop's own handling
                 return interrupted_compiled(setup, whole)
@@ -166,38 +164,64 @@ def record_trial(
         meta["kind"] = lab.kind  # a real rig's log is re-checked, not re-simulated
         if lab.pictures:
             log_options.setdefault("images", True)  # the real camera's pictures go in the log
-    held = _hold_stops()
-    try:
-        log = TrialLog(path, meta, **log_options)
-    except BaseException:
-        _release_stops(held)
-        raise
+    log, held = _created_holding_stops(lambda: TrialLog(path, meta, **log_options))
     with log:
         try:
-            _release_stops(held)
+            held.release()
             return run_trial(setup, log=log, **options)
         except KeyboardInterrupt:  # before the loop started (the loop handles its own)
             log.event(0, "abort", "interrupted before the trial started")
             raise
 
 
-_STOPS = {signal.SIGINT, signal.SIGTERM}
+_STOPS = (signal.SIGINT, signal.SIGTERM)
+_Log = TypeVar("_Log", BulkLog, TrialLog)
 
 
-def _hold_stops() -> set[int | signal.Signals]:
-    """Hold Ctrl-C and SIGTERM back (until :func:`_release_stops`) while a log's file is created
-    and its ``with`` entered: a stop landing in between would leave the file unfinished, or
-    finished without its abort. Returns the signal mask to restore (empty where the platform
-    has no signal masks: nothing is held there)."""
-    if not hasattr(signal, "pthread_sigmask"):
-        return set()
-    return signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+class _HeldStops:
+    """Ctrl-C and SIGTERM held back while a log's file is created and its ``with`` entered: a
+    stop landing in between would leave the file unfinished, or finished without its abort.
+    Their handlers are replaced by one that notes the signal; :meth:`release` puts them back
+    and hands a noted stop to its own handler (Ctrl-C's raises KeyboardInterrupt; a default
+    SIGTERM ends the process, as it would have). A signal mask would not do: it holds a signal
+    back from one thread only, and the kernel gives a stop sent to the process to any thread
+    that does not block it (numpy's, the log's writer), whose arrival the main thread then
+    handles at once. Signal handlers are the main thread's: elsewhere nothing is held."""
+
+    def __init__(self) -> None:
+        self.noted: list[int] = []
+        self.previous: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for number in _STOPS:
+                self.previous[number] = signal.signal(number, self._note)
+
+    def _note(self, number: int, frame: object) -> None:
+        self.noted.append(number)
+
+    def release(self) -> None:
+        """Put the handlers back; a stop noted meanwhile goes to its handler now."""
+        previous, self.previous = self.previous, {}
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        if self.noted:
+            number = self.noted[0]
+            handler = previous.get(number)
+            if callable(handler):
+                handler(number, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(number)
 
 
-def _release_stops(previous: set[int | signal.Signals]) -> None:
-    """Restore the mask :func:`_hold_stops` returned; a stop held back is raised here."""
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+def _created_holding_stops(make: Callable[[], _Log]) -> tuple[_Log, _HeldStops]:
+    """``make()`` (a log, which creates its file) with the stops held; they stay held until the
+    caller, inside the log's ``with``, releases them. If ``make`` fails, they are released
+    before its error goes on."""
+    held = _HeldStops()
+    try:
+        return make(), held
+    except BaseException:
+        held.release()
+        raise
 
 
 def _plain(options: dict[str, Any]) -> bool:
