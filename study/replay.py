@@ -342,12 +342,13 @@ class Player:
 
 def show(path: str | Path, speed: float = 1.0) -> None:
     """Play a log in a window: space pauses, + and - change the speed, Home restarts."""
+    replay = load_replay(path)  # a file that cannot be shown is said first
     if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         raise LogError("no display: use --out trial.mp4 (or .gif) to render a video instead")
     import matplotlib.pyplot as plt
     from matplotlib import animation
 
-    player = Player(Viewer(load_replay(path)), speed)
+    player = Player(Viewer(replay), speed)
     player.viewer.fig.canvas.mpl_connect("key_press_event", lambda e: player.on_key(e.key))
     anim = animation.FuncAnimation(
         player.viewer.fig, player.tick, interval=player.interval_ms, cache_frame_data=False

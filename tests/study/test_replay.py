@@ -88,6 +88,16 @@ def test_bad_replays(short_log: Path, tmp_path: Path) -> None:
         cli.stderr.strip()
         == "error: no display: use --out trial.mp4 (or .gif) to render a video instead"
     )
+    # a file that is not there, or not a log, is said first, display or not
+    for bad in (tmp_path / "none.mcap", tmp_path):
+        cli = subprocess.run(
+            [sys.executable, "-m", "study", "replay", str(bad)],
+            capture_output=True, text=True, env=env,
+        )  # fmt: skip
+        assert cli.returncode == 1
+        assert cli.stderr.startswith(f"error: {bad}")
+        assert "display" not in cli.stderr
+        assert len(cli.stderr.strip().splitlines()) == 1
 
 
 def test_player_plays_pauses_and_changes_speed(short_log: Path) -> None:
