@@ -1,7 +1,7 @@
 """Where the expert's Table 1 maxima come from: the tails of its errors (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/tails.py [--draws 12]``. Table 1's MAX rows over its RMS rows
-say how heavy each error's tails are in one attempt: the seed's are 3.3-3.7 for |eL|, 3.4-5.3 for
+say how heavy each error's tails are in one attempt: the seed's are 3.3-3.7 for |eL|, 4.0-5.3 for
 |ev| and 2.7-3.5 for |ew|. This draws the performance protocol's synthetic expert as
 ``benchmarks/expert_spread.py`` does (the protocol's controller, gains and fixed haptic gain, the
 whole run, no practice) and prints per condition and error, as medians over the draws:
