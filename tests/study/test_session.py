@@ -371,8 +371,9 @@ def test_a_second_session_on_the_same_subject_is_refused_and_a_killed_one_frees_
 def test_kill_9_at_random_moments_then_resume_loses_nothing_and_lists_everything(
     tmp_path: Path,
 ) -> None:
-    """``study run`` killed with SIGKILL at (seeded) random moments, three times, then run to
-    the end: every file the project wrote is in the subject's manifest with its SHA-256 (the
+    """``study run`` killed with SIGKILL at (seeded) random moments, three times (the second
+    in the middle of a trial, whose log is then created and not yet written), then run to the
+    end: every file the project wrote is in the subject's manifest with its SHA-256 (the
     cut-off logs, their recovered copies and the aborted records written on resume too), none
     listed is gone or changed, and ``study status`` says so."""
     import random
@@ -388,9 +389,27 @@ def test_kill_9_at_random_moments_then_resume_loses_nothing_and_lists_everything
     cmd = [sys.executable, "-m", "study", "run", "--subject", "K", "--data", str(data)]
     rng = random.Random(9)
     seen: dict[str, str] = {}  # every file listed so far, and its digest
-    for _ in range(3):
+
+    def logs() -> set[Path]:
+        return set((data / "K").glob("*/*.mcap"))
+
+    for kill in range(3):
+        before = logs()
         child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        time.sleep(rng.uniform(1.0, 5.0))
+        # Moments within the session (a fixed delay may fall after its end on a fast machine):
+        # once this run has started its first or second trial, a random fraction of a second on;
+        # the second kill at once, while that trial's log is created and not yet written (a
+        # compiled trial's log is written whole at its end, a fraction of a second later).
+        wanted = 1 if kill == 1 else rng.randint(1, 2)
+        deadline = time.monotonic() + 60.0
+        while len(new := logs() - before) < wanted or (
+            kill == 1 and not any(f.stat().st_size == 0 for f in new)
+        ):
+            assert time.monotonic() < deadline, "no trial started within 60 s"
+            assert child.poll() is None, child.communicate()
+            time.sleep(0.002)
+        if kill != 1:
+            time.sleep(rng.uniform(0.0, 0.5))
         child.kill()
         child.communicate(timeout=30)
         listed = manifest_files(data / "K")
