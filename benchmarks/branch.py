@@ -10,7 +10,9 @@ study does and runs each in the four conditions (the protocol's gains, the paper
 degraded after line 2, the fixed haptic gain), and prints per condition how many attempts ran
 on the reversed branch, the share of time they spent there, and the timeouts, with robot 1's
 turning command: its RMS, the share of time at the controller's turning limit, and the share
-with its commanded wheel speeds past the wheels' limit (medians over the attempts).
+with its commanded wheel speeds past the wheels' limit, and how robot 1 turns against the camera
+robot: the RMS of each one's true turning rate and of their relative heading ``a`` and its rate
+(medians over the attempts).
 ``--speed-correction X`` overrides the pools' ``speed_correction`` (0: the driver of before).
 """
 
@@ -37,7 +39,7 @@ from study.trial import CONDITIONS, run_trial
 Job = tuple[str, int, str, float | None]
 
 
-def _one(job: Job) -> tuple[str, str, float, str, float, float, float]:
+def _one(job: Job) -> tuple[str, str, float, str, float, float, float, float, float, float, float]:
     name, seed, condition, correction = job
     protocol = load_protocol(name)
     p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
@@ -56,6 +58,12 @@ def _one(job: Job) -> tuple[str, str, float, str, float, float, float]:
     v1, w1 = result.signals["v1"], result.signals["w1"]
     wheel = (np.abs(v1) + 0.5 * robot.track * np.abs(w1)) / robot.wheel_radius
     past = float(np.mean(wheel > robot.wheel_speed_limit))
+    t = s["t"]
+    phi1, phi2 = np.unwrap(s["phi1"]), np.unwrap(s["phi2"])
+    a = phi1 - phi2
+    ms = [float(np.sqrt(np.mean(x**2))) for x in (np.gradient(phi1, t), np.gradient(phi2, t))]
+    a_rms = float(np.sqrt(np.mean(a**2)))
+    a_rate = float(np.sqrt(np.mean(np.gradient(a, t) ** 2)))
     return (
         name,
         condition,
@@ -64,6 +72,10 @@ def _one(job: Job) -> tuple[str, str, float, str, float, float, float]:
         rms,
         float(np.mean(limited)),
         past,
+        ms[0],
+        ms[1],
+        a_rms,
+        a_rate,
     )
 
 
@@ -92,11 +104,14 @@ def main() -> None:
             turned = [r[2] for r in mine if r[2] > 0.0]
             share = f" ({np.mean(turned) * 100:.0f} % of the time)" if turned else ""
             timeouts = sum(r[3] == "timeout" for r in mine)
-            rms, limited, past = (np.median([r[k] for r in mine]) for k in (4, 5, 6))
+            rms, limited, past, w1, w2, a, a_rate = (
+                np.median([r[k] for r in mine]) for k in range(4, 11)
+            )
             print(
                 f"  {c:6s} {len(turned):2d} of {len(mine)}{share}, {timeouts} timeouts; robot 1's "
                 f"turning {rms:.2f} rad/s RMS, {limited * 100:.0f} % of the time at the limit, "
-                f"its wheels past theirs {past * 100:.0f} %"
+                f"its wheels past theirs {past * 100:.0f} %; true turning RMS robot 1 {w1:.2f}, "
+                f"camera robot {w2:.2f} rad/s; a {a:.2f} rad RMS, changing at {a_rate:.2f} rad/s"
             )
 
 
