@@ -60,10 +60,10 @@ def _one(job: Job) -> tuple[str, str, float, str, float, float, float, float, fl
     past = float(np.mean(wheel > robot.wheel_speed_limit))
     t = s["t"]
     phi1, phi2 = np.unwrap(s["phi1"]), np.unwrap(s["phi2"])
-    a = phi1 - phi2
     ms = [float(np.sqrt(np.mean(x**2))) for x in (np.gradient(phi1, t), np.gradient(phi2, t))]
+    a = np.angle(np.exp(1j * (phi1 - phi2)))  # wrapped to +-pi
     a_rms = float(np.sqrt(np.mean(a**2)))
-    a_rate = float(np.sqrt(np.mean(np.gradient(a, t) ** 2)))
+    a_rate = float(np.sqrt(np.mean(np.gradient(np.unwrap(a), t) ** 2)))
     return (
         name,
         condition,
