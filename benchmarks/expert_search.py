@@ -108,7 +108,8 @@ def write_pool(source: Path, target: Path, scales: Scales) -> None:
                 return f"{m.group(1)}{v:.4g}"
 
             keys = "low|high|mean|sd|min|max|value|scale"
-            line = re.sub(rf"(\b(?:{keys}) = ){number}", times, line)
+            head, mark, tail = line.partition("source =")  # the numbers, not the source's text
+            line = re.sub(rf"(\b(?:{keys}) = ){number}", times, head) + mark + tail
         lines.append(line)
     target.write_text("\n".join(lines) + "\n")
 
