@@ -13,7 +13,8 @@ these alone): two workers fill both cores, and a deadline checked beside them wo
 the other worker, not the code.
 
 Each such test is marked :func:`realtime`: if it fails, pytest-rerunfailures runs it once more
-(fixtures made anew), after a pause of 2 s, and the report says it was re-run. Failing twice in a
+(fixtures made anew), after a pause of 2 s, and the report names it (`-rR` in pyproject's
+addopts: a "rerun test summary"). Failing twice in a
 row fails the suite, so a real regression (a loop that cannot keep 30 Hz at all, a firmware that
 misses its watchdog) still fails; what it no longer does is fail CI for one unlucky second.
 A sleeping probe of the scheduler's latency and the kernel's CPU pressure (PSI) were both tried
