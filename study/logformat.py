@@ -183,6 +183,20 @@ def as_float32(values: Sequence[float]) -> tuple[float, ...]:
 
 
 EVENTS_TOPIC = "/events"
+
+#: The line-2 event's detail as logs before it said whether the trial degrades wrote it in every
+#: trial; :func:`study.record.verify` reads it as :func:`line2_detail`'s for the trial's setup.
+LEGACY_LINE2_DETAIL = "robot 1 crossed line 2: gain degradation starts"
+
+
+def line2_detail(degrade: bool) -> str:
+    """The line-2 event's detail: whether the trial's gains degrade from there (the paper
+    protocol's measured attempts) or not (practice, the performance protocol)."""
+    if degrade:
+        return LEGACY_LINE2_DETAIL
+    return "robot 1 crossed line 2: no gain degradation in this trial"
+
+
 SCENE_TOPIC = "/foxglove/scene"
 TF_TOPIC = "/tf"
 TF_RATE_HZ = 25

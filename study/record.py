@@ -33,7 +33,13 @@ from study import __version__
 from study.course import parse_course
 from study.log import LogError, TrialLog
 from study.logbulk import BulkLog
-from study.logformat import GAIN_FIELDS, PROFILE
+from study.logformat import (
+    EVENTS_TOPIC,
+    GAIN_FIELDS,
+    LEGACY_LINE2_DETAIL,
+    PROFILE,
+    line2_detail,
+)
 from study.logread import LogData, SignalData, read_log
 from study.trial import (
     TrialResult,
@@ -380,6 +386,14 @@ def recheck_controller(log: LogData, config: ControllerConfig) -> tuple[int, flo
     return n, worst
 
 
+def _current_event(message: dict[str, Any], degrade: bool) -> dict[str, Any]:
+    """A recorded event as this version writes it: the line-2 event's detail of earlier logs
+    (:data:`LEGACY_LINE2_DETAIL` in every trial) is read as :func:`line2_detail`'s."""
+    if message.get("event") == "line2" and message.get("detail") == LEGACY_LINE2_DETAIL:
+        return {**message, "detail": line2_detail(degrade)}
+    return message
+
+
 def verify(path: str | Path) -> Verification:
     """Prove a log complete and unchanged: check its hashes, re-run it and compare every channel
     the re-run can reproduce (see docs/log-format.md). A log cut off by a crash is compared as far
@@ -460,6 +474,8 @@ def verify(path: str | Path) -> Verification:
                 traj = max(traj, worst)
     for topic in compared_json:
         a_msgs, b_msgs = log.messages[topic], new.messages.get(topic, [])
+        if topic == EVENTS_TOPIC:
+            a_msgs = [(t, _current_event(m, setup.degrade)) for t, m in a_msgs]
         if a_msgs != b_msgs[: len(a_msgs)] or (log.complete and len(a_msgs) != len(b_msgs)):
             problems.append(f"{topic}: the messages differ from the re-run's")
     return Verification(

@@ -31,6 +31,7 @@ from controller.metrics import TrialMetrics, grasp_distance_error, trial_metrics
 from devices.interfaces import CueState, ScaledMaster
 from devices.pose import PoseEstimator
 from devices.sim.participant import ParticipantParams
+from study import logformat
 from study.course import Course, default_course, footprint_points
 from study.experience import experience_of
 from study.lab import Lab, replay_operator, simulated_lab, synthetic_operator
@@ -331,7 +332,7 @@ def run_trial(
         if line2_ns < 0 and s1 >= course.line2_station:
             line2_ns = now
             if log is not None:
-                log.event(now, "line2", "robot 1 crossed line 2: gain degradation starts")
+                log.event(now, "line2", logformat.line2_detail(setup.degrade))
         if s1 >= course.finish_station:
             end.append(("success", "robot 1 crossed the finish line", now))
         elif now >= limit_ns:

@@ -37,6 +37,7 @@ from devices.sim.participant import (
     route_place,
 )
 from devices.sim.robots import SimRobots
+from study import logformat
 from study.kernel.jit import compiled, shared
 from study.logformat import TF_RATE_HZ, THINNED_NS
 
@@ -1119,7 +1120,7 @@ def _write_log(
     detail = np.hstack([rows[thin][:, columns("u1_l", "u2_l", "u1_c", "u2_c")], aux[thin, 1:5]])
     log.signals("/controller/detail", key(t[thin], _R_DETAIL), t[thin], detail)
     if line2_ns >= 0:
-        detail_text = "robot 1 crossed line 2: gain degradation starts"
+        detail_text = logformat.line2_detail(setup.degrade)
         log.event(line2_ns, "line2", detail_text, emit=line2_ns * 16 + _R_LINE2)
     for row in tf.tolist():
         ns = int(row[0])

@@ -679,3 +679,37 @@ def test_a_trial_in_a_scaled_command_space_logs_and_verifies(tmp_path: Path) -> 
     assert result.ok, result.problems
     assert result.max_trajectory_diff == 0.0
     assert result.max_command_diff == 0.0
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "python"])
+def test_the_line_2_event_says_whether_the_gains_degrade(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, compiled: bool
+) -> None:
+    """The line-2 event's detail says whether the trial degrades its gains there; a log of
+    before, whose line-2 event said so in every trial, still verifies identical, and a line-2
+    event with any other detail does not."""
+    from study import logformat
+
+    def line2(path: Path, degrade: bool) -> str:
+        record_trial(
+            TrialSetup(condition="H/V", seed=2, participant=1, degrade=degrade, time_limit=11.0),
+            path,
+            trial_options={"compiled": compiled},
+        )
+        return next(d for _, e, d in read_log(path).events() if e == "line2")
+
+    assert line2(tmp_path / "degrades.mcap", True) == logformat.LEGACY_LINE2_DETAIL
+    keeps = line2(tmp_path / "keeps.mcap", False)
+    assert "no gain degradation" in keeps
+    assert "degradation starts" not in keeps
+    for name in ("degrades.mcap", "keeps.mcap"):
+        assert verify(tmp_path / name).ok, name
+    with monkeypatch.context() as m:
+        m.setattr(logformat, "line2_detail", lambda degrade: logformat.LEGACY_LINE2_DETAIL)
+        assert line2(tmp_path / "before.mcap", False) == logformat.LEGACY_LINE2_DETAIL
+        m.setattr(logformat, "line2_detail", lambda degrade: "robot 1 crossed line 2")
+        line2(tmp_path / "other.mcap", False)
+    before = verify(tmp_path / "before.mcap")
+    assert before.ok, before.problems
+    other = verify(tmp_path / "other.mcap")
+    assert "/events: the messages differ from the re-run's" in other.problems
