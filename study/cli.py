@@ -222,6 +222,18 @@ def power(
     typer.echo("\n".join(summary_lines(spec, rows, files)))
 
 
+def _sessions_in(data: Path) -> None:
+    """Fail in one line unless ``data`` is a folder holding at least one subject's session (a
+    report or export of nothing is a wrong folder, not an empty study)."""
+    if not data.is_dir():
+        raise _fail(f"{data}: no such data folder")
+    if not any(data.glob("*/subject.json")):
+        raise _fail(
+            f"{data}: no sessions in this folder (a subject's folder holds subject.json; "
+            "'study run' or 'study demo' records them)"
+        )
+
+
 @app.command()
 def report(
     *,
@@ -233,8 +245,7 @@ def report(
 ) -> None:
     """Tables 1/2, NASA-TLX and survey results, statistics and figures from --data's logs and
     forms alone, into --reports (report.md and one folder per protocol)."""
-    if not data.is_dir():
-        raise _fail(f"{data}: no such data folder")
+    _sessions_in(data)
     if jobs < 1:
         raise _fail("jobs: must be >= 1")
     _report(data, reports, jobs, cache, figures)
@@ -252,8 +263,7 @@ def export(
 
     if out.suffix not in (".csv", ".parquet"):
         raise _fail(f"out: must end in .csv or .parquet, got {out.name!r}")
-    if not data.is_dir():
-        raise _fail(f"{data}: no such data folder")
+    _sessions_in(data)
     try:
         n = export_rows(data, out, reports)
     except OSError as exc:

@@ -59,6 +59,14 @@ def _edit(old: str, new: str) -> Callable[[Path], list[str]]:
     return make
 
 
+def _on_an_empty_folder(*command: str) -> Callable[[Path], list[str]]:
+    def make(tmp: Path) -> list[str]:
+        (tmp / "empty").mkdir()
+        return [*command, "--data", str(tmp / "empty"), "--reports", str(tmp / "reports")]
+
+    return make
+
+
 CASES: dict[str, tuple[Callable[[Path], list[str]], int, str]] = {
     "protocol not UTF-8": (_not_utf8_protocol, 1, r"p.toml: not UTF-8 text \(byte \d+\)"),
     "course not UTF-8": (_not_utf8_course, 1, r"c.toml: not UTF-8 text"),
@@ -90,6 +98,16 @@ CASES: dict[str, tuple[Callable[[Path], list[str]], int, str]] = {
         r"gains.high: entries must be within \+-100 1/s",
     ),
     "zero window": (_edit("window_s = 1.5", "window_s = 0"), 1, r"gains.window_s: must be > 0"),
+    "report of a folder with no sessions": (
+        _on_an_empty_folder("report"),
+        1,
+        r"empty: no sessions in this folder",
+    ),
+    "export of a folder with no sessions": (
+        _on_an_empty_folder("export", "--out", "rows.csv"),
+        1,
+        r"empty: no sessions in this folder",
+    ),
     "not a consent record": (
         lambda tmp: ["status", "--data", str(tmp / "data"), "B"],
         1,
