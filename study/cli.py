@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import inspect
 import os
 import signal
 import sys
@@ -768,8 +769,21 @@ def _terminate_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def _summaries(group: typer.Typer) -> None:
+    """Each command's line in its group's help: its docstring's first paragraph as one line
+    (typer's rich help keeps the docstring's line breaks there, mid-sentence)."""
+    for info in group.registered_commands:
+        doc = info.callback.__doc__ if info.callback is not None else None
+        if info.short_help is None and doc:
+            info.short_help = " ".join(inspect.cleandoc(doc).split("\n\n")[0].split())
+    for sub in group.registered_groups:
+        if sub.typer_instance is not None:
+            _summaries(sub.typer_instance)
+
+
 def main() -> None:
     """Console-script entry point: usage errors become one line on stderr and exit code 2."""
+    _summaries(app)
     try:
         rc = app(standalone_mode=False)
     except TyperException as exc:

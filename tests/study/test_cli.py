@@ -236,3 +236,33 @@ def test_study_check_on_a_persons_rig_opens_the_window_or_fails_in_one_line(
     assert r.stderr.startswith(
         "error: rig sim-person: screen: the participant's window did not open"
     )
+
+
+def test_each_commands_summary_reads_as_one_line() -> None:
+    """The command list shows each docstring's first paragraph as running text: on a terminal
+    wide enough, every command's summary is on its one row (typer's rich help kept the
+    docstring's line breaks, mid-sentence)."""
+    import inspect
+    import os
+
+    from study.cli import app
+
+    wide = {**os.environ, "COLUMNS": "400", "TERM": "dumb"}
+    for group, args in (
+        (app, ("--help",)),
+        (app.registered_groups[0].typer_instance, ("subjects", "--help")),
+    ):
+        assert group is not None
+        r = subprocess.run(
+            [sys.executable, "-m", "study", *args], capture_output=True, text=True, env=wide,
+            timeout=60, check=False,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        for info in group.registered_commands:
+            assert info.callback is not None
+            name = info.name or info.callback.__name__.replace("_", "-")
+            summary = " ".join(
+                inspect.cleandoc(info.callback.__doc__ or "").split("\n\n")[0].split()
+            )
+            rows = [line for line in r.stdout.splitlines() if f" {name} " in line]
+            assert any(summary in " ".join(row.split()) for row in rows), (name, summary, rows)
