@@ -756,7 +756,13 @@ def _practice(
             append_manifest(cdir.parent, log)
         append_manifest(cdir.parent, rec_path)
         runs.append(rec)
-        say(f"{name}: practice run {n}: {result.outcome} ({result.reason}) at {result.time:.1f} s")
+        if console is None and result.outcome == "timeout":  # the end it was set to run to
+            say(f"{name}: practice run {n}: its {limit:g} s of practice done")
+        else:
+            say(
+                f"{name}: practice run {n}: {result.outcome} ({result.reason}) "
+                f"at {result.time:.1f} s"
+            )
         if result.outcome == "abort" and result.reason.startswith("interrupted"):
             raise KeyboardInterrupt
         if result.outcome == PRACTICE_END:

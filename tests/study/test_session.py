@@ -41,6 +41,10 @@ def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-u
     plan = load_plan(data, "A")
     started = [e.split(":")[0] for e in events if e.endswith("attempt 1")]
     assert tuple(started) == plan.order  # conditions in the planned order
+    # a synthetic participant's practice runs to its practice time, not to a failure
+    practised = [e for e in events if e.startswith(tuple(plan.order)) and "practice run 1:" in e]
+    assert [e.split(":")[0] for e in practised] == list(plan.order)
+    assert all(e.endswith(": its 20 s of practice done") for e in practised), practised
     for name in plan.order:
         slug = name.replace("/", "-")
         rec = json.loads((data / "A" / slug / "attempt-01.json").read_text())
