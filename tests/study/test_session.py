@@ -16,7 +16,7 @@ import pytest
 from study.logread import read_log
 from study.protocol import load_protocol
 from study.session import run_session, synthetic_params
-from study.subjects import add_subject, load_plan, make_plan
+from study.subjects import add_subject, load_plan, make_plan, status
 from tests.study.conftest import DemoStudy, run_study
 
 
@@ -45,6 +45,10 @@ def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-u
     practised = [e for e in events if e.startswith(tuple(plan.order)) and "practice run 1:" in e]
     assert [e.split(":")[0] for e in practised] == list(plan.order)
     assert all(e.endswith(": its 20 s of practice done") for e in practised), practised
+    (line,) = status(data, "A")
+    for name in plan.order:
+        n = len(list((data / "A" / name.replace("/", "-")).glob("attempt-*.json")))
+        assert f"{name} done ({n} attempt{'' if n == 1 else 's'}, " in line, line
     for name in plan.order:
         slug = name.replace("/", "-")
         rec = json.loads((data / "A" / slug / "attempt-01.json").read_text())
