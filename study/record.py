@@ -241,13 +241,16 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
     """Rewrite a log cut off by a crash into a complete, indexed file; returns (path, messages).
 
     Everything up to the last complete record is kept; the original is left untouched. A file
-    that is damaged, not merely cut off, is refused (:class:`LogError` naming the byte).
+    that is damaged, not merely cut off, is refused (:class:`LogError` naming the byte), and so
+    is one that is complete (there is nothing to recover).
     """
     src = Path(path)
     dst = Path(out) if out is not None else src.with_name(src.stem + ".recovered.mcap")
     if dst.exists():
         raise LogError(f"{dst}: already exists (logs are never overwritten)")
-    read_log(src)  # damage (not a cut) is refused here, naming the byte: nothing is written
+    # damage (not a cut) is refused here, naming the byte: nothing is written
+    if read_log(src).complete:
+        raise LogError(f"{src}: complete already, nothing to recover (use the file as it is)")
     try:
         data = src.open("rb")
     except OSError as exc:

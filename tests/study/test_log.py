@@ -232,6 +232,9 @@ def test_sigkill_leaves_a_readable_prefix_that_recover_completes(tmp_path: Path,
         assert summary.statistics.message_count == count
     with pytest.raises(LogError, match="already exists"):
         recover(path)
+    with pytest.raises(LogError, match="complete already, nothing to recover"):
+        recover(fixed)  # a complete file: nothing written beside it
+    assert not fixed.with_name(fixed.stem + ".recovered.mcap").exists()
 
 
 def test_recover_refuses_what_is_not_mcap(tmp_path: Path) -> None:
