@@ -810,9 +810,14 @@ def _figure(spec: PowerSpec, rows: list[PowerRow], stem: Path) -> list[Path]:
 def summary_lines(spec: PowerSpec, rows: list[PowerRow], files: list[Path]) -> list[str]:
     smallest = smallest_sizes(rows, spec.effects)
     a = spec.analysis
-    lines = [f"power of {a.test} on {a.primary} at alpha {a.alpha:g}:"]
+    lines = [
+        f"power of {a.test} on {a.primary} at alpha {a.alpha:g}, per n "
+        f"(95 % interval over {spec.studies} studies):"
+    ]
     for e in spec.effects:
-        curve = ", ".join(f"{r.n}: {r.power:.2f}" for r in rows if r.effect == e)
+        curve = ", ".join(
+            f"{r.n}: {r.power:.2f} [{r.low:.2f}, {r.high:.2f}]" for r in rows if r.effect == e
+        )
         m = smallest[e]
         verdict = (
             f"0.8 at n = {m}" if m is not None else f"0.8 not reached by n = {max(spec.sizes)}"

@@ -327,6 +327,8 @@ def test_study_power_interrupted_resumes_to_the_same_table(
     table = pd.read_csv(tmp_path / "reports/power/quick/power.csv")
     ref = pd.DataFrame([r.__dict__ for r in reference["rows"]])
     pd.testing.assert_frame_equal(table, ref)
+    for r in table.itertuples():  # the terminal's summary gives each power with its interval
+        assert f"{r.n}: {r.power:.2f} [{r.low:.2f}, {r.high:.2f}]" in again.stdout
     md = (tmp_path / "reports/power/quick/power.md").read_text()
     assert "| 3 |" in md
     assert "Clopper-Pearson" in md
