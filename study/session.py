@@ -757,7 +757,7 @@ def _practice(
         append_manifest(cdir.parent, rec_path)
         runs.append(rec)
         if console is None and result.outcome == "timeout":  # the end it was set to run to
-            say(f"{name}: practice run {n}: its {limit:g} s of practice done")
+            say(f"{name}: practice run {n}: its {max(1.0, limit):g} s of practice done")
         else:
             say(
                 f"{name}: practice run {n}: {result.outcome} ({result.reason}) "
