@@ -35,9 +35,9 @@ sys.path.insert(0, str(_here.parent))
 
 import numpy as np
 
+from benchmarks import expert_setup
 from study.analysis.fidelity import SEED_TABLE1
 from study.protocol import load_protocol
-from study.session import _setup
 from study.trial import CONDITIONS, run_trial
 
 #: The parameters searched: the driver's, not the lab's (Table 2's pool shares the lab), and not
@@ -63,15 +63,15 @@ def _one(job: tuple[int, str, Scales]) -> tuple[int, str, list[float]]:
     draw, condition, scales = job
     if not _protocol:
         _protocol.append(load_protocol("performance"))
-    protocol = _protocol[0]
-    p = protocol.population.draw(np.random.default_rng([draw, 1, 0]))
-    changed = {k: getattr(p, k) * v for k, v in scales.items()}
-    for k in SHARES:
-        if k in changed:
-            changed[k] = min(changed[k], 1.0)
-    p = dataclasses.replace(p, **changed)
-    kh = protocol.haptic_gain or protocol.haptic_default_gain
-    setup = _setup(protocol, condition, 1000 + draw, "lab", p, kh, False, protocol.time_limit_s)
+
+    def scaled(p: Any) -> Any:
+        changed = {k: getattr(p, k) * v for k, v in scales.items()}
+        for k in SHARES:
+            if k in changed:
+                changed[k] = min(changed[k], 1.0)
+        return dataclasses.replace(p, **changed)
+
+    setup = expert_setup(_protocol[0], draw, condition, scaled)
     return draw, condition, [float(x) for x in run_trial(setup, compiled=True).metrics]
 
 

@@ -23,9 +23,9 @@ sys.path.insert(0, str(_here.parent))
 
 import numpy as np
 
+from benchmarks import expert_setup
 from study.analysis.fidelity import SEED_TABLE1
 from study.protocol import load_protocol
-from study.session import _setup
 from study.trial import CONDITIONS, run_trial
 
 ROWS = (("ew_max", "|ew|MAX (rad/s)"), ("eL_max", "|eL|MAX (m)"), ("d_max", "||d||MAX (m)"))
@@ -34,10 +34,8 @@ ROWS = (("ew_max", "|ew|MAX (rad/s)"), ("eL_max", "|eL|MAX (m)"), ("d_max", "||d
 def _one(job: tuple[int, str, bool]) -> tuple[int, str, dict[str, float]]:
     seed, condition, no_yield = job
     protocol = load_protocol("performance")
-    p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
-    if no_yield:
-        p = dataclasses.replace(p, haptic_yield=0.0)
-    setup = _setup(protocol, condition, 1000 + seed, "lab", p, 52.0, False, 100.0)
+    unyielding = (lambda p: dataclasses.replace(p, haptic_yield=0.0)) if no_yield else None
+    setup = expert_setup(protocol, seed, condition, unyielding)
     m = run_trial(setup).metrics
     return seed, condition, {key: float(getattr(m, key)) for key, _ in ROWS}
 

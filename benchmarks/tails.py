@@ -30,10 +30,10 @@ sys.path.insert(0, str(_here.parent))
 import numpy as np
 from scipy.stats import kurtosis
 
+from benchmarks import expert_setup
 from controller.metrics import grasp_distance_error
 from study.analysis.fidelity import SEED_TABLE1
 from study.protocol import load_protocol
-from study.session import _setup
 from study.trial import CONDITIONS, run_trial
 
 ERRORS = ("eL", "ev", "ew")
@@ -73,9 +73,7 @@ def band_shares(x: np.ndarray, dt: float) -> list[float]:
 def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
     seed, condition = job
     protocol = load_protocol("performance")
-    p = protocol.population.draw(np.random.default_rng([seed, 1, 0]))
-    kh = protocol.haptic_gain or protocol.haptic_default_gain
-    setup = _setup(protocol, condition, 1000 + seed, "lab", p, kh, False, protocol.time_limit_s)
+    setup = expert_setup(protocol, seed, condition)
     s = run_trial(setup).signals
     L = protocol.controller.L
     series = {
