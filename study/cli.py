@@ -783,7 +783,6 @@ def _summaries(group: typer.Typer) -> None:
 
 def main() -> None:
     """Console-script entry point: usage errors become one line on stderr and exit code 2."""
-    _summaries(app)
     try:
         rc = app(standalone_mode=False)
     except TyperException as exc:
@@ -803,3 +802,6 @@ def main() -> None:
         typer.echo(f"error: {where}{what}; what was recorded before is kept", err=True)
         sys.exit(1)
     sys.exit(rc if isinstance(rc, int) else 0)
+
+
+_summaries(app)  # every command is registered by now, however the app is invoked
