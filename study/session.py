@@ -52,7 +52,7 @@ from study.store import (
     sha256_file,
     write_new,
 )
-from study.subjects import Plan, make_plan, subject_dir
+from study.subjects import Plan, make_plan, plural, subject_dir
 from study.trial import TrialResult, TrialSetup, run_trial
 
 
@@ -783,7 +783,8 @@ def _practice(
         },
     )
     append_manifest(cdir.parent, done)
-    say(f"{name}: practice over after {len(runs)} run(s), ended by the {ended_by.split(',')[0]}")
+    ended = ended_by.split(",")[0]
+    say(f"{name}: practice over after {plural(len(runs), 'run')}, ended by the {ended}")
 
 
 def _attempt_records(cdir: Path, seat: Seat) -> list[dict[str, Any]]:

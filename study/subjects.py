@@ -237,7 +237,7 @@ def load_plan(data: Path, subject: str) -> Plan:
     )
 
 
-def _count(n: int, thing: str) -> str:
+def plural(n: int, thing: str) -> str:
     """``n`` things, in English: 1 attempt, 2 attempts."""
     return f"{n} {thing}" + ("" if n == 1 else "s")
 
@@ -264,7 +264,7 @@ def status(data: Path, subject: str | None = None) -> list[str]:
                         over = (data / s / slug / "practice.json").exists()
                         parts.append(
                             f"{name} {'practice over' if over else 'practising'} "
-                            f"({_count(runs, 'practice run')})"
+                            f"({plural(runs, 'practice run')})"
                         )
                     continue
                 # the record says whether it failed under its protocol (older records do not:
@@ -280,7 +280,7 @@ def status(data: Path, subject: str | None = None) -> list[str]:
                 later = any((data / s / n.replace("/", "-")).is_dir() for n in plan.order[i + 1 :])
                 ended = (data / s / f"tlx-{slug}.json").exists() or later
                 state = "done" if ok else "ultimate failure" if ended else "in progress"
-                parts.append(f"{name} {state} ({_count(len(recs), 'attempt')}, {fails} failed)")
+                parts.append(f"{name} {state} ({plural(len(recs), 'attempt')}, {fails} failed)")
             line += "; " + (", ".join(parts) if parts else "no attempts yet")
             if (data / s / "survey.json").exists():
                 line += "; complete"

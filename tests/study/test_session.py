@@ -45,6 +45,10 @@ def test_a_whole_session_follows_the_plan(session) -> None:  # type: ignore[no-u
     practised = [e for e in events if e.startswith(tuple(plan.order)) and "practice run 1:" in e]
     assert [e.split(":")[0] for e in practised] == list(plan.order)
     assert all(e.endswith(": its 20 s of practice done") for e in practised), practised
+    for name in plan.order:  # the count in English: "1 run", "2 runs"
+        runs = len(list((data / "A" / name.replace("/", "-")).glob("practice-*.json")))
+        word = "run" if runs == 1 else "runs"
+        assert f"{name}: practice over after {runs} {word}, ended by the" in "\n".join(events)
     (line,) = status(data, "A")
     for name in plan.order:
         n = len(list((data / "A" / name.replace("/", "-")).glob("attempt-*.json")))
