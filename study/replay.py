@@ -42,6 +42,9 @@ class ReplayData:
     title: str
     line2: float | None  #: s
     robot_radius: float
+    #: command metres per handle metre (the controller's ``command_scale``): the device panel
+    #: draws the handle's plane, as the participant's screen does, at ``1 / scale``
+    scale: float = 1.0
 
 
 def load_replay(path: str | Path) -> ReplayData:
@@ -61,6 +64,10 @@ def load_replay(path: str | Path) -> ReplayData:
     line2 = next((t * 1e-9 for t, e, _ in log.events() if e == "line2"), None)
     end = [e for e in log.events() if e[1] not in ("start", "line2")]
     outcome = f", {end[-1][1]} at {end[-1][0] * 1e-9:.1f} s" if end else ""
+    try:
+        scale = float(json.loads(meta.get("controller") or "{}").get("command_scale", 1.0))
+    except (ValueError, TypeError, AttributeError):
+        scale = 1.0
     return ReplayData(
         t=ctl.t_ns.astype(np.float64) * 1e-9,
         q=q,
@@ -76,6 +83,7 @@ def load_replay(path: str | Path) -> ReplayData:
         f"participant {meta.get('participant', '?')}{outcome}",
         line2=line2,
         robot_radius=0.13,
+        scale=scale if math.isfinite(scale) and scale > 0 else 1.0,
     )
 
 
@@ -198,7 +206,8 @@ class Viewer:
         dev.set_xlim(lim, -lim)  # +xh is to the user's left
         dev.set_ylim(-lim, lim)
         dev.set_aspect("equal")
-        dev.set_title("master device space")
+        scaled = f" (the command is {data.scale:g} x the handle)" if data.scale != 1.0 else ""
+        dev.set_title("master device space" + scaled)
         dev.set_xlabel("xh (m, + left)")
         dev.set_ylabel("yh (m, + forward)")
         dev.legend(loc="lower left", fontsize=7)
@@ -225,7 +234,7 @@ class Viewer:
         self.heading.set_data([x2, x2 + 0.3 * math.cos(p2)], [y2, y2 + 0.3 * math.sin(p2)])
         ex, ey = d.efx[k], d.efy[k]
         self.feasible.set_data([-0.1 * ex, 0.1 * ex], [-0.1 * ey, 0.1 * ey])
-        xh, yh = d.xh[k], d.yh[k]
+        xh, yh = d.xh[k] / d.scale, d.yh[k] / d.scale  # the handle, as the screen draws it
         p = ex * xh + ey * yh
         self.command.set_data([xh], [yh])
         self.mismatch.set_data([p * ex, xh], [p * ey, yh])

@@ -100,6 +100,39 @@ def test_bad_replays(short_log: Path, tmp_path: Path) -> None:
         assert len(cli.stderr.strip().splitlines()) == 1
 
 
+def test_the_device_panel_draws_the_handle_inside_its_workspace(short_log: Path) -> None:
+    """The log's xh, yh are in the command space (the handle times ``command_scale``); the
+    panel draws the handle's plane, as the participant's screen does, so the command point
+    stays on the panel (it ran off its top at 2.5 times the handle)."""
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from study.logread import read_log
+    from study.replay import Viewer
+
+    log = read_log(short_log)
+    scale = json.loads(log.metadata["trial"]["controller"])["command_scale"]
+    assert scale == 2.5  # the paper protocol's command space
+    data = load_replay(short_log)
+    assert data.scale == scale
+    viewer = Viewer(data)
+    dev = viewer.fig.axes[1]  # the device panel (the top-down view is the first)
+    (x_hi, x_lo), (y_lo, y_hi) = dev.get_xlim(), dev.get_ylim()  # +xh drawn to the left
+    assert np.max(np.abs(data.yh)) > y_hi  # the command itself leaves the panel's range
+    for k in range(0, len(data.t), 50):
+        viewer.draw(k)
+        x, y = (float(np.asarray(v)[0]) for v in viewer.command.get_data())
+        assert (x, y) == pytest.approx((data.xh[k] / scale, data.yh[k] / scale))
+        assert x_lo <= x <= x_hi
+        assert y_lo <= y <= y_hi
+        mx, my = (np.asarray(v, dtype=float) for v in viewer.mismatch.get_data())  # d
+        assert (mx[1], my[1]) == (x, y)
+        assert np.hypot(mx[1] - mx[0], my[1] - my[0]) <= np.hypot(x, y) + 1e-12
+    assert "the command is 2.5 x the handle" in dev.get_title()
+
+
 def test_player_plays_pauses_and_changes_speed(short_log: Path) -> None:
     import matplotlib
 
