@@ -59,6 +59,7 @@ def fig_trajectories(
     for i, sid in enumerate(subjects):
         for j, c in enumerate(conditions):
             ax = axes[i, j]
+            ax.tick_params(labelsize=7)
             if course is not None:
                 draw_course(ax, course, wall=("0.35", 1.2), obstacle="0.7", line_width=1.5)
             run = runs[sid].get(c)
@@ -78,7 +79,6 @@ def fig_trajectories(
                 LineCollection(list(grasp), colors="k", linewidths=1.4, alpha=0.6, capstyle="round")
             )
             ax.set_title(f"{sid} {c}: T = {run.time_s:.1f} s", fontsize=8)
-            ax.tick_params(labelsize=7)
     from matplotlib.lines import Line2D
 
     handles = [
@@ -86,11 +86,17 @@ def fig_trajectories(
         Line2D([], [], color="tab:orange", lw=0.8, label="robot 2 (camera)"),
         Line2D([], [], color="k", lw=1.4, alpha=0.6, label="grasp, every 3 s"),
     ]
-    fig.legend(handles=handles, loc="upper right", fontsize=7, ncol=3)
+    height = 2.8 * nrow  # inches: the legend gets its own 0.45 in above the first row's titles
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=3)
     fig.supxlabel("x (m)")
     fig.supylabel("y (m)")
     fig.subplots_adjust(
-        left=0.07, right=0.99, bottom=0.06 / max(1, nrow / 2), top=0.97, wspace=0.1, hspace=0.25
+        left=0.07,
+        right=0.99,
+        bottom=0.06 / max(1, nrow / 2),
+        top=1.0 - 0.45 / height,
+        wspace=0.1,
+        hspace=0.25,
     )
     return fig
 
@@ -118,10 +124,16 @@ def fig_timeseries(
     trial that degrades: not in the performance protocol's, Section 4.2). Every panel has the
     same y scale, so the conditions compare at a glance; ``scale`` converts the log's unit to
     the label's (m to mm)."""
+    from matplotlib.lines import Line2D
+
+    ncol = min(8, max(1, len(runs)))
+    rows = -(-max(1, len(runs)) // ncol)
+    head = 0.32 + 0.25 * rows  # inches above the panels: the title, then the legend's rows
+    height = 2.0 * len(conditions) + 0.3 + head
     fig, axes = plt.subplots(
         len(conditions),
         1,
-        figsize=(9, 2.0 * len(conditions) + 0.6),
+        figsize=(9, height),
         sharex=True,
         sharey=True,
         squeeze=False,
@@ -143,10 +155,16 @@ def fig_timeseries(
         ax.tick_params(labelsize=8)
     note = " (dashed: gain degradation starts)" if degraded else ""
     title = f"{label}, per subject; one y scale for every condition{note}"
-    axes[0, 0].set_title(title, fontsize=10)
-    axes[0, 0].legend(ncol=min(8, max(1, len(runs))), fontsize=7, loc="upper right")
+    fig.suptitle(title, fontsize=10, y=1.0 - 0.05 / height, va="top")
+    # every subject, in its colour, whether or not the top panel's condition has its run
+    handles = [Line2D([], [], color=colours(i % 10), lw=0.8) for i in range(len(runs))]
+    top = 1.0 - 0.27 / height
+    fig.legend(handles, list(runs), ncol=ncol, fontsize=7, loc="upper center",
+               bbox_to_anchor=(0.5, top), frameon=False)  # fmt: skip
     axes[-1, 0].set_xlabel("t (s)")
-    fig.subplots_adjust(left=0.09, right=0.99, bottom=0.07, top=0.95, hspace=0.12)
+    fig.subplots_adjust(
+        left=0.09, right=0.99, bottom=0.4 / height, top=1.0 - head / height, hspace=0.12
+    )
     return fig
 
 
@@ -212,9 +230,11 @@ def fig_tlx(tlx: pd.DataFrame, survey: pd.DataFrame, conditions: Sequence[str]) 
         ax.set_xticks(np.arange(len(items)), [n for _, n in items])
         ax.set_ylim(0, 105)
         ax.set_ylabel("score (smaller is better)")
-    axes[0].legend(ncol=4, fontsize=8, loc="upper center")
-    axes[0].set_title("bars: mean over subjects; error bars: ±1 SD; dots: each subject", fontsize=9)
-    fig.tight_layout()
+    # above the panels, not over the top one's bars, which reach 100
+    fig.suptitle("bars: mean over subjects; error bars: ±1 SD; dots: each subject", fontsize=9)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, ncol=4, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, 0.97))
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.965))
     return fig
 
 

@@ -344,6 +344,59 @@ def test_time_series_share_one_y_scale_across_conditions_in_mm(demo_study: DemoS
     assert limits.pop()[1] >= 1000.0 * top * 0.99  # drawn in mm
 
 
+def test_no_legend_covers_a_panel_or_its_title(demo_study: DemoStudy) -> None:
+    """The trajectories' legend sat over the top right panels' titles (subject, condition, T),
+    the forms' over the top panel's bars and dots (which reach 100), the time series' over the
+    top panel's traces."""
+    import matplotlib.pyplot
+
+    from study.analysis import figures
+    from study.analysis.collect import collect
+
+    study = collect(demo_study.data, None, 1)
+    measured = study.attempts[study.attempts["measured"]]
+    runs: dict[str, dict[str, object]] = {}
+    for r in measured.itertuples():
+        runs.setdefault(str(r.subject), {})[str(r.condition)] = study.summaries[str(r.sha256)]
+    conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
+    one_row = dict(list(runs.items())[:1])
+    drawn = [
+        figures.fig_trajectories(one_row, conds, None),  # type: ignore[arg-type]
+        figures.fig_trajectories(runs, conds, None),  # type: ignore[arg-type]
+        figures.fig_tlx(study.tlx, study.survey, conds),
+        figures.fig_timeseries("eL", "eL (mm)", runs, conds, 1000.0),  # type: ignore[arg-type]
+    ]
+    for fig in drawn:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        (legend,) = fig.legends
+        box = legend.get_window_extent(renderer)
+        assert fig.bbox.x0 - 0.5 <= box.x0  # on the figure
+        assert box.x1 <= fig.bbox.x1 + 0.5
+        assert box.y1 <= fig.bbox.y1 + 0.5
+        for ax in fig.axes:
+            assert not box.overlaps(ax.get_window_extent(renderer))
+            if ax.get_title():
+                assert not box.overlaps(ax.title.get_window_extent(renderer)), ax.get_title()
+        suptitle = getattr(fig, "_suptitle", None)  # where matplotlib keeps the artist
+        if suptitle is not None:
+            assert not box.overlaps(suptitle.get_window_extent(renderer))
+        matplotlib.pyplot.close(fig)
+    titled = [ax for ax in drawn[1].axes if ax.get_title()]
+    assert len(titled) == len(runs) * len(conds)  # every panel kept its title
+    # the time series' legend names every subject, even one with no run in the top panel's
+    # condition (it named only those that had one)
+    (legend,) = drawn[3].legends
+    assert [t.get_text() for t in legend.get_texts()] == list(runs)
+    partial = {sid: {c: r for c, r in by.items() if c != conds[0]} for sid, by in runs.items()}
+    first = next(iter(partial))
+    partial[first] = runs[first]  # only the first subject has a run in the top panel's condition
+    fig = figures.fig_timeseries("eL", "eL (mm)", partial, conds, 1000.0)  # type: ignore[arg-type]
+    (legend,) = fig.legends
+    assert [t.get_text() for t in legend.get_texts()] == list(runs)
+    matplotlib.pyplot.close(fig)
+
+
 def test_the_degradation_line_only_where_the_trial_degraded(demo_study: DemoStudy) -> None:
     # the performance protocol (Section 4.2) crosses line 2 too, but does not degrade
     import dataclasses
@@ -364,7 +417,7 @@ def test_the_degradation_line_only_where_the_trial_degraded(demo_study: DemoStud
         fig = figures.fig_timeseries("eL", "eL (mm)", runs, conds, 1000.0)  # type: ignore[arg-type]
         lines = [ln for ax in fig.axes for ln in ax.get_lines() if ln.get_linestyle() == "--"]
         assert len(lines) == (len(measured) if dashed else 0)
-        assert ("gain degradation starts" in fig.axes[0].get_title()) == dashed
+        assert ("gain degradation starts" in fig.get_suptitle()) == dashed
         matplotlib.pyplot.close(fig)
 
 
