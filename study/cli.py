@@ -81,6 +81,35 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(code=1)
 
 
+#: Every command that takes one subject takes it either way: ``study plan A`` or, as ``study run``
+#: is usually typed, ``study plan --subject A``.
+SubjectArgument = Annotated[
+    str | None,
+    typer.Argument(help="A registered subject (or --subject).", show_default=False),
+]
+SubjectFlag = Annotated[
+    str | None,
+    typer.Option("--subject", help="The subject, as an option instead.", show_default=False),
+]
+
+
+class _SubjectUsage(typer.BadParameter):
+    """A usage error (exit code 2) in its own words, without "Invalid value"."""
+
+    def format_message(self) -> str:
+        return self.message
+
+
+def _the_subject(given: str | None, flag: str | None, command: str) -> str:
+    """The one subject named as the argument or with ``--subject``; a usage error otherwise."""
+    if given is not None and flag is not None and given != flag:
+        raise _SubjectUsage(f"two subjects, {given} and --subject {flag}: name one")
+    subject = given if given is not None else flag
+    if subject is None:
+        raise _SubjectUsage(f"which subject? study {command} A (or --subject A)")
+    return subject
+
+
 @app.command("closed-loop")
 def closed_loop_example(
     *,
@@ -279,12 +308,14 @@ def export(
 
 @app.command()
 def exclude(
-    subject: Annotated[str, typer.Argument(help="A registered subject.")],
+    subject: SubjectArgument = None,
     *,
+    subject_flag: SubjectFlag = None,
     reason: Annotated[str, typer.Option(help="Why (recorded, shown in every report).")],
     data: DataOption = Path("data"),
 ) -> None:
     """Leave a subject out of the analysis, with a recorded reason (the data are kept)."""
+    subject = _the_subject(subject, subject_flag, "exclude")
     from study.store import StoreError
     from study.subjects import SubjectError, exclude_subject
 
@@ -550,12 +581,14 @@ def subjects_list(*, data: DataOption = Path("data")) -> None:
 
 @app.command()
 def plan(
-    subject: Annotated[str, typer.Argument(help="A registered subject.")],
+    subject: SubjectArgument = None,
     *,
+    subject_flag: SubjectFlag = None,
     protocol: ProtocolOption = "paper",
     data: DataOption = Path("data"),
 ) -> None:
     """Write (or show) the subject's session plan: condition order and seeds."""
+    subject = _the_subject(subject, subject_flag, "plan")
     from study.protocol import ProtocolError, load_protocol
     from study.store import StoreError
     from study.subjects import SubjectError, make_plan
@@ -569,11 +602,16 @@ def plan(
 
 @app.command()
 def status(
-    subject: Annotated[str | None, typer.Argument(help="One subject (default: all).")] = None,
+    subject: Annotated[
+        str | None, typer.Argument(help="One subject (default: all; or --subject).")
+    ] = None,
     *,
+    subject_flag: SubjectFlag = None,
     data: DataOption = Path("data"),
 ) -> None:
     """Show where every subject stands."""
+    if subject is not None or subject_flag is not None:
+        subject = _the_subject(subject, subject_flag, "status")
     from study.store import StoreError
     from study.subjects import SubjectError
     from study.subjects import status as subject_status
@@ -587,8 +625,9 @@ def status(
 
 @app.command()
 def run(
+    subject: SubjectArgument = None,
     *,
-    subject: Annotated[str, typer.Option(help="A registered subject.")],
+    subject_flag: SubjectFlag = None,
     protocol: ProtocolOption = "paper",
     data: DataOption = Path("data"),
     rig: RigOption = "sim-lab",
@@ -597,6 +636,7 @@ def run(
 ) -> None:
     """Run or resume a subject's session on the rig: a synthetic participant on the simulated lab
     by default, or a person at the participant's screen (--rig sim-person)."""
+    subject = _the_subject(subject, subject_flag, "run")
     from devices.screen.station import ScreenError
     from study.log import LogError
     from study.protocol import ProtocolError, load_protocol
@@ -645,8 +685,9 @@ def check(*, rig: RigOption = "sim-lab") -> None:
 
 @app.command()
 def tlx(
-    subject: Annotated[str, typer.Argument(help="A registered subject.")],
+    subject: SubjectArgument = None,
     *,
+    subject_flag: SubjectFlag = None,
     condition: Annotated[str, typer.Option(help="NH/NV, H/NV, NH/V or H/V.", callback=_condition)],
     protocol: ProtocolOption = "paper",
     failures: Annotated[int, typer.Option(help="Failed attempts in this condition.", min=0)] = 0,
@@ -656,6 +697,7 @@ def tlx(
     data: DataOption = Path("data"),
 ) -> None:
     """Fill the NASA-TLX form for one condition in the terminal (saved once, never overwritten)."""
+    subject = _the_subject(subject, subject_flag, "tlx")
     from study.forms import FormAborted, Terminal, performance_index, run_tlx
     from study.protocol import ProtocolError, load_protocol
     from study.store import StoreError, SubjectLock, append_manifest, write_new
@@ -703,11 +745,13 @@ def tlx(
 
 @app.command()
 def survey(
-    subject: Annotated[str, typer.Argument(help="A registered subject with a plan.")],
+    subject: SubjectArgument = None,
     *,
+    subject_flag: SubjectFlag = None,
     data: DataOption = Path("data"),
 ) -> None:
     """Fill the closing survey (satisfaction and helpfulness per condition) in the terminal."""
+    subject = _the_subject(subject, subject_flag, "survey")
     from study.forms import FormAborted, Terminal, run_form, survey_items
     from study.store import StoreError, SubjectLock, append_manifest, write_new
     from study.subjects import SubjectError, load_plan, subject_dir, subjects

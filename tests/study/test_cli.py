@@ -266,3 +266,43 @@ def test_each_commands_summary_reads_as_one_line() -> None:
             )
             rows = [line for line in r.stdout.splitlines() if f" {name} " in line]
             assert any(summary in " ".join(row.split()) for row in rows), (name, summary, rows)
+
+
+def test_every_one_subject_command_takes_the_subject_either_way(tmp_path: Path) -> None:
+    """``study run --subject A`` is how a session is started, so the other commands that take
+    one subject take ``--subject A`` as well as ``A``; naming two, or none, is a usage error."""
+    data = str(tmp_path / "data")
+    for sid in ("A", "B"):
+        add = study("subjects", "add", sid, "--consent-given", "--consent-form", "v1",
+                    "--no-demographics", "--data", data)  # fmt: skip
+        assert add.returncode == 0, add.stderr
+    for command in ("plan", "status"):
+        positional, flagged = (
+            study(command, *s, "--data", data) for s in (["A"], ["--subject", "A"])
+        )
+        assert positional.returncode == flagged.returncode == 0, flagged.stderr
+        assert positional.stdout == flagged.stdout
+        assert flagged.stdout.startswith("A: ")
+        assert "B:" not in flagged.stdout  # the one subject, not all
+    done = study("run", "B", "--protocol", "performance", "--data", data)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().endswith("B: session complete")
+    again = study("run", "--subject", "B", "--protocol", "performance", "--data", data)
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.strip().endswith("B: session complete")  # resumed: nothing left to do
+    out = study("exclude", "--subject", "B", "--reason", "pilot", "--data", data)
+    assert out.returncode == 0, out.stderr
+    assert (tmp_path / "data" / "B" / "exclusion.json").is_file()
+    for command in ("plan", "run", "tlx", "survey", "exclude"):
+        extra = {"tlx": ["--condition", "H/V"], "exclude": ["--reason", "x"]}.get(command, [])
+        cases: tuple[tuple[list[str], str], ...] = (
+            (["A", "--subject", "B"], "two subjects, A and --subject B"),
+            ([], f"which subject? study {command} A (or --subject A)"),
+        )
+        for names, said in cases:
+            bad = study(command, *names, *extra, "--data", data)
+            assert bad.returncode == 2, (command, bad.stderr)
+            (line,) = bad.stderr.strip().splitlines()
+            assert line.startswith(f"error: {said}"), line
+    same = study("plan", "A", "--subject", "A", "--data", data)  # the same one twice is one
+    assert same.returncode == 0, same.stderr
