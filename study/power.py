@@ -795,7 +795,8 @@ def _figure(spec: PowerSpec, rows: list[PowerRow], stem: Path) -> list[Path]:
     ax.axhline(TARGET, color="k", lw=0.8, ls="--")
     ax.set_xlabel("participants (n)")
     ax.set_ylabel(f"power (p < {spec.analysis.alpha:g})")
-    ax.set_ylim(0, 1)
+    ax.set_ylim(-0.03, 1.03)  # a power of 0 or 1, and its bar, drawn whole
+    ax.set_yticks([0.0, 0.2, 0.4, 0.6, 0.8, 1.0])
     ax.set_xticks(list(spec.sizes))
     ax.set_title(
         f"{spec.protocol.name}: {spec.analysis.primary}, {spec.analysis.test} "
