@@ -86,7 +86,8 @@ def fig_trajectories(
         Line2D([], [], color="tab:orange", lw=0.8, label="robot 2 (camera)"),
         Line2D([], [], color="k", lw=1.4, alpha=0.6, label="grasp, every 3 s"),
     ]
-    height = 2.8 * nrow  # inches: the legend gets its own 0.45 in above the first row's titles
+    height = 2.8 * nrow  # inches; 0.45 in above the first row of panels: their titles, and above
+    # them the legend
     fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1.0), fontsize=7, ncol=3)
     fig.supxlabel("x (m)")
     fig.supylabel("y (m)")
