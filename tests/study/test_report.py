@@ -8,6 +8,7 @@ import math
 import shutil
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -327,20 +328,25 @@ def test_no_primary_analysis_without_the_protocol_that_ran(
     assert "is not here" in _declared_analysis("lost-protocol", set())[1]
 
 
-def test_time_series_share_one_y_scale_across_conditions_in_mm(demo_study: DemoStudy) -> None:
-    from study.analysis import figures
-    from study.analysis.collect import collect
-
+def _measured_runs(demo_study: DemoStudy) -> tuple[Any, dict[str, dict[str, Any]]]:
+    """The demo study collected, and its measured attempts' summaries by subject and condition."""
     study = collect(demo_study.data, None, 1)
     measured = study.attempts[study.attempts["measured"]]
-    runs: dict[str, dict[str, object]] = {}
+    runs: dict[str, dict[str, Any]] = {}
     for r in measured.itertuples():
         runs.setdefault(str(r.subject), {})[str(r.condition)] = study.summaries[str(r.sha256)]
+    return study, runs
+
+
+def test_time_series_share_one_y_scale_across_conditions_in_mm(demo_study: DemoStudy) -> None:
+    from study.analysis import figures
+
+    _, runs = _measured_runs(demo_study)
     conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
-    fig = figures.fig_timeseries("d", "mismatch ||d|| (mm)", runs, conds, 1000.0)  # type: ignore[arg-type]
+    fig = figures.fig_timeseries("d", "mismatch ||d|| (mm)", runs, conds, 1000.0)
     limits = {ax.get_ylim() for ax in fig.axes}
     assert len(limits) == 1  # one scale: a panel's small values are not blown up
-    top = max(float(np.max(s.series["d"])) for by in runs.values() for s in by.values())  # type: ignore[attr-defined]
+    top = max(float(np.max(s.series["d"])) for by in runs.values() for s in by.values())
     assert limits.pop()[1] >= 1000.0 * top * 0.99  # drawn in mm
 
 
@@ -351,20 +357,15 @@ def test_no_legend_covers_a_panel_or_its_title(demo_study: DemoStudy) -> None:
     import matplotlib.pyplot
 
     from study.analysis import figures
-    from study.analysis.collect import collect
 
-    study = collect(demo_study.data, None, 1)
-    measured = study.attempts[study.attempts["measured"]]
-    runs: dict[str, dict[str, object]] = {}
-    for r in measured.itertuples():
-        runs.setdefault(str(r.subject), {})[str(r.condition)] = study.summaries[str(r.sha256)]
+    study, runs = _measured_runs(demo_study)
     conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
     one_row = dict(list(runs.items())[:1])
     drawn = [
-        figures.fig_trajectories(one_row, conds, None),  # type: ignore[arg-type]
-        figures.fig_trajectories(runs, conds, None),  # type: ignore[arg-type]
+        figures.fig_trajectories(one_row, conds, None),
+        figures.fig_trajectories(runs, conds, None),
         figures.fig_tlx(study.tlx, study.survey, conds),
-        figures.fig_timeseries("eL", "eL (mm)", runs, conds, 1000.0),  # type: ignore[arg-type]
+        figures.fig_timeseries("eL", "eL (mm)", runs, conds, 1000.0),
     ]
     for fig in drawn:
         fig.canvas.draw()
@@ -391,7 +392,7 @@ def test_no_legend_covers_a_panel_or_its_title(demo_study: DemoStudy) -> None:
     partial = {sid: {c: r for c, r in by.items() if c != conds[0]} for sid, by in runs.items()}
     first = next(iter(partial))
     partial[first] = runs[first]  # only the first subject has a run in the top panel's condition
-    fig = figures.fig_timeseries("eL", "eL (mm)", partial, conds, 1000.0)  # type: ignore[arg-type]
+    fig = figures.fig_timeseries("eL", "eL (mm)", partial, conds, 1000.0)
     (legend,) = fig.legends
     assert [t.get_text() for t in legend.get_texts()] == list(runs)
     matplotlib.pyplot.close(fig)
