@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from devices.sim.participant import ParticipantParams
+from devices.sim.participant import RANGES, ParticipantParams
 
 #: What each distribution needs (and may have).
 _REQUIRED = {
@@ -193,6 +193,41 @@ def _distribution(entry: Any, where: str, allow_skill: bool = True) -> Distribut
     return Distribution(kind, args, str(entry.get("unit", "")), str(entry.get("source", "")))
 
 
+def _support(d: Distribution, skill: tuple[float, float]) -> tuple[float, float]:
+    """The lowest and highest value ``d`` can draw (``skill``: the skill factor's)."""
+    a = d.args
+    if d.kind == "fixed":
+        return a["value"], a["value"]
+    if d.kind == "uniform":
+        return a["low"], a["high"]
+    if d.kind == "normal":
+        if a["sd"] == 0.0:
+            x = float(np.clip(a["mean"], a.get("min", -math.inf), a.get("max", math.inf)))
+            return x, x
+        return a.get("min", -math.inf), a.get("max", math.inf)
+    if d.kind == "lognormal":
+        x = math.exp(a["mu"])
+        return (x, x) if a["sigma"] == 0.0 else (0.0, math.inf)
+    ends = sorted(
+        a["scale"] * k if math.isfinite(k) or a["scale"] != 0.0 else 0.0 for k in skill
+    )  # skill: scale x the skill factor
+    return ends[0], ends[1]
+
+
+def _within_range(name: str, d: Distribution, skill: tuple[float, float]) -> None:
+    """A parameter whose distribution can draw outside its physical range is refused."""
+    lo, hi = _support(d, skill)
+    low, high, open_low = RANGES[name]
+    below = lo <= low if open_low else lo < low
+    if below or hi > high:
+        bound = ("above" if open_low else "at least") + f" {low:g}"
+        span = f"{bound}" + (f" and at most {high:g}" if math.isfinite(high) else "")
+        unit = f" {d.unit}" if d.unit else ""
+        drawn = f"{lo:g}{unit}" if below else f"{hi:g}{unit}"
+        how = " (a normal law needs a min)" if d.kind == "normal" and "min" not in d.args else ""
+        raise PopulationError(f"parameters.{name}: must be {span}, but can draw {drawn}{how}")
+
+
 def parse_population(text: str, source: str = "population", path: Path | None = None) -> Population:
     """A population from TOML text; :class:`PopulationError` names what is wrong."""
     try:
@@ -220,6 +255,9 @@ def parse_population(text: str, source: str = "population", path: Path | None = 
     if missing:
         raise PopulationError(f"parameters.{missing[0]}: missing (every parameter needs an entry)")
     dists = {f: _distribution(params[f], f"parameters.{f}") for f in FIELDS}
+    skill_range = _support(skill, (1.0, 1.0))
+    for f in FIELDS:
+        _within_range(f, dists[f], skill_range)
     return Population(
         name,
         str(data.get("description", "")),

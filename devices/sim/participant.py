@@ -162,6 +162,46 @@ class ParticipantParams:
         return asdict(self)
 
 
+_UNIT = (0.0, 1.0, False)  #: a share or a switch: 0 to 1
+_NONNEGATIVE = (0.0, math.inf, False)
+_POSITIVE = (0.0, math.inf, True)  #: above 0 (a divisor, a stiffness, a distance)
+#: Each parameter's physical range: (lowest, highest, whether the lowest itself is excluded). A
+#: population file whose distribution can draw outside it is refused (study.population): a
+#: negative stiffness or gain, a yield beyond 1, a memory of 0 s would run, and mean nothing.
+RANGES: dict[str, tuple[float, float, bool]] = {
+    "reaction_delay": (0.0, 2.0, False),
+    "preferred_speed": _POSITIVE,
+    "near_distance": _POSITIVE,
+    "far_distance": _POSITIVE,
+    "k_far": _NONNEGATIVE,
+    "k_near": _NONNEGATIVE,
+    "k_int": _NONNEGATIVE,
+    "bend_slowdown": _UNIT,
+    "motor_noise": _NONNEGATIVE,
+    "hand_stiffness": _POSITIVE,
+    "hand_damping": _NONNEGATIVE,
+    "haptic_yield": _UNIT,
+    "visual_compliance": _NONNEGATIVE,
+    "lapse_rate": _NONNEGATIVE,
+    "lapse_duration": _NONNEGATIVE,
+    "cue_threshold": _NONNEGATIVE,
+    "force_threshold": _NONNEGATIVE,
+    "caution": _NONNEGATIVE,
+    "difficulty_memory": _POSITIVE,
+    "steer_to_cue": _UNIT,
+    "hand_drift": _NONNEGATIVE,
+    "drift_time": _POSITIVE,
+    "restraint": _NONNEGATIVE,
+    "speed_rise": _NONNEGATIVE,
+    "cue_expectation": _UNIT,
+    "difficulty_tolerance": _NONNEGATIVE,
+    "sliding_points": _UNIT,
+    "view_noise": _NONNEGATIVE,
+    "activation_time": _NONNEGATIVE,
+    "speed_correction": _NONNEGATIVE,
+}
+
+
 class SyntheticParticipant:
     """Drives the route: an :class:`devices.interfaces.Operator` holding the handle of a
     :class:`SimMaster`; :meth:`see` at the camera rate, :meth:`cue` at the visual-cue rate,

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from devices.sim.participant import ParticipantParams
+from devices.sim.participant import RANGES, ParticipantParams
 from study.population import (
     FIELDS,
     Learning,
@@ -169,12 +169,12 @@ def test_missing_and_unknown_parameters_and_bad_toml(tmp_path: Path) -> None:
     assert not (tmp_path / "d").exists()
 
 
-@given(
-    low=st.floats(-10, 10),
-    width=st.floats(0, 10),
+@given(  # within the parameters' physical ranges (a pool reaching outside them is refused)
+    low=st.floats(0.01, 1),
+    width=st.floats(0, 1),
     mean=st.floats(-10, 10),
     sd=st.floats(0, 5),
-    scale=st.floats(-5, 5),
+    scale=st.floats(0, 5),
     seed=st.integers(0, 2**32 - 1),
 )
 def test_draws_keep_to_their_distributions(
@@ -271,3 +271,77 @@ def test_bad_learning_entries_are_named(learning: str, message: str) -> None:
     bad = learning + top + params if learning.startswith("learning") else top + learning + params
     with pytest.raises(PopulationError, match=message):
         parse_population(bad)
+
+
+def _outside(name: str) -> list[float]:
+    """Values just outside a parameter's physical range."""
+    low, high, open_low = RANGES[name]
+    out = [low if open_low else low - 0.5]
+    if math.isfinite(high):
+        out.append(high + 0.5)
+    return out
+
+
+@pytest.mark.parametrize("name", FIELDS)
+def test_a_parameter_outside_its_physical_range_is_refused(name: str) -> None:
+    # a negative hand stiffness ran a whole session of collisions; a negative gain steered away
+    for value in _outside(name):
+        text = _pool_text(**{name: f'{{ distribution = "fixed", value = {value} }}'})
+        with pytest.raises(PopulationError, match=rf"^parameters\.{name}: must be "):
+            parse_population(text)
+        with pytest.raises(PopulationError, match=f"can draw {value:g}"):
+            parse_population(text)
+    low, high, open_low = RANGES[name]
+    edges = ([] if open_low else [low]) + ([high] if math.isfinite(high) else [low + 1.0])
+    for value in edges:  # the range's own edges are in it
+        pool = parse_population(
+            _pool_text(**{name: f'{{ distribution = "fixed", value = {value} }}'})
+        )
+        assert getattr(pool.draw(np.random.default_rng(1)), name) == value
+
+
+def test_a_law_that_can_reach_outside_the_range_is_refused() -> None:
+    unclipped = '{ distribution = "normal", mean = 300.0, sd = 20.0 }'
+    with pytest.raises(
+        PopulationError, match=r"hand_stiffness: .*can draw -inf \(a normal law needs a min\)"
+    ):
+        parse_population(_pool_text(hand_stiffness=unclipped))
+    clipped = '{ distribution = "normal", mean = 300.0, sd = 20.0, min = 100.0 }'
+    assert parse_population(_pool_text(hand_stiffness=clipped)).parameters["hand_stiffness"]
+    with pytest.raises(PopulationError, match="haptic_yield: must be at least 0 and at most 1"):
+        parse_population(
+            _pool_text(haptic_yield='{ distribution = "uniform", low = 0.5, high = 1.2 }')
+        )
+    with pytest.raises(PopulationError, match="haptic_yield"):  # unbounded above
+        parse_population(
+            _pool_text(haptic_yield='{ distribution = "lognormal", mu = -1, sigma = 0.2 }')
+        )
+    with pytest.raises(PopulationError, match="k_far: must be at least 0, but can draw -"):
+        parse_population(_pool_text(k_far='{ distribution = "skill", scale = -0.8 }'))
+    # a skill factor that can be negative makes every skill-scaled gain so
+    text = _pool_text().replace('distribution = "lognormal"', 'distribution = "normal"', 1)
+    text = text.replace("mu = 0.135", "mean = 1.0").replace("sigma = 0.15", "sd = 0.15")
+    with pytest.raises(PopulationError, match="k_far: must be at least 0, but can draw -inf"):
+        parse_population(text)
+
+
+@given(
+    st.sampled_from(FIELDS),
+    st.floats(-5.0, 5.0, allow_nan=False),
+    st.floats(0.0, 5.0, allow_nan=False),
+)
+def test_every_pool_that_loads_draws_within_the_ranges(name: str, low: float, width: float) -> None:
+    lo, hi, open_low = RANGES[name]
+    reaches_out = (low <= lo if open_low else low < lo) or low + width > hi
+    text = _pool_text(
+        **{name: f'{{ distribution = "uniform", low = {low!r}, high = {low + width!r} }}'}
+    )
+    if reaches_out:  # refused exactly when its law can draw outside the range
+        with pytest.raises(PopulationError, match=rf"^parameters\.{name}: must be "):
+            parse_population(text)
+        return
+    pool = parse_population(text)
+    for seed in range(5):
+        value = getattr(pool.draw(np.random.default_rng(seed)), name)
+        assert value > lo if open_low else value >= lo
+        assert value <= hi
