@@ -189,7 +189,9 @@ def make_plan(
         if plan.protocol_sha256 != protocol.sha256:
             raise SubjectError(
                 f"plan: {subject} was planned with protocol {plan.protocol} "
-                f"({plan.protocol_sha256[:12]}), not this one ({protocol.sha256[:12]})"
+                f"({plan.protocol_sha256[:12]}), not this one ({protocol.sha256[:12]}): a "
+                "subject's protocol does not change; put the file back as it was, or save the "
+                "change as a new protocol (another file and name) for new subjects"
             )
         return plan
     names = [c.name for c in protocol.conditions]

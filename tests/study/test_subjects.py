@@ -145,8 +145,9 @@ def test_a_plan_is_tied_to_its_protocol(tmp_path: Path) -> None:
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
     make_plan(data, "A", load_protocol("paper"))
-    with pytest.raises(SubjectError, match="was planned with protocol paper"):
+    with pytest.raises(SubjectError, match="was planned with protocol paper") as err:
         make_plan(data, "A", load_protocol("performance"))
+    assert "put the file back as it was, or save the change as a new protocol" in str(err.value)
 
 
 def test_records_are_never_overwritten(tmp_path: Path) -> None:
