@@ -97,6 +97,8 @@ class Study:
     hashes: dict[str, str] = field(default_factory=dict)  #: input file -> sha256
     #: protocol name -> the SHA-256 of the protocol file its subjects were planned with
     protocol_sha256: dict[str, set[str]] = field(default_factory=dict)
+    #: subject -> the SHA-256 of the protocol file its plan was made with
+    planned_with: dict[str, str] = field(default_factory=dict)
     cache_hits: int = 0
     cache_misses: int = 0
 
@@ -167,6 +169,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     subjects = sorted(p.parent.name for p in data.glob("*/subject.json")) if data.is_dir() else []
     exclusions: dict[str, str] = {}
     planned: dict[str, set[str]] = {}
+    planned_with: dict[str, str] = {}
     attempts: list[dict[str, Any]] = []
     tlx_rows: list[dict[str, Any]] = []
     survey_rows: list[dict[str, Any]] = []
@@ -202,6 +205,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         protocol = plan.get("protocol", "") if isinstance(plan, dict) else ""
         if isinstance(plan, dict) and isinstance(plan.get("protocol_sha256"), str):
             planned.setdefault(protocol, set()).add(plan["protocol_sha256"])
+            planned_with[sid] = plan["protocol_sha256"]
         order = plan.get("order", []) if isinstance(plan, dict) else []
         for rec_path in sorted(sdir.glob("*/attempt-*.json")):
             if not ATTEMPT_FILE.fullmatch(rec_path.name):
@@ -446,6 +450,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         summaries=summaries,
         hashes=hashes,
         protocol_sha256=planned,
+        planned_with=planned_with,
         cache_hits=hits,
         cache_misses=misses,
     )

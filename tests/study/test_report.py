@@ -672,6 +672,48 @@ def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: P
     assert not (reports / "performance" / "tlx.csv").exists()  # this protocol has no forms
 
 
+def test_subjects_planned_with_two_versions_of_a_protocol_are_reported_as_pooled(
+    tmp_path: Path,
+) -> None:
+    """A protocol file edited between two subjects keeps its name: its subjects' attempts are
+    pooled in one table, which the report said nothing of."""
+    import hashlib
+
+    from protocols import ROOT
+
+    data, reports = tmp_path / "data", tmp_path / "reports"
+    shutil.copytree(Path(str(ROOT)) / "courses", tmp_path / "courses")
+    shutil.copytree(Path(str(ROOT)) / "populations", tmp_path / "populations")
+    proto = tmp_path / "performance.toml"
+    text = (Path(str(ROOT)) / "performance.toml").read_text()
+    shas = []
+    for sid, version in (("A", text), ("B", text + "# edited after A\n"), ("C", text)):
+        proto.write_text(version)
+        shas.append(hashlib.sha256(version.encode()).hexdigest())
+        for args in (
+            ("subjects", "add", sid, "--consent-given", "--consent-form", "v1"),
+            ("run", "--subject", sid),
+        ):
+            r = run_study(*args, "--protocol", str(proto), "--data", str(data))
+            assert r.returncode == 0, r.stderr
+    r = run_study("report", "--data", str(data), "--reports", str(reports), "--no-figures")
+    assert r.returncode == 0, r.stderr
+    assert "performance: 2 versions of this protocol's file, pooled" in r.stdout
+    md = (reports / "report.md").read_text()
+    assert (
+        f"**2 versions of this protocol's file**: its subjects were planned with files of "
+        f"different SHA-256 (A, C with {shas[0][:12]}; B with {shas[1][:12]})."
+    ) in md
+    # one version for every subject: no such note
+    shutil.rmtree(data / "B")
+    r = run_study(
+        "report", "--data", str(data), "--reports", str(tmp_path / "again"), "--no-figures"
+    )
+    assert r.returncode == 0, r.stderr
+    assert "versions of this protocol" not in (tmp_path / "again" / "report.md").read_text()
+    assert "versions" not in r.stdout
+
+
 def test_a_statistic_that_fails_is_noted_not_fatal() -> None:
     from study.analysis.report import _try
 
