@@ -224,10 +224,10 @@ def write_report(
         unmeasured = _unmeasured(pa)
         if unmeasured:
             md.append(f"No measured attempt (left out of that condition's table): {unmeasured}.")
-        versions = _versions(subjects, study.planned_with)
-        if versions:
+        n_versions, versions = _versions(subjects, study.planned_with)
+        if n_versions > 1:
             md.append(versions)
-            console.append(f"{protocol}: {versions.split(':', 1)[0].strip('*')}, pooled")
+            console.append(f"{protocol}: {n_versions} versions of this protocol's file, pooled")
         md.append("")
         title = (
             f"Table {which}: {'performance experiment' if which == 1 else 'human-subject study'} "
@@ -562,19 +562,19 @@ def _branch_note(measured: pd.DataFrame) -> str:
     )
 
 
-def _versions(subjects: list[str], planned_with: dict[str, str]) -> str:
-    """A warning when a protocol's subjects were planned with different versions of its file
-    (its name kept, its text changed between them), or "" when they were not."""
+def _versions(subjects: list[str], planned_with: dict[str, str]) -> tuple[int, str]:
+    """How many versions of a protocol's file its subjects were planned with (its name kept, its
+    text changed between them), and when more than one, the warning that says which."""
     by: dict[str, list[str]] = {}
     for s in subjects:
         if s in planned_with:
             by.setdefault(planned_with[s], []).append(s)
     if len(by) < 2:
-        return ""
+        return len(by), ""
     parts = "; ".join(
         f"{', '.join(ss)} with {sha[:12]}" for sha, ss in sorted(by.items(), key=lambda kv: kv[1])
     )
-    return (
+    return len(by), (
         f"**{len(by)} versions of this protocol's file**: its subjects were planned with files of "
         f"different SHA-256 ({parts}). Their attempts are pooled in every table and test below; "
         "a changed protocol is best saved under another name."
