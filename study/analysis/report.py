@@ -170,12 +170,9 @@ def write_report(
         f"teleop-study {__version__}",
         "",
     ]
-    if a["synthetic"].any():
-        md += [
-            "**Synthetic data**: some or all attempts come from synthetic participants on the "
-            "simulated lab.",
-            "",
-        ]
+    note = _synthetic_note(a)
+    if note:
+        md += [note, ""]
     if "haptic_display" in a and len(a):
         shown = a[a["haptic"].astype(bool)]
         for display in sorted(set(shown["haptic_display"]) - {"device"}):
@@ -559,6 +556,27 @@ def _branch_note(measured: pd.DataFrame) -> str:
         f" Robot 1 turned around (more than 90 degrees from the camera robot's heading: the "
         f"tracking control's other branch, docs/controller.md) in {len(hit)} of {len(turned)} "
         f"measured attempts: {which}."
+    )
+
+
+def _synthetic_note(a: pd.DataFrame) -> str:
+    """Whether the attempts come from synthetic participants: all of them, or which subjects
+    when the data mix them with people's (every table pools the two)."""
+    synthetic = a["synthetic"].fillna(False).astype(bool) if len(a) else a["synthetic"]
+    if not synthetic.any():
+        return ""
+    if synthetic.all():
+        return (
+            "**Synthetic data**: every attempt comes from synthetic participants on the "
+            "simulated lab."
+        )
+    who = sorted(set(a.loc[synthetic, "subject"].astype(str)))
+    people = sorted(set(a.loc[~synthetic, "subject"].astype(str)))
+    return (
+        f"**Synthetic data mixed with people's**: {int(synthetic.sum())} of {len(a)} attempts "
+        f"come from synthetic participants (subject{'s' if len(who) > 1 else ''} "
+        f"{', '.join(who)}), the rest from people ({', '.join(people)}). Every table and test "
+        "below pools them; `study exclude` leaves the synthetic ones out of a study of people."
     )
 
 

@@ -224,6 +224,7 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
     assert "The simulated lab's ground truth (`/sim/truth`): the largest true |eL|" in md
     assert "versions of the simulated lab" not in md  # every attempt on the current lab
     assert "no pairwise difference can reach significance" in md  # N <= 4, 6 pairs
+    assert "**Synthetic data**: every attempt comes from synthetic participants" in md
     pdir = reports / "paper"
     for ext in ("md", "tex", "csv"):
         assert (pdir / f"table2.{ext}").stat().st_size > 0
@@ -712,6 +713,24 @@ def test_subjects_planned_with_two_versions_of_a_protocol_are_reported_as_pooled
     assert r.returncode == 0, r.stderr
     assert "versions of this protocol" not in (tmp_path / "again" / "report.md").read_text()
     assert "versions" not in r.stdout
+
+
+def test_the_report_says_which_subjects_are_synthetic_when_people_are_there_too() -> None:
+    from study.analysis.report import _synthetic_note
+
+    def attempts(*rows: tuple[str, bool]) -> pd.DataFrame:
+        return pd.DataFrame({"subject": [r[0] for r in rows], "synthetic": [r[1] for r in rows]})
+
+    assert _synthetic_note(attempts(("P1", False), ("P2", False))) == ""
+    assert _synthetic_note(attempts()) == ""
+    assert _synthetic_note(attempts(("S01", True), ("S02", True))).startswith(
+        "**Synthetic data**: every attempt comes from synthetic participants"
+    )
+    mixed = _synthetic_note(attempts(("S01", True), ("S01", True), ("P1", False), ("S02", True)))
+    assert mixed.startswith("**Synthetic data mixed with people's**: 3 of 4 attempts")
+    assert "(subjects S01, S02), the rest from people (P1)" in mixed
+    one = _synthetic_note(attempts(("S01", True), ("P1", False), ("P2", False)))
+    assert "(subject S01), the rest from people (P1, P2)" in one
 
 
 def test_a_statistic_that_fails_is_noted_not_fatal() -> None:
