@@ -219,6 +219,8 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
             row: dict[str, Any] = {
                 "subject": sid,
                 "protocol": protocol,
+                #: the protocol file's SHA-256 the subject was planned with ("": no plan)
+                "protocol_sha256": planned_with.get(sid, ""),
                 "condition": cond,
                 "haptic": HAPTIC.get(cond),
                 "visual": VISUAL.get(cond),
@@ -388,6 +390,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     columns = [
         "subject",
         "protocol",
+        "protocol_sha256",
         "condition",
         "haptic",
         "visual",

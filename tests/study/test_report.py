@@ -594,6 +594,9 @@ def test_export_writes_one_tidy_row_per_attempt(demo_study: DemoStudy, tmp_path:
 
         usable = frame[frame["usable"].astype(bool)]
         assert set(usable["lab"]) == {f"lab revision {PROFILE_REVISION}"}  # from each log
+        for sid, sha in frame.groupby("subject")["protocol_sha256"]:  # the plan's protocol file
+            plan = json.loads((demo_study.data / str(sid) / "plan.json").read_text())
+            assert set(sha) == {plan["protocol_sha256"]}
 
 
 @pytest.mark.parametrize(
