@@ -274,30 +274,33 @@ def survey_items(conditions: list[str]) -> list[Item]:
     return items
 
 
+#: Every demographic question can be declined: the last choice of each.
+DECLINED = "prefer not to say"
+
 DEMOGRAPHICS = [
     Item(
         "age_band",
         "Age",
         "Your age band.",
-        options=("18-19", "20-29", "30-39", "40-49", "50-59", "60+"),
+        options=("18-19", "20-29", "30-39", "40-49", "50-59", "60+", DECLINED),
     ),
     Item(
         "handedness",
         "Handedness",
         "Which hand do you write with?",
-        options=("right", "left", "both"),
+        options=("right", "left", "both", DECLINED),
     ),
     Item(
         "games",
         "Video games",
         "How often do you play video games?",
-        options=("never", "sometimes", "weekly", "daily"),
+        options=("never", "sometimes", "weekly", "daily", DECLINED),
     ),
     Item(
         "teleoperation",
         "Teleoperation",
         "Have you driven robots or drones remotely before?",
-        options=("never", "a few times", "often"),
+        options=("never", "a few times", "often", DECLINED),
     ),
 ]
 

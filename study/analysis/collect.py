@@ -99,6 +99,8 @@ class Study:
     protocol_sha256: dict[str, set[str]] = field(default_factory=dict)
     #: subject -> the SHA-256 of the protocol file its plan was made with
     planned_with: dict[str, str] = field(default_factory=dict)
+    #: subject -> its answers to the demographics form at registration (those who filled it)
+    demographics: dict[str, dict[str, str]] = field(default_factory=dict)
     cache_hits: int = 0
     cache_misses: int = 0
 
@@ -170,6 +172,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     exclusions: dict[str, str] = {}
     planned: dict[str, set[str]] = {}
     planned_with: dict[str, str] = {}
+    demographics: dict[str, dict[str, str]] = {}
     attempts: list[dict[str, Any]] = []
     tlx_rows: list[dict[str, Any]] = []
     survey_rows: list[dict[str, Any]] = []
@@ -191,11 +194,14 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     for sid in list(subjects):
         sdir = data / sid
         try:
-            consent_record(data, sid)
+            registered = consent_record(data, sid)
         except SubjectError as exc:  # no consent on record: none of the subject's data is used
             problems.append(Problem(f"{sid}/subject.json", str(exc).split(": ", 1)[-1]))
             subjects.remove(sid)
             continue
+        answers = registered.get("demographics")
+        if isinstance(answers, dict) and answers:
+            demographics[sid] = {str(k): str(v) for k, v in answers.items()}
         plan = load(sdir / "plan.json") if (sdir / "plan.json").exists() else None
         excl = sdir / "exclusion.json"
         if excl.exists():
@@ -454,6 +460,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         hashes=hashes,
         protocol_sha256=planned,
         planned_with=planned_with,
+        demographics=demographics,
         cache_hits=hits,
         cache_misses=misses,
     )

@@ -221,6 +221,9 @@ def write_report(
         unmeasured = _unmeasured(pa)
         if unmeasured:
             md.append(f"No measured attempt (left out of that condition's table): {unmeasured}.")
+        people = _demographics_line(subjects, study.demographics)
+        if people:
+            md.append(people)
         n_versions, versions = _versions(subjects, study.planned_with)
         if n_versions > 1:
             md.append(versions)
@@ -556,6 +559,28 @@ def _branch_note(measured: pd.DataFrame) -> str:
         f" Robot 1 turned around (more than 90 degrees from the camera robot's heading: the "
         f"tracking control's other branch, docs/controller.md) in {len(hit)} of {len(turned)} "
         f"measured attempts: {which}."
+    )
+
+
+def _demographics_line(subjects: list[str], answers: dict[str, dict[str, str]]) -> str:
+    """The demographics form's answers of these subjects, counted per choice in the form's order
+    (the seed describes its subjects so: "all aged between 20 and 39"); "" if none filled it."""
+    from study.forms import DEMOGRAPHICS
+
+    filled = [answers[s] for s in subjects if s in answers]
+    if not filled:
+        return ""
+    parts = []
+    for item in DEMOGRAPHICS:
+        given = [a[item.key] for a in filled if item.key in a]
+        counts = [f"{o} {given.count(o)}" for o in item.options if given.count(o)]
+        counts += [f"{o} {given.count(o)}" for o in sorted(set(given) - set(item.options))]
+        if counts:
+            parts.append(f"{item.label.lower()} {', '.join(counts)}")
+    return (
+        f"Participants (the demographics form, {len(filled)} of {len(subjects)} subjects): "
+        + "; ".join(parts)
+        + "."
     )
 
 

@@ -260,9 +260,9 @@ def test_demographics_form_at_registration(tmp_path: Path) -> None:
     t.keys(RIGHT, RIGHT)  # age: first option, then the next: 20-29
     t.keys(DOWN, RIGHT)  # handedness: right
     t.keys(
-        DOWN, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT
-    )  # games: never, then 5 on: wraps to sometimes
-    t.keys(DOWN, LEFT)  # teleoperation: Left from unset picks the first, never
+        DOWN, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT, RIGHT
+    )  # games: never, then 6 on past its 5 choices: wraps to sometimes
+    t.keys(DOWN, LEFT, LEFT)  # teleoperation: Left from unset picks the first, then back round
     t.keys(DOWN)
     t.keys(ENTER, settle="Save these answers?")
     os.write(t.master, b"y")
@@ -273,7 +273,7 @@ def test_demographics_form_at_registration(tmp_path: Path) -> None:
         "age_band": "20-29",
         "handedness": "right",
         "games": "sometimes",
-        "teleoperation": "never",
+        "teleoperation": "prefer not to say",  # every question can be declined: its last choice
     }
     assert rec["consent"]["form_version"] == "v1"
 

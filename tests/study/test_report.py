@@ -718,6 +718,49 @@ def test_subjects_planned_with_two_versions_of_a_protocol_are_reported_as_pooled
     assert "versions" not in r.stdout
 
 
+def test_the_report_counts_the_demographics_answers_of_each_protocols_subjects(
+    tmp_path: Path,
+) -> None:
+    from study.forms import DECLINED
+    from study.subjects import add_subject
+
+    data, reports = tmp_path / "data", tmp_path / "reports"
+    answers = {
+        "A": {
+            "age_band": "20-29",
+            "handedness": "right",
+            "games": "weekly",
+            "teleoperation": "never",
+        },
+        "B": {
+            "age_band": "30-39",
+            "handedness": "right",
+            "games": DECLINED,
+            "teleoperation": "never",
+        },
+        "C": None,  # registered without the form
+        "D": {
+            "age_band": "20-29",
+            "handedness": "left",
+            "games": "never",
+            "teleoperation": "often",
+        },
+    }
+    for sid, given in answers.items():
+        add_subject(data, sid, consent_given=True, form_version="v1", demographics=given)
+        r = run_study("run", "--subject", sid, "--protocol", "performance", "--data", str(data))
+        assert r.returncode == 0, r.stderr
+    r = run_study("exclude", "D", "--reason", "pilot", "--data", str(data))
+    assert r.returncode == 0, r.stderr
+    r = run_study("report", "--data", str(data), "--reports", str(reports), "--no-figures")
+    assert r.returncode == 0, r.stderr
+    md = (reports / "report.md").read_text()
+    assert (
+        "Participants (the demographics form, 2 of 3 subjects): age 20-29 1, 30-39 1; "
+        "handedness right 2; video games weekly 1, prefer not to say 1; teleoperation never 2."
+    ) in md  # D is excluded, C filled no form; in the form's order of choices
+
+
 def test_the_report_says_which_subjects_are_synthetic_when_people_are_there_too() -> None:
     from study.analysis.report import _synthetic_note
 
