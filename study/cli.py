@@ -718,7 +718,8 @@ def tlx(
         lock = SubjectLock(path.parent, "study tlx")
         try:
             with Terminal() as term:
-                answers = run_tlx(term, f"subject {subject}, condition {name}", proto.tlx_weights)
+                title = f"subject {subject}, condition {name}"
+                answers = run_tlx(term, title, proto.tlx_weights, degraded=proto.degrade_at_line2)
         except BaseException:
             lock.release()
             raise

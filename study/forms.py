@@ -240,13 +240,21 @@ TLX_FORM = [Item(k, name, q, ends) for k, name, q, ends in TLX_ITEMS]
 
 
 def run_tlx(
-    term: Terminal, title: str, weights: bool, key: Callable[[], str] | None = None
+    term: Terminal,
+    title: str,
+    weights: bool,
+    key: Callable[[], str] | None = None,
+    degraded: bool = True,
 ) -> TlxAnswers:
-    """Fill the TLX on ``term``; returns the confirmed answers or raises :class:`FormAborted`."""
+    """Fill the TLX on ``term``; returns the confirmed answers or raises :class:`FormAborted`.
+    ``degraded``: the protocol's tracking degrades at the red line, and the form asks about the
+    part after it (the seed's Section 4.3); otherwise about the whole trial."""
     read = key or term.key
     header = [
         f"NASA-TLX: {title}",
-        "Rate the part of the trial after the red line (degraded tracking).",
+        "Rate the part of the trial after the red line (degraded tracking)."
+        if degraded
+        else "Rate the trial as a whole.",
         "",
     ]
     values: dict[str, int | str] | None = None

@@ -377,7 +377,9 @@ def _conditions(
                 )
             else:
                 title = f"subject {subject}, condition {name}"
-                answers = _person_form(seat, run_tlx, title, protocol.tlx_weights)
+                answers = _person_form(
+                    seat, run_tlx, title, protocol.tlx_weights, None, protocol.degrade_at_line2
+                )
             write_new(
                 tlx_path,
                 {

@@ -384,3 +384,24 @@ def test_a_lone_esc_does_not_swallow_the_next_key() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_the_tlx_asks_about_the_degraded_part_only_where_the_protocol_degrades() -> None:
+    """The form said "after the red line (degraded tracking)" in a protocol without degradation."""
+    from study.forms import CTRL_C, FormAborted, run_tlx
+
+    class Screen:
+        def __init__(self) -> None:
+            self.shown: list[list[str]] = []
+
+        def show(self, lines: list[str]) -> None:
+            self.shown.append(lines)
+
+    for degraded, said in ((True, "after the red line (degraded tracking)"),
+                           (False, "Rate the trial as a whole.")):  # fmt: skip
+        screen = Screen()
+        with pytest.raises(FormAborted):
+            run_tlx(screen, "subject A, condition H/V", False, lambda: CTRL_C, degraded=degraded)  # type: ignore[arg-type]
+        (first,) = screen.shown
+        assert first[0] == "NASA-TLX: subject A, condition H/V"
+        assert said in first[1]
