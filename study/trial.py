@@ -111,7 +111,8 @@ class TrialResult:
     metrics_degraded: TrialMetrics | None  #: from line 2 on
     participant: ParticipantParams | None  #: the synthetic participant (None: a person)
     signals: dict[str, NDArray[np.float64]]  #: controller-rate samples
-    #: what the participant lived from line 2 on (:func:`study.experience.experience_of`)
+    #: what the participant lived from line 2 on, or over the whole run in a trial that does
+    #: not degrade (:func:`study.experience.experience_of`): what its forms ask about
     experience: dict[str, float] | None = None
 
     def summary(self) -> dict[str, Any]:
@@ -485,7 +486,8 @@ def _result(
     if line2_time is not None:
         mask = signals["t"] >= line2_time
         degraded = trial_metrics(eL[mask], signals["ev"][mask], signals["ew"][mask], dn[mask])
-    since = line2_time if line2_time is not None else 0.0
+    # what the forms ask about: from line 2 on where the gains degrade there, else the whole run
+    since = line2_time if line2_time is not None and setup.degrade else 0.0
     own = getattr(operator, "experience", None)
     felt = own(round(since * 1e9)) if callable(own) else None
     lived = None

@@ -125,6 +125,14 @@ def test_a_trial_carries_what_its_synthetic_participant_lived() -> None:
     quiet = run_trial(TrialSetup(condition="NH/NV", seed=2, participant=3, time_limit=20.0))
     assert quiet.experience is not None
     assert quiet.experience["felt_force_rms"] == 0.0  # no force on the hand without the cue
+    # a trial that does not degrade at line 2 is lived (and rated) whole, as its forms ask
+    whole = run_trial(
+        TrialSetup(condition="H/NV", seed=2, participant=3, time_limit=20.0, degrade=False)
+    )
+    assert whole.line2_time is not None
+    assert whole.experience is not None
+    assert whole.experience["mismatch_rms"] == pytest.approx(whole.metrics.d_rms)
+    assert whole.experience["mismatch_rms"] != pytest.approx(whole.metrics_degraded.d_rms)  # type: ignore[union-attr]
 
 
 def test_a_synthetic_sessions_forms_come_from_its_records(demo_study) -> None:  # type: ignore[no-untyped-def]
