@@ -587,7 +587,7 @@ def _demographics_line(subjects: list[str], answers: dict[str, dict[str, str]]) 
 def _synthetic_note(a: pd.DataFrame) -> str:
     """Whether the attempts come from synthetic participants: all of them, or which subjects
     when the data mix them with people's (every table pools the two)."""
-    synthetic = a["synthetic"].fillna(False).astype(bool) if len(a) else a["synthetic"]
+    synthetic = a["synthetic"].eq(True)
     if not synthetic.any():
         return ""
     if synthetic.all():
