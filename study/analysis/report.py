@@ -221,6 +221,9 @@ def write_report(
         unmeasured = _unmeasured(pa)
         if unmeasured:
             md.append(f"No measured attempt (left out of that condition's table): {unmeasured}.")
+        gains = _kh_line(measured)
+        if gains:
+            md.append(gains)
         people = _demographics_line(subjects, study.demographics)
         if people:
             md.append(people)
@@ -559,6 +562,24 @@ def _branch_note(measured: pd.DataFrame) -> str:
         f" Robot 1 turned around (more than 90 degrees from the camera robot's heading: the "
         f"tracking control's other branch, docs/controller.md) in {len(hit)} of {len(turned)} "
         f"measured attempts: {which}."
+    )
+
+
+def _kh_line(measured: pd.DataFrame) -> str:
+    """The haptic gain the measured attempts of the H conditions ran with (each log's ``kh``):
+    one for everybody, or each subject's (the seed's subjects chose theirs, Section 4.3)."""
+    h = measured[measured["haptic"].eq(True) & measured["kh"].notna()]
+    if h.empty:
+        return ""
+    by = {str(s): sorted({float(k) for k in g["kh"]}) for s, g in h.groupby("subject")}
+    every = sorted({k for ks in by.values() for k in ks})
+    if len(every) == 1:
+        return f"Haptic gain kh in the H conditions: {every[0]:g} N/m for every subject."
+    each = ", ".join(f"{s} {'/'.join(f'{k:g}' for k in ks)}" for s, ks in sorted(by.items()))
+    values = [k for ks in by.values() for k in ks]
+    return (
+        f"Haptic gain kh in the H conditions (N/m, each subject's): {each}; mean "
+        f"{sum(values) / len(values):.1f}, range {min(values):g}-{max(values):g}."
     )
 
 

@@ -225,6 +225,13 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
     assert "versions of the simulated lab" not in md  # every attempt on the current lab
     assert "no pairwise difference can reach significance" in md  # N <= 4, 6 pairs
     assert "**Synthetic data**: every attempt comes from synthetic participants" in md
+    # each subject's haptic gain, as its session recorded the one it chose (haptic.json)
+    chosen = {
+        p.parent.parent.name: json.loads(p.read_text())["kh"]
+        for p in demo_study.data.glob("S0*/H-NV/haptic.json")
+    }
+    each = ", ".join(f"{s} {k:g}" for s, k in sorted(chosen.items()))
+    assert f"Haptic gain kh in the H conditions (N/m, each subject's): {each}; mean " in md
     pdir = reports / "paper"
     for ext in ("md", "tex", "csv"):
         assert (pdir / f"table2.{ext}").stat().st_size > 0
@@ -651,6 +658,7 @@ def test_the_performance_protocol_gives_table_one_over_the_whole_run(tmp_path: P
     assert "performance: Table 1 (NH/NV N=1, H/NV N=1, NH/V N=1, H/V N=1)" in r.stdout
     md = (reports / "report.md").read_text()
     assert "Metrics over the whole run (Section 4.2)" in md
+    assert "Haptic gain kh in the H conditions: 52 N/m for every subject." in md  # fixed (4.2)
     table = pd.read_csv(reports / "performance" / "table1.csv", index_col=0)
     assert list(table.index) == [
         "|eL|RMS (m)",
