@@ -244,6 +244,15 @@ def write_report(
             _write(stem.with_suffix(".csv"), to_csv(table)),
         ]
         md += [to_markdown(table), "", _grasp_note(measured) + _branch_note(measured), ""]
+        orders = _orders_table(pa, conds)
+        if orders:
+            md += [
+                "Condition order (how many subjects met each condition at each position; a "
+                "balanced design has the same count everywhere):",
+                "",
+                orders,
+                "",
+            ]
         console.append(
             f"{protocol}: Table {which} ("
             + ", ".join(f"{c} N={n}" for c, n in zip(table.columns, table.n, strict=True))
@@ -512,6 +521,21 @@ def _forms_table(frame: pd.DataFrame, items: Any, conds: list[str]) -> str:
     ns = [str(frame[frame["condition"] == c]["subject"].nunique()) for c in conds]
     rows.append(["N (subjects)", *ns])
     return _md_table(["item", *conds], rows)
+
+
+def _orders_table(attempts: pd.DataFrame, conds: list[str]) -> str:
+    """Subjects per condition and position in their planned order (a Latin square balances
+    them); "" with fewer than two subjects or no positions recorded."""
+    known = attempts.dropna(subset=["position"])
+    per = known.drop_duplicates(["subject", "condition"])
+    if per["subject"].nunique() < 2:
+        return ""
+    positions = sorted({int(p) for p in per["position"]})
+    rows = []
+    for c in conds:
+        mine = per[per["condition"] == c]["position"].astype(int)
+        rows.append([c, *(str(int((mine == p).sum())) for p in positions)])
+    return _md_table(["condition", *(f"position {p}" for p in positions)], rows)
 
 
 def _grasp_note(measured: pd.DataFrame) -> str:

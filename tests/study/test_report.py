@@ -225,6 +225,11 @@ def test_the_report_through_the_real_command(demo_study: DemoStudy) -> None:
     assert "versions of the simulated lab" not in md  # every attempt on the current lab
     assert "no pairwise difference can reach significance" in md  # N <= 4, 6 pairs
     assert "**Synthetic data**: every attempt comes from synthetic participants" in md
+    # the condition orders, counted from the subjects' plans
+    plans = [json.loads(p.read_text()) for p in sorted(demo_study.data.glob("S0*/plan.json"))]
+    for cond in ("NH/NV", "H/NV", "NH/V", "H/V"):
+        at = [sum(1 for plan in plans if plan["order"].index(cond) == i) for i in range(4)]
+        assert f"| {cond} | {' | '.join(map(str, at))} |" in md
     # each subject's haptic gain, as its session recorded the one it chose (haptic.json)
     chosen = {
         p.parent.parent.name: json.loads(p.read_text())["kh"]
