@@ -219,18 +219,19 @@ def write_report(
             )
         )
         unmeasured = _unmeasured(pa)
-        if unmeasured:
-            md.append(f"No measured attempt (left out of that condition's table): {unmeasured}.")
-        gains = _kh_line(measured)
-        if gains:
-            md.append(gains)
-        people = _demographics_line(subjects, study.demographics)
-        if people:
-            md.append(people)
         n_versions, versions = _versions(subjects, study.planned_with)
         if n_versions > 1:
-            md.append(versions)
             console.append(f"{protocol}: {n_versions} versions of this protocol's file, pooled")
+        notes = [
+            f"No measured attempt (left out of that condition's table): {unmeasured}."
+            if unmeasured
+            else "",
+            _kh_line(measured),
+            _demographics_line(subjects, study.demographics),
+            versions,
+        ]
+        for note in filter(None, notes):  # each its own paragraph
+            md += ["", note]
         md.append("")
         title = (
             f"Table {which}: {'performance experiment' if which == 1 else 'human-subject study'} "
