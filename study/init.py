@@ -33,11 +33,21 @@ Start with:
 study subjects add A --consent-given --consent-form v1
 study plan A
 study run --subject A            # a synthetic participant on the simulated lab
-study run --subject B --rig sim-person   # a person at the participant's screen
 study report
 ```
 
 or `study demo` for a whole synthetic study. `study --help` lists every command.
+
+A person at the participant's screen drives the simulated lab with a mouse (`--rig sim-person`),
+which cannot push back, so the H conditions need the haptic force shown another way: make a
+protocol of your own for that (a subject's protocol never changes once it is planned), say
+`protocols/pilot.toml`, a copy of `paper.toml` with `name = "pilot"` and, under `[haptic]`,
+`substitute = "pull"` (the handle is pulled toward the feasible line), then
+
+```sh
+study subjects add P1 --consent-given --consent-form v1
+study run --subject P1 --rig sim-person --protocol pilot
+```
 """
 
 

@@ -191,3 +191,28 @@ def test_a_session_runs_on_the_rig_it_is_given(tmp_path: Path) -> None:
     run_session(data, "A", proto, rig=load_rig("sim-ideal"))
     for log in (data / "A" / "H-V").glob("*.mcap"):
         assert read_log(log, ["/events"]).metadata["trial"]["profile"] == "ideal"
+
+
+def test_the_study_folders_readme_makes_a_pilot_protocol_a_mouse_can_run(tmp_path: Path) -> None:
+    """``study init``'s README sent a person to ``--rig sim-person`` with the paper protocol,
+    which the mouse cannot run (its H conditions need a force); its recipe makes one that can."""
+    from study.init import init_study
+    from study.rig import check_rig_protocol
+
+    folder = tmp_path / "st"
+    init_study(folder)
+    readme = (folder / "README.md").read_text()
+    assert "study run --subject P1 --rig sim-person --protocol pilot" in readme
+    mouse = load_rig("sim-person")
+    paper = folder / "protocols" / "paper.toml"
+    with pytest.raises(RigError, match="need a haptic force"):
+        check_rig_protocol(mouse, load_protocol(str(paper)))
+    # the recipe, as the README words it: name = "pilot", and substitute = "pull" under [haptic]
+    assert 'a copy of `paper.toml` with `name = "pilot"`' in readme
+    assert '`substitute = "pull"`' in readme
+    text = paper.read_text().replace('name = "paper"', 'name = "pilot"', 1)
+    text = text.replace("[haptic]\n", '[haptic]\nsubstitute = "pull"\n', 1)
+    (folder / "protocols" / "pilot.toml").write_text(text)
+    pilot = load_protocol(str(folder / "protocols" / "pilot.toml"))
+    assert pilot.name == "pilot"
+    check_rig_protocol(mouse, pilot)  # the mouse can run it
