@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import os
 import signal
+import sys
 import time
 from typing import Any
 
@@ -129,6 +130,19 @@ def _post_script(pygame: Any, events: list[dict[str, Any]], since: float) -> lis
     return events
 
 
+def _no_display() -> bool:
+    """On Linux, no X or Wayland display to open and no SDL video driver chosen by hand: SDL would
+    probe Wayland (printing "XDG_RUNTIME_DIR is invalid" where that is unset) and fall back to
+    drawing nowhere."""
+    env = os.environ
+    return (
+        sys.platform.startswith("linux")
+        and not env.get("DISPLAY")
+        and not env.get("WAYLAND_DISPLAY")
+        and "SDL_VIDEODRIVER" not in env
+    )
+
+
 def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any], picture: Any = None) -> None:
     """The window process's main: until the window is closed, the parent dies or it is told
     to quit. ``picture``: the real camera's picture buffer (shown instead of the scene)."""
@@ -145,6 +159,9 @@ def run_window(view: Any, inp: Any, conn: Any, config: dict[str, Any], picture: 
     camera, scene, radius = config["camera"], config["scene"], config["workspace_radius"]
     lay = layout(camera, config["input"] == "mouse")
     try:
+        if _no_display():  # say so before SDL probes for one (and prints its own complaints)
+            raise pygame.error("no display to show the window on (neither DISPLAY nor "
+                               "WAYLAND_DISPLAY is set)")  # fmt: skip
         pygame.display.init()
         pygame.font.init()
         if config["input"] == "gamepad":

@@ -86,7 +86,8 @@ def test_a_real_window_draws_the_view_and_the_cue_at_30_hz(
 def test_without_a_display_the_window_refuses_to_open() -> None:
     # Without a display and without SDL's dummy driver, the window refuses to open (one line)
     # rather than draw where nobody sees it.
-    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "SDL_VIDEODRIVER")}
+    hidden = ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER", "XDG_RUNTIME_DIR")
+    env = {k: v for k, v in os.environ.items() if k not in hidden}
     code = (
         "from devices.screen.station import ParticipantScreen, ScreenError\n"
         "from study.course import default_course\n"
@@ -102,3 +103,4 @@ def test_without_a_display_the_window_refuses_to_open() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60
     )
     assert "no display to show the window on" in r.stdout, r.stderr
+    assert "XDG_RUNTIME_DIR" not in r.stderr  # SDL's own complaint, before it gave up: gone
