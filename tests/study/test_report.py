@@ -697,8 +697,12 @@ def test_subjects_planned_with_two_versions_of_a_protocol_are_reported_as_pooled
     import hashlib
 
     from protocols import ROOT
+    from study.analysis.report import write_report
+    from study.protocol import load_protocol
+    from study.session import run_session
+    from study.subjects import add_subject
 
-    data, reports = tmp_path / "data", tmp_path / "reports"
+    data = tmp_path / "data"
     shutil.copytree(Path(str(ROOT)) / "courses", tmp_path / "courses")
     shutil.copytree(Path(str(ROOT)) / "populations", tmp_path / "populations")
     proto = tmp_path / "performance.toml"
@@ -707,37 +711,32 @@ def test_subjects_planned_with_two_versions_of_a_protocol_are_reported_as_pooled
     for sid, version in (("A", text), ("B", text + "# edited after A\n"), ("C", text)):
         proto.write_text(version)
         shas.append(hashlib.sha256(version.encode()).hexdigest())
-        for args in (
-            ("subjects", "add", sid, "--consent-given", "--consent-form", "v1"),
-            ("run", "--subject", sid),
-        ):
-            r = run_study(*args, "--protocol", str(proto), "--data", str(data))
-            assert r.returncode == 0, r.stderr
-    r = run_study("report", "--data", str(data), "--reports", str(reports), "--no-figures")
-    assert r.returncode == 0, r.stderr
-    assert "performance: 2 versions of this protocol's file, pooled" in r.stdout
-    md = (reports / "report.md").read_text()
+        add_subject(data, sid, consent_given=True, form_version="v1")
+        run_session(data, sid, load_protocol(str(proto)))
+    result = write_report(data, tmp_path / "reports", jobs=1, figures=False)
+    assert "performance: 2 versions of this protocol's file, pooled" in result.lines
+    md = (tmp_path / "reports" / "report.md").read_text()
     assert (
         f"**2 versions of this protocol's file**: its subjects were planned with files of "
         f"different SHA-256 (A, C with {shas[0][:12]}; B with {shas[1][:12]})."
     ) in md
     # one version for every subject: no such note
     shutil.rmtree(data / "B")
-    r = run_study(
-        "report", "--data", str(data), "--reports", str(tmp_path / "again"), "--no-figures"
-    )
-    assert r.returncode == 0, r.stderr
+    again = write_report(data, tmp_path / "again", jobs=1, figures=False)
     assert "versions of this protocol" not in (tmp_path / "again" / "report.md").read_text()
-    assert "versions" not in r.stdout
+    assert not any("versions" in line for line in again.lines)
 
 
 def test_the_report_counts_the_demographics_answers_of_each_protocols_subjects(
     tmp_path: Path,
 ) -> None:
+    from study.analysis.report import write_report
     from study.forms import DECLINED
-    from study.subjects import add_subject
+    from study.protocol import load_protocol
+    from study.session import run_session
+    from study.subjects import add_subject, exclude_subject
 
-    data, reports = tmp_path / "data", tmp_path / "reports"
+    data = tmp_path / "data"
     answers = {
         "A": {
             "age_band": "20-29",
@@ -759,15 +758,13 @@ def test_the_report_counts_the_demographics_answers_of_each_protocols_subjects(
             "teleoperation": "often",
         },
     }
+    performance = load_protocol("performance")
     for sid, given in answers.items():
         add_subject(data, sid, consent_given=True, form_version="v1", demographics=given)
-        r = run_study("run", "--subject", sid, "--protocol", "performance", "--data", str(data))
-        assert r.returncode == 0, r.stderr
-    r = run_study("exclude", "D", "--reason", "pilot", "--data", str(data))
-    assert r.returncode == 0, r.stderr
-    r = run_study("report", "--data", str(data), "--reports", str(reports), "--no-figures")
-    assert r.returncode == 0, r.stderr
-    md = (reports / "report.md").read_text()
+        run_session(data, sid, performance)
+    exclude_subject(data, "D", "pilot")
+    write_report(data, tmp_path / "reports", jobs=1, figures=False)
+    md = (tmp_path / "reports" / "report.md").read_text()
     assert (
         "Participants (the demographics form, 2 of 3 subjects): age 20-29 1, 30-39 1; "
         "handedness right 2; video games weekly 1, prefer not to say 1; teleoperation never 2."
