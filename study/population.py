@@ -221,7 +221,7 @@ def _within_range(name: str, d: Distribution, skill: tuple[float, float]) -> Non
     below = lo <= low if open_low else lo < low
     if below or hi > high:
         bound = ("above" if open_low else "at least") + f" {low:g}"
-        span = f"{bound}" + (f" and at most {high:g}" if math.isfinite(high) else "")
+        span = bound + (f" and at most {high:g}" if math.isfinite(high) else "")
         unit = f" {d.unit}" if d.unit else ""
         drawn = f"{lo:g}{unit}" if below else f"{hi:g}{unit}"
         how = " (a normal law needs a min)" if d.kind == "normal" and "min" not in d.args else ""

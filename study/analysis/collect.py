@@ -95,14 +95,20 @@ class Study:
     missing_forms: list[str] = field(default_factory=list)
     summaries: dict[str, LogSummary] = field(default_factory=dict)  #: log sha256 -> summary
     hashes: dict[str, str] = field(default_factory=dict)  #: input file -> sha256
-    #: protocol name -> the SHA-256 of the protocol file its subjects were planned with
-    protocol_sha256: dict[str, set[str]] = field(default_factory=dict)
-    #: subject -> the SHA-256 of the protocol file its plan was made with
-    planned_with: dict[str, str] = field(default_factory=dict)
+    #: subject -> (protocol name, SHA-256 of the protocol file) its plan was made with
+    planned_with: dict[str, tuple[str, str]] = field(default_factory=dict)
     #: subject -> its answers to the demographics form at registration (those who filled it)
     demographics: dict[str, dict[str, str]] = field(default_factory=dict)
     cache_hits: int = 0
     cache_misses: int = 0
+
+    @property
+    def protocol_sha256(self) -> dict[str, set[str]]:
+        """Protocol name -> the SHA-256 of the protocol files its subjects were planned with."""
+        out: dict[str, set[str]] = {}
+        for name, sha in self.planned_with.values():
+            out.setdefault(name, set()).add(sha)
+        return out
 
 
 def _summarize_job(args: tuple[str, str]) -> tuple[str, str | None]:
@@ -170,8 +176,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
     hashes: dict[str, str] = {}
     subjects = sorted(p.parent.name for p in data.glob("*/subject.json")) if data.is_dir() else []
     exclusions: dict[str, str] = {}
-    planned: dict[str, set[str]] = {}
-    planned_with: dict[str, str] = {}
+    planned_with: dict[str, tuple[str, str]] = {}
     demographics: dict[str, dict[str, str]] = {}
     attempts: list[dict[str, Any]] = []
     tlx_rows: list[dict[str, Any]] = []
@@ -210,8 +215,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 exclusions[sid] = str(rec.get("reason", ""))
         protocol = plan.get("protocol", "") if isinstance(plan, dict) else ""
         if isinstance(plan, dict) and isinstance(plan.get("protocol_sha256"), str):
-            planned.setdefault(protocol, set()).add(plan["protocol_sha256"])
-            planned_with[sid] = plan["protocol_sha256"]
+            planned_with[sid] = (protocol, plan["protocol_sha256"])
         order = plan.get("order", []) if isinstance(plan, dict) else []
         for rec_path in sorted(sdir.glob("*/attempt-*.json")):
             if not ATTEMPT_FILE.fullmatch(rec_path.name):
@@ -226,7 +230,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "subject": sid,
                 "protocol": protocol,
                 #: the protocol file's SHA-256 the subject was planned with ("": no plan)
-                "protocol_sha256": planned_with.get(sid, ""),
+                "protocol_sha256": planned_with.get(sid, ("", ""))[1],
                 "condition": cond,
                 "haptic": HAPTIC.get(cond),
                 "visual": VISUAL.get(cond),
@@ -458,7 +462,6 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         missing_forms=missing,
         summaries=summaries,
         hashes=hashes,
-        protocol_sha256=planned,
         planned_with=planned_with,
         demographics=demographics,
         cache_hits=hits,

@@ -651,13 +651,13 @@ def _synthetic_note(a: pd.DataFrame) -> str:
     )
 
 
-def _versions(subjects: list[str], planned_with: dict[str, str]) -> tuple[int, str]:
+def _versions(subjects: list[str], planned_with: dict[str, tuple[str, str]]) -> tuple[int, str]:
     """How many versions of a protocol's file its subjects were planned with (its name kept, its
     text changed between them), and when more than one, the warning that says which."""
     by: dict[str, list[str]] = {}
     for s in subjects:
         if s in planned_with:
-            by.setdefault(planned_with[s], []).append(s)
+            by.setdefault(planned_with[s][1], []).append(s)
     if len(by) < 2:
         return len(by), ""
     parts = "; ".join(
