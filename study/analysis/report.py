@@ -148,6 +148,7 @@ def write_report(
     cache_dir = reports / ".cache"
     study = collect(data, cache_dir if cache else None, jobs)
     report_key = _key(
+        str(data),  # the report names its folder: a moved study's report is made again
         sorted(study.hashes.items()),
         sorted(study.exclusions.items()),
         [(p.path, p.reason) for p in study.problems],
@@ -481,11 +482,15 @@ def _render_figures(
         index: dict[str, str] = json.loads(index_path.read_text())
     except (OSError, ValueError):
         index = {}
+
+    def name(stem: Path) -> str:  # within the reports folder: a moved folder's figures serve
+        return stem.relative_to(cache_dir.parent).as_posix()
+
     todo = [
         (stem, make, key)
         for stem, make, key in jobs_list
         if not reuse
-        or index.get(str(stem)) != key
+        or index.get(name(stem)) != key
         or not all(stem.with_suffix(e).exists() for e in (".png", ".pdf"))
     ]
     global _FIGURE_JOBS
@@ -499,10 +504,10 @@ def _render_figures(
     failed = {}
     for (stem, _, key), err in zip(todo, errors, strict=True):
         if err is None:
-            index[str(stem)] = key
+            index[name(stem)] = key
         else:
             failed[stem] = err
-            index.pop(str(stem), None)
+            index.pop(name(stem), None)
     cache_dir.mkdir(parents=True, exist_ok=True)
     _write(index_path, json.dumps(index, indent=0, sort_keys=True))
     return len(todo) - len(failed), len(jobs_list) - len(todo), failed

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
@@ -451,25 +450,32 @@ def test_metrics_from_the_logs_equal_the_sessions_own(demo_study: DemoStudy) -> 
             assert getattr(row, key) == pytest.approx(value, rel=rel, abs=tol), key
 
 
+def _seconds(stdout: str) -> float:
+    """The time the report says it took (its last line ends "; 7.4 s")."""
+    return float(stdout.strip().splitlines()[-1].rsplit("; ", 1)[1].removesuffix(" s"))
+
+
 def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     demo_study: DemoStudy, tmp_path: Path
 ) -> None:
+    # the demo's own report was the cold one: every log read, none from the cache
     data = demo_study.copy(tmp_path)
     reports = tmp_path / "reports"
-    t0 = time.perf_counter()
-    cold = run_study("report", "--data", str(data), "--reports", str(reports))
-    t_cold = time.perf_counter() - t0
-    assert cold.returncode == 0, cold.stderr
+    shutil.copytree(demo_study.reports, reports)  # copied: the reports are rewritten below
     n_logs = sum(
         json.loads(p.read_text())["outcome"] != "aborted" for p in data.glob("S0*/*/attempt-*.json")
     )
-    assert f"logs: {n_logs} read, 0 from the cache" in cold.stdout
+    assert f"logs: {n_logs} read, 0 from the cache" in demo_study.result.stdout
     first = (reports / "paper" / "table2.csv").read_text()
-    t0 = time.perf_counter()
+    # the same inputs in another folder: every summary and figure of before serves, and the
+    # report is written again to name its folder; then unchanged, it is the report of before
+    moved = run_study("report", "--data", str(data), "--reports", str(reports))
+    assert moved.returncode == 0, moved.stderr
+    assert f"logs: 0 read, {n_logs} from the cache; figures: 0 drawn" in moved.stdout
+    assert f"Data: `{data}`" in (reports / "report.md").read_text()
     warm = run_study("report", "--data", str(data), "--reports", str(reports))
-    t_warm = time.perf_counter() - t0
     assert "unchanged since the last report" in warm.stdout
-    assert t_warm < t_cold
+    assert _seconds(warm.stdout) < _seconds(moved.stdout) < _seconds(demo_study.result.stdout)
     # one form changed and one figure file gone: only the figures drawn from the forms and the
     # missing one are drawn again, the rest are the files of before (the figure cache keys each
     # figure by its inputs)
@@ -484,16 +490,18 @@ def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
     (figs / "boxes-metrics.png").unlink()
     changed = run_study("report", "--data", str(data), "--reports", str(reports))
     assert changed.returncode == 0, changed.stderr
+    assert f"logs: 0 read, {n_logs} from the cache" in changed.stdout
     assert f"figures: 3 drawn, {len(stamp) - 3} unchanged" in changed.stdout
     redrawn = {p.name for p in figs.glob("*.png") if p.stat().st_mtime_ns != stamp.get(p.name)}
     assert redrawn == {"tlx.png", "polygon.png", "boxes-metrics.png"}
     assert (figs / "boxes-metrics.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # exclude a subject: the same logs come from the cache, the tables change
+    # exclude a subject: the same logs come from the cache, the tables change (the figures,
+    # drawn from the same attempts as the tables, are left out here: the step above drew them)
     ex = run_study(
         "exclude", "S04", "--reason", "did not follow the instructions", "--data", str(data)
     )
     assert ex.returncode == 0, ex.stderr
-    again = run_study("report", "--data", str(data), "--reports", str(reports))
+    again = run_study("report", "--data", str(data), "--reports", str(reports), "--no-figures")
     assert f"logs: 0 read, {n_logs} from the cache" in again.stdout
     md = (reports / "report.md").read_text()
     assert "subject S04 excluded: did not follow the instructions" in md
@@ -825,10 +833,9 @@ def test_no_cache_draws_every_figure_and_new_analysis_code_remakes_the_report(
     # jobs=1: a pool forked from this test process (which may hold other tests' threads) can
     # deadlock; the command forks from a fresh process
     reports = tmp_path / "reports"
-    first = report.write_report(demo_study.data, reports, jobs=1)
-    n = first.figures_drawn
+    shutil.copytree(demo_study.reports, reports)  # the demo's report, its figures cached
+    n = len(list((reports / "paper" / "figures").glob("*.png")))
     assert n > 0
-    assert first.figures_reused == 0
     # nothing changed: the whole report is kept; without the cache every figure is drawn again
     assert (
         "unchanged since the last report"
@@ -837,8 +844,6 @@ def test_no_cache_draws_every_figure_and_new_analysis_code_remakes_the_report(
     again = report.write_report(demo_study.data, reports, jobs=1, cache=False)
     assert (again.figures_drawn, again.figures_reused) == (n, 0)
     # the same inputs under other analysis code (an upgrade of this package): made again too
-    warm = report.write_report(demo_study.data, reports, jobs=1)
-    assert warm.figures_drawn == 0  # the figures of the run before serve
     code = report._analysis_code()
     assert len(code) == 64
     assert report._analysis_code() == code  # the same files, the same hash
