@@ -45,13 +45,10 @@ class TerminalConsole:
         sys.stdout.flush()
 
     def status(self, info: dict[str, float]) -> None:
-        progress = 100 * max(0.0, info["progress"])
-        line = (
-            f"{self.title}: t {info['t']:5.1f} s  progress {progress:3.0f} %  "
-            f"|eL| {1000 * abs(info['eL']):4.1f} mm  ||d|| {1000 * info['d']:4.1f} mm"
-        )
-        keys = "  [e] end practice  [a] abort" if self.practice else "  [a] abort  [f] failure"
-        sys.stdout.write(status_line(line, tail=keys))
+        import shutil
+
+        columns = shutil.get_terminal_size().columns
+        sys.stdout.write(trial_status(self.title, info, self.practice, columns))
         sys.stdout.flush()
 
     def poll(self) -> object:
@@ -76,6 +73,30 @@ class TerminalConsole:
         if not answer:  # end of input
             return default
         return answer.strip() or default
+
+
+def trial_status(title: str, info: dict[str, float], practice: bool, columns: int) -> str:
+    """The live status line of a trial, in the widest of three layouts that fits ``columns``.
+
+    Wide: ``H/NV, practice 1 (kh 52 N/m): t  12.3 s  progress  45 %  |eL|  2.3 mm  ||d|| 12.5 mm
+    [e] end practice  [a] abort`` (114 columns). Narrower, the keys are shortened first
+    (``e:end a:abort``), then the figures (``12.3s 45% |eL| 2.3 ||d|| 12.5 mm``, both in mm); only
+    then is the title cut, so on an 80-column terminal every figure and key stays in view.
+    """
+    t, progress = info["t"], 100 * max(0.0, info["progress"])
+    el, d = 1000 * abs(info["eL"]), 1000 * info["d"]
+    wide = f"t {t:5.1f} s  progress {progress:3.0f} %  |eL| {el:4.1f} mm  ||d|| {d:4.1f} mm"
+    narrow = f"{t:.1f}s {progress:.0f}% |eL| {el:.1f} ||d|| {d:.1f} mm"
+    keys = "  [e] end practice  [a] abort" if practice else "  [a] abort  [f] failure"
+    short_keys = "  e:end a:abort" if practice else "  a:abort f:failure"
+    room = columns - 1
+    for figures, tail in ((wide, keys), (wide, short_keys), (narrow, short_keys)):
+        if len(title) + 2 + len(figures) + len(tail) <= room:
+            return status_line(f"{title}: {figures}", columns, tail)
+    left = room - len(tail) - 2 - len(narrow)  # what is left for the title
+    if left >= 2:
+        return status_line(f"{title[: left - 1]}…: {narrow}", columns, short_keys)
+    return status_line(f"{title}: {narrow}", columns, short_keys)  # the figures cut
 
 
 def status_line(text: str, columns: int | None = None, tail: str = "") -> str:

@@ -135,14 +135,16 @@ def _planned(d: Path, seed: int = 5) -> None:
 
 def _answer_until(t: Pty, stop: str) -> None:
     """As the experimenter, until ``stop`` appears: Enter for the offered haptic gains, and ``e``
-    to end each condition's practice as soon as its first run is live."""
+    to end each condition's practice as soon as its first run is live (the live line, on this
+    80-column terminal in its narrow layout: every figure and the shortened keys)."""
+    live = "||d|| "  # then the figure, "mm  e:end a:abort"
     while True:
-        what = t.expect(
-            "gain to try", "[e] end practice", "gain the participant chose", stop, timeout=120
-        )
+        what = t.expect("gain to try", "e:end a:abort", "gain the participant chose", stop,
+                        timeout=120)  # fmt: skip
         if what == stop:
             return
-        if what == "[e] end practice":
+        if what == "e:end a:abort":
+            assert live in t.screen[t.screen.rfind("\r") :]
             os.write(t.master, b"e")
             t.expect("practice over")  # past the status lines still on the way
         else:
@@ -319,7 +321,7 @@ def test_ctrl_c_in_the_middle_of_a_trial_then_resume(data: Path) -> None:
     _planned(data)
     t = Pty("run", "--subject", "A", "--data", str(data))
     _through_practice(t)  # the first measured attempt is starting
-    t.expect("progress")  # its live status line is up: the trial runs (not between two steps)
+    t.expect("||d|| ")  # its live status line is up: the trial runs (not between two steps)
     os.write(t.master, b"\x03")  # Ctrl-C on the terminal: SIGINT
     code, err = t.finish()
     assert code == 130, err
@@ -343,7 +345,7 @@ def test_console_keys_abort_an_attempt_in_a_real_terminal(data: Path, tmp_path: 
     protocol = short_protocol(tmp_path, time_limit_s=20.0)
     t = Pty("run", "--subject", "A", "--data", str(data), "--protocol", str(protocol))
     _through_practice(t)
-    t.expect("progress")  # the live status line is up
+    t.expect("||d|| ")  # the live status line is up
     os.write(t.master, b"a")
     _answer_until(t, "session complete")  # the other conditions' practice
     code, err = t.finish()

@@ -152,7 +152,7 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(rig))
     _answer_until(t, "attempt 1")
-    t.expect("progress")  # the attempt is live
+    t.expect("||d|| ")  # the attempt is live
     time.sleep(0.5)
     os.write(t.master, b"\x03")  # Ctrl-C on the terminal: the whole process group gets SIGINT
     code, err = t.finish()
@@ -200,9 +200,9 @@ def test_the_window_never_outlives_its_session(tmp_path: Path, how: str) -> None
     os.environ["SDL_VIDEODRIVER"] = "dummy"
     args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
     t = Pty("run", *args, "--rig", str(_rig(tmp_path)))
-    if t.expect("gain to try", "progress", timeout=60) == "gain to try":  # H/V came first
+    if t.expect("gain to try", "||d|| ", timeout=60) == "gain to try":  # H/V came first
         os.write(t.master, b"\r")
-        t.expect("progress")  # a practice run is live, the window open
+        t.expect("||d|| ")  # a practice run is live, the window open
     windows = [
         p for p in _children(t.proc.pid) if "spawn" in Path(f"/proc/{p}/cmdline").read_text()
     ]
