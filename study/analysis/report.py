@@ -889,8 +889,8 @@ def _stats_markdown(
         ]
         if floor > stats.ALPHA:
             md += [
-                f"**With N = {n} subjects and {m} Holm-corrected comparisons the smallest "
-                f"attainable p is {floor:.3f} > {stats.ALPHA}: no pairwise difference can "
+                f"**With N = {_n(n, 'subject')} and {m} Holm-corrected comparisons the "
+                f"smallest attainable p is {floor:.3f} > {stats.ALPHA}: no pairwise difference can "
                 "reach significance, whatever the data.**",
                 "",
             ]
