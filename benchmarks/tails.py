@@ -13,7 +13,9 @@ whole run, no practice) and prints per condition and error, as medians over the 
   and the seed's is lower, ours varies too fast (more independent excursions in a run);
 - the kurtosis (3 for a Gaussian);
 - for ev and ew, the share of the error's power in the bands below 0.5 Hz, 0.5-2 Hz, 2-6 Hz and
-  above 6 Hz.
+  above 6 Hz;
+- for eL, where its largest sample falls: the largest |eL| of the first 5 s (the start from
+  rest) and of the rest of the run, and where in the run (a fraction of it) each draw's is.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from study.trial import CONDITIONS, run_trial
 
 ERRORS = ("eL", "ev", "ew")
 BANDS = ((0.0, 0.5), (0.5, 2.0), (2.0, 6.0), (6.0, np.inf))
+START_S = 5.0  # s: the start from rest, for where eL's largest sample falls
 SEED_ROWS = {
     "eL": ("|eL|RMS (m)", "|eL|MAX (m)"),
     "ev": ("|ev|RMS (m/s)", "|ev|MAX (m/s)"),
@@ -83,7 +86,12 @@ def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
     }
     dt = float(np.median(np.diff(s["t"])))
     rng = np.random.default_rng([seed, 7])
-    out: dict[str, list[float]] = {}
+    t = np.asarray(s["t"], dtype=float) - float(s["t"][0])
+    el = np.abs(np.asarray(series["eL"], dtype=float))
+    start = t < START_S
+    out: dict[str, list[float]] = {
+        "where": [float(el[start].max()), float(el[~start].max()), t[el.argmax()] / t[-1]]
+    }
     for name, x in series.items():
         x = np.asarray(x, dtype=float)
         out[name] = [
@@ -116,6 +124,13 @@ def main() -> None:
                 f"{name:5s}  {c:6s}      {v[0]:5.2f}         {v[1]:5.2f}               "
                 f"{seed_ratio:5.2f}    {v[2]:5.2f}    {bands}"
             )
+    print(f"|eL|'s largest sample: medians of the first {START_S:g} s's and the rest's (mm); where")
+    print("in the run each draw's falls (fraction of the run)")
+    for c in CONDITIONS:
+        w = np.array([r[1]["where"] for r in results if r[0] == c])
+        start, rest = 1000 * np.median(w[:, 0]), 1000 * np.median(w[:, 1])
+        where = " ".join(f"{f:.2f}" for f in w[:, 2])
+        print(f"  {c:6s}  first {start:4.1f}  rest {rest:4.1f}   {where}")
 
 
 if __name__ == "__main__":
