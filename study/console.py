@@ -79,7 +79,7 @@ def trial_status(title: str, info: dict[str, float], practice: bool, columns: in
     """The live status line of a trial, in the widest of three layouts that fits ``columns``.
 
     Wide: ``H/NV, practice 1 (kh 52 N/m): t  12.3 s  progress  45 %  |eL|  2.3 mm  ||d|| 12.5 mm
-    [e] end practice  [a] abort`` (114 columns). Narrower, the keys are shortened first
+    [e] end practice  [a] abort`` (113 characters). Narrower, the keys are shortened first
     (``e:end a:abort``), then the figures (``12.3s 45% |eL| 2.3 ||d|| 12.5 mm``, both in mm); only
     then is the title cut, so on an 80-column terminal every figure and key stays in view.
     """
