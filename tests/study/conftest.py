@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
 import shutil
 import subprocess
@@ -37,7 +39,27 @@ def run_study(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[s
 
 @pytest.fixture(scope="session")
 def demo_study(tmp_path_factory: pytest.TempPathFactory) -> DemoStudy:
-    root = tmp_path_factory.mktemp("demo")
+    """The demo's study, made once for the whole run: with several workers (pytest-xdist) the
+    first that needs it makes it (``study demo`` then has both cores) and the others wait for it
+    and share it, as the tests of one worker do (a test copies it before changing anything)."""
+    if not os.environ.get("PYTEST_XDIST_WORKER"):
+        return _make_demo(tmp_path_factory.mktemp("demo"))
+    root = tmp_path_factory.getbasetemp().parent / "demo-shared"  # the run's, all workers'
+    root.mkdir(exist_ok=True)
+    with (root / ".lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        made = root / "result.json"
+        if made.exists():
+            saved = json.loads(made.read_text())
+            result = subprocess.CompletedProcess(saved["args"], 0, saved["stdout"], saved["stderr"])
+            return DemoStudy(root / "data", root / "reports", result)
+        demo = _make_demo(root)
+        r = demo.result
+        made.write_text(json.dumps({"args": r.args, "stdout": r.stdout, "stderr": r.stderr}))
+        return demo
+
+
+def _make_demo(root: Path) -> DemoStudy:
     data, reports = root / "data", root / "reports"
     result = run_study(
         "demo", "--subjects", "4", "--seed", "6", "--data", str(data), "--reports", str(reports)

@@ -545,7 +545,9 @@ def test_bad_files_are_listed_and_left_out(demo_study: DemoStudy, tmp_path: Path
     tlx.unlink()
     (data / "S03" / "survey.json").unlink()
     (data / "S03" / "survey.json").write_text("{not json")
-    r = run_study("report", "--data", str(data), "--reports", str(tmp_path / "reports"))
+    r = run_study(  # the figures are left out: drawn from what is left, as any report's
+        "report", "--data", str(data), "--reports", str(tmp_path / "reports"), "--no-figures"
+    )
     assert r.returncode == 0, r.stderr
     assert f"left out {s1.relative_to(data)}: changed since it was recorded (SHA-256)" in r.stdout
     assert f"left out {s2.relative_to(data)}: cut off" in r.stdout
@@ -898,7 +900,9 @@ def test_failures_are_counted_as_each_attempt_record_says(
     for path in older:
         assert a.loc[str(path.relative_to(data).with_suffix(".mcap")), "failed"]
     assert int(a["failed"].sum()) == len(failed) - 1
-    r = run_study("report", "--data", str(data), "--reports", str(tmp_path / "reports"))
+    r = run_study(
+        "report", "--data", str(data), "--reports", str(tmp_path / "reports"), "--no-figures"
+    )
     assert r.returncode == 0, r.stderr
     md = (tmp_path / "reports" / "report.md").read_text()
     assert f"failures {len(failed) - 1}," in md
