@@ -602,11 +602,10 @@ def _kh_line(measured: pd.DataFrame) -> str:
     if h.empty:
         return ""
     by = {str(s): sorted({float(k) for k in g["kh"]}) for s, g in h.groupby("subject")}
-    every = sorted({k for ks in by.values() for k in ks})
-    if len(every) == 1:
-        return f"Haptic gain kh in the H conditions: {every[0]:g} N/m for every subject."
+    values = [k for ks in by.values() for k in ks]  # each subject's gains, once each
+    if len(set(values)) == 1:
+        return f"Haptic gain kh in the H conditions: {values[0]:g} N/m for every subject."
     each = ", ".join(f"{s} {'/'.join(f'{k:g}' for k in ks)}" for s, ks in sorted(by.items()))
-    values = [k for ks in by.values() for k in ks]
     return (
         f"Haptic gain kh in the H conditions (N/m, each subject's): {each}; mean "
         f"{sum(values) / len(values):.1f}, range {min(values):g}-{max(values):g}."
