@@ -15,7 +15,10 @@ whole run, no practice) and prints per condition and error, as medians over the 
 - for ev and ew, the share of the error's power in the bands below 0.5 Hz, 0.5-2 Hz, 2-6 Hz and
   above 6 Hz;
 - for eL, where its largest sample falls: the largest |eL| of the first 5 s (the start from
-  rest) and of the rest of the run, and where in the run (a fraction of it) each draw's is.
+  rest) and of the rest of the run, and where in the run (a fraction of it) each draw's is;
+- the weave on the first straight (1-12 s): the amplitude of the handle's sideways position in
+  0.5-1.2 Hz, where the driver and the robots hunt about the straight line without the visual
+  cue, and robot 1's relative heading's RMS there (the grasp's error grows with it).
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ from study.trial import CONDITIONS, run_trial
 ERRORS = ("eL", "ev", "ew")
 BANDS = ((0.0, 0.5), (0.5, 2.0), (2.0, 6.0), (6.0, np.inf))
 START_S = 5.0  # s: the start from rest, for where eL's largest sample falls
+STRAIGHT_S = (1.0, 12.0)  # s: the first straight, for the weave
+WEAVE_HZ = (0.5, 1.2)
 SEED_ROWS = {
     "eL": ("|eL|RMS (m)", "|eL|MAX (m)"),
     "ev": ("|ev|RMS (m/s)", "|ev|MAX (m/s)"),
@@ -73,6 +78,17 @@ def band_shares(x: np.ndarray, dt: float) -> list[float]:
     return [float(power[(f >= lo) & (f < hi)].sum() / total) for lo, hi in BANDS]
 
 
+def weave(t: np.ndarray, xh: np.ndarray, a: np.ndarray) -> tuple[float, float]:
+    """The amplitude (m) of ``xh``'s part in :data:`WEAVE_HZ` over :data:`STRAIGHT_S` (the
+    square root of twice its power there: a sine's amplitude), and the RMS of ``a`` there."""
+    k = (t >= STRAIGHT_S[0]) & (t < STRAIGHT_S[1])
+    x = xh[k] - xh[k].mean()
+    power = np.abs(np.fft.rfft(x)) ** 2
+    f = np.fft.rfftfreq(x.size, float(np.median(np.diff(t[k]))))
+    band = (f >= WEAVE_HZ[0]) & (f < WEAVE_HZ[1])
+    return float(np.sqrt(2.0 * power[band].sum()) / x.size), float(np.sqrt(np.mean(a[k] ** 2)))
+
+
 def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
     seed, condition = job
     protocol = load_protocol("performance")
@@ -92,6 +108,8 @@ def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
     out: dict[str, list[float]] = {
         "where": [float(el[start].max()), float(el[~start].max()), t[el.argmax()] / t[-1]]
     }
+    a = np.angle(np.exp(1j * (np.asarray(s["phi1"], float) - np.asarray(s["phi2"], float))))
+    out["weave"] = list(weave(t, np.asarray(s["xh"], dtype=float), a))
     for name, x in series.items():
         x = np.asarray(x, dtype=float)
         out[name] = [
@@ -131,6 +149,13 @@ def main() -> None:
         start, rest = 1000 * np.median(w[:, 0]), 1000 * np.median(w[:, 1])
         where = " ".join(f"{f:.2f}" for f in w[:, 2])
         print(f"  {c:6s}  first {start:4.1f}  rest {rest:4.1f}   {where}")
+    lo, hi = STRAIGHT_S
+    print(f"the weave on the first straight ({lo:g}-{hi:g} s), medians: the handle's sideways")
+    print(f"amplitude in {WEAVE_HZ[0]:g}-{WEAVE_HZ[1]:g} Hz and robot 1's relative heading's RMS")
+    for c in CONDITIONS:
+        w = np.array([r[1]["weave"] for r in results if r[0] == c])
+        amp, a_rms = np.median(w, axis=0)
+        print(f"  {c:6s}  {1000 * amp:4.1f} mm   a RMS {a_rms:.2f} rad")
 
 
 if __name__ == "__main__":
