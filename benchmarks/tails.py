@@ -16,7 +16,7 @@ whole run, no practice) and prints per condition and error, as medians over the 
   above 6 Hz;
 - for eL, where its largest sample falls: the largest |eL| of the first 5 s (the start from
   rest) and of the rest of the run, and where in the run (a fraction of it) each draw's is;
-- the weave on the first straight (1-12 s): the amplitude of the handle's sideways position in
+- the weave on the first straight (1-12 s): the RMS of the handle's sideways position in
   0.5-1.2 Hz, where the driver and the robots hunt about the straight line without the visual
   cue, and robot 1's relative heading's RMS there (the grasp's error grows with it).
 """
@@ -79,8 +79,9 @@ def band_shares(x: np.ndarray, dt: float) -> list[float]:
 
 
 def weave(t: np.ndarray, xh: np.ndarray, a: np.ndarray) -> tuple[float, float]:
-    """The amplitude (m) of ``xh``'s part in :data:`WEAVE_HZ` over :data:`STRAIGHT_S` (the
-    square root of twice its power there: a sine's amplitude), and the RMS of ``a`` there."""
+    """The RMS (m) of ``xh``'s part in :data:`WEAVE_HZ` over :data:`STRAIGHT_S` (Parseval: the
+    square root of twice its one-sided power there, over the samples; a sine's amplitude over
+    the square root of 2), and the RMS of ``a`` there."""
     k = (t >= STRAIGHT_S[0]) & (t < STRAIGHT_S[1])
     x = xh[k] - xh[k].mean()
     power = np.abs(np.fft.rfft(x)) ** 2
@@ -150,12 +151,12 @@ def main() -> None:
         where = " ".join(f"{f:.2f}" for f in w[:, 2])
         print(f"  {c:6s}  first {start:4.1f}  rest {rest:4.1f}   {where}")
     lo, hi = STRAIGHT_S
-    print(f"the weave on the first straight ({lo:g}-{hi:g} s), medians: the handle's sideways")
-    print(f"amplitude in {WEAVE_HZ[0]:g}-{WEAVE_HZ[1]:g} Hz and robot 1's relative heading's RMS")
+    print(f"the weave on the first straight ({lo:g}-{hi:g} s), medians: the RMS of the handle's")
+    print(f"sideways position in {WEAVE_HZ[0]:g}-{WEAVE_HZ[1]:g} Hz, and of robot 1's angle a")
     for c in CONDITIONS:
         w = np.array([r[1]["weave"] for r in results if r[0] == c])
-        amp, a_rms = np.median(w, axis=0)
-        print(f"  {c:6s}  {1000 * amp:4.1f} mm   a RMS {a_rms:.2f} rad")
+        band_rms, a_rms = np.median(w, axis=0)
+        print(f"  {c:6s}  {1000 * band_rms:4.1f} mm   a RMS {a_rms:.2f} rad")
 
 
 if __name__ == "__main__":
