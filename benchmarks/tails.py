@@ -152,7 +152,9 @@ def main() -> None:
         print(f"  {c:6s}  first {start:4.1f}  rest {rest:4.1f}   {where}")
     lo, hi = STRAIGHT_S
     print(f"the weave on the first straight ({lo:g}-{hi:g} s), medians: the RMS of the handle's")
-    print(f"sideways position in {WEAVE_HZ[0]:g}-{WEAVE_HZ[1]:g} Hz, and of robot 1's angle a")
+    print(
+        f"sideways position in {WEAVE_HZ[0]:g}-{WEAVE_HZ[1]:g} Hz; of robot 1's angle a, all of it"
+    )
     for c in CONDITIONS:
         w = np.array([r[1]["weave"] for r in results if r[0] == c])
         band_rms, a_rms = np.median(w, axis=0)
