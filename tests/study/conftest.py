@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from study.store import MANIFEST
+
 
 @dataclass(frozen=True)
 class DemoStudy:
@@ -21,10 +23,19 @@ class DemoStudy:
     result: subprocess.CompletedProcess[str]
 
     def copy(self, to: Path) -> Path:
-        """The data as hard links under ``to`` (instant; replace a file, never edit it)."""
+        """The data under ``to``: hard links (instant; a test replaces a file, never edits it),
+        but each subject's manifest copied, since the commands append to it in place (``study
+        exclude`` does): a copy's change must not reach the shared study or another copy."""
         dst = to / "data"
-        shutil.copytree(self.data, dst, copy_function=os.link)
+        shutil.copytree(self.data, dst, copy_function=_link_or_copy)
         return dst
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    if Path(src).name == MANIFEST:
+        shutil.copy2(src, dst)
+    else:
+        os.link(src, dst)
 
 
 def run_study(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:

@@ -641,6 +641,7 @@ def test_bad_report_input_is_one_line_and_a_non_zero_exit(
 
 
 def test_an_exclusion_needs_a_reason_and_stands(demo_study: DemoStudy, tmp_path: Path) -> None:
+    shared = (demo_study.data / "S01" / "manifest.jsonl").read_bytes()
     data = demo_study.copy(tmp_path)
     empty = run_study("exclude", "S01", "--reason", " ", "--data", str(data))
     assert empty.returncode == 1
@@ -653,6 +654,10 @@ def test_an_exclusion_needs_a_reason_and_stands(demo_study: DemoStudy, tmp_path:
     assert "already excluded (equipment fault)" in twice.stderr
     rec = json.loads((data / "S01" / "exclusion.json").read_text())
     assert rec["reason"] == "equipment fault"
+    assert "exclusion.json" in (data / "S01" / "manifest.jsonl").read_text()
+    # the copy's manifest is its own: the shared study (and every other test's copy) lists no
+    # exclusion it does not have (a hard-linked manifest took the line along once)
+    assert (demo_study.data / "S01" / "manifest.jsonl").read_bytes() == shared
     shutil.rmtree(data)
 
 
