@@ -620,7 +620,12 @@ def status(
         lines = subject_status(data, subject)
     except (SubjectError, StoreError) as exc:
         raise _fail(str(exc)) from None
-    typer.echo("\n".join(lines) if lines else "no subjects registered")
+    if lines:
+        typer.echo("\n".join(lines))
+    elif not data.exists():  # a mistyped folder must not read as a study that lost its subjects
+        typer.echo(f"no subjects registered: {data} does not exist (yet: 'study run' makes it)")
+    else:
+        typer.echo(f"no subjects registered in {data}")
 
 
 @app.command()

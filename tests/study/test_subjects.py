@@ -38,6 +38,19 @@ def test_good_ids(good: str) -> None:
     assert check_id(good) == good
 
 
+def test_status_without_subjects_says_whether_the_folder_is_there(tmp_path: Path) -> None:
+    # a mistyped --data must not read as a study whose subjects are gone
+    r = study(tmp_path, "status")
+    assert (r.returncode, r.stderr) == (0, "")
+    data = tmp_path / "data"
+    missing = f"no subjects registered: {data} does not exist (yet: 'study run' makes it)"
+    assert r.stdout == missing + "\n"
+    assert not data.exists()  # asking makes nothing
+    data.mkdir()
+    r = study(tmp_path, "status")
+    assert (r.returncode, r.stdout) == (0, f"no subjects registered in {data}\n")
+
+
 def test_register_plan_and_status(tmp_path: Path) -> None:
     args = (
         "subjects",
