@@ -575,8 +575,11 @@ def subjects_list(*, data: DataOption = Path("data")) -> None:
     """List registered subjects."""
     from study.subjects import subjects
 
-    for s in subjects(data):
+    ids = subjects(data)
+    for s in ids:
         typer.echo(s)
+    if not ids:  # said on stderr: the list itself (stdout, one ID a line) stays empty for scripts
+        typer.echo(_none_registered(data), err=True)
 
 
 @app.command()
@@ -620,12 +623,15 @@ def status(
         lines = subject_status(data, subject)
     except (SubjectError, StoreError) as exc:
         raise _fail(str(exc)) from None
-    if lines:
-        typer.echo("\n".join(lines))
-    elif not data.exists():  # a mistyped folder must not read as a study that lost its subjects
-        typer.echo(f"no subjects registered: {data} does not exist (yet: 'study run' makes it)")
-    else:
-        typer.echo(f"no subjects registered in {data}")
+    typer.echo("\n".join(lines) if lines else _none_registered(data))
+
+
+def _none_registered(data: Path) -> str:
+    """No subject in ``data``, and whether the folder is there at all (a mistyped folder must
+    not read as a study that lost its subjects)."""
+    if not data.exists():
+        return f"no subjects registered: {data} does not exist (yet: 'study run' makes it)"
+    return f"no subjects registered in {data}"
 
 
 @app.command()

@@ -46,9 +46,13 @@ def test_status_without_subjects_says_whether_the_folder_is_there(tmp_path: Path
     missing = f"no subjects registered: {data} does not exist (yet: 'study run' makes it)"
     assert r.stdout == missing + "\n"
     assert not data.exists()  # asking makes nothing
+    listed = study(tmp_path, "subjects", "list")  # the list stays empty; the note is on stderr
+    assert (listed.returncode, listed.stdout, listed.stderr) == (0, "", missing + "\n")
     data.mkdir()
     r = study(tmp_path, "status")
     assert (r.returncode, r.stdout) == (0, f"no subjects registered in {data}\n")
+    listed = study(tmp_path, "subjects", "list")
+    assert (listed.stdout, listed.stderr) == ("", f"no subjects registered in {data}\n")
 
 
 def test_register_plan_and_status(tmp_path: Path) -> None:
