@@ -630,7 +630,7 @@ def _none_registered(data: Path) -> str:
     """No subject in ``data``, and whether the folder is there at all (a mistyped folder must
     not read as a study that lost its subjects)."""
     if not data.exists():
-        return f"no subjects registered: {data} does not exist (yet: 'study run' makes it)"
+        return f"no subjects registered: {data} does not exist (yet)"
     return f"no subjects registered in {data}"
 
 

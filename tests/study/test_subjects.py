@@ -43,7 +43,7 @@ def test_status_without_subjects_says_whether_the_folder_is_there(tmp_path: Path
     r = study(tmp_path, "status")
     assert (r.returncode, r.stderr) == (0, "")
     data = tmp_path / "data"
-    missing = f"no subjects registered: {data} does not exist (yet: 'study run' makes it)"
+    missing = f"no subjects registered: {data} does not exist (yet)"
     assert r.stdout == missing + "\n"
     assert not data.exists()  # asking makes nothing
     listed = study(tmp_path, "subjects", "list")  # the list stays empty; the note is on stderr
