@@ -78,14 +78,14 @@ def band_shares(x: np.ndarray, dt: float) -> list[float]:
     return [float(power[(f >= lo) & (f < hi)].sum() / total) for lo, hi in BANDS]
 
 
-def weave(t: np.ndarray, xh: np.ndarray, a: np.ndarray) -> tuple[float, float]:
-    """The RMS (m) of ``xh``'s part in :data:`WEAVE_HZ` over :data:`STRAIGHT_S` (Parseval: the
-    square root of twice its one-sided power there, over the samples; a sine's amplitude over
-    the square root of 2), and the RMS of ``a`` there."""
+def weave(t: np.ndarray, dt: float, xh: np.ndarray, a: np.ndarray) -> tuple[float, float]:
+    """The RMS (m) of ``xh``'s part in :data:`WEAVE_HZ` over :data:`STRAIGHT_S` (samples ``dt``
+    apart; Parseval: the square root of twice its one-sided power there, over the samples; a
+    sine's amplitude over the square root of 2), and the RMS of ``a`` there."""
     k = (t >= STRAIGHT_S[0]) & (t < STRAIGHT_S[1])
     x = xh[k] - xh[k].mean()
     power = np.abs(np.fft.rfft(x)) ** 2
-    f = np.fft.rfftfreq(x.size, float(np.median(np.diff(t[k]))))
+    f = np.fft.rfftfreq(x.size, dt)
     band = (f >= WEAVE_HZ[0]) & (f < WEAVE_HZ[1])
     return float(np.sqrt(2.0 * power[band].sum()) / x.size), float(np.sqrt(np.mean(a[k] ** 2)))
 
@@ -110,7 +110,7 @@ def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
         "where": [float(el[start].max()), float(el[~start].max()), t[el.argmax()] / t[-1]]
     }
     a = np.angle(np.exp(1j * (np.asarray(s["phi1"], float) - np.asarray(s["phi2"], float))))
-    out["weave"] = list(weave(t, np.asarray(s["xh"], dtype=float), a))
+    out["weave"] = list(weave(t, dt, np.asarray(s["xh"], dtype=float), a))
     for name, x in series.items():
         x = np.asarray(x, dtype=float)
         out[name] = [
