@@ -8,6 +8,7 @@ exact arc step of both robots, nothing recorded), and the same with ``closed_loo
 
 from __future__ import annotations
 
+import math
 import statistics
 import sys
 import time
@@ -48,20 +49,18 @@ def _median_call_us(fn, calls: int, repeats: int) -> float:  # type: ignore[no-u
 def step_times() -> tuple[float, float]:
     """Median microseconds per step: (fast step, numpy-matrix step), on varied realistic inputs."""
     rng = np.random.default_rng(0)
-    inputs = []
+    Pose = tuple[float, float, float, float, float, float]
+    inputs: list[tuple[Pose, float, float, float, ControllerState]] = []
     for _ in range(64):
-        a = rng.uniform(-0.8, 0.8)
-        p2 = rng.uniform(-3, 3)
-        q = (0.575 * np.cos(p2) + 0.002, 0.575 * np.sin(p2) - 0.001, p2 + a, 0.0, 0.0, p2)
-        state = ControllerState(rng.uniform(0.05, 0.3), 0.2, 0.1, True)
-        inputs.append(
-            (
-                tuple(float(v) for v in q),
-                float(rng.uniform(-1, 1)),
-                *rng.uniform(-0.08, 0.08, 2),
-                state,
-            )
-        )
+        a = float(rng.uniform(-0.8, 0.8))
+        p2 = float(rng.uniform(-3, 3))
+        q: Pose = (
+            0.575 * math.cos(p2) + 0.002, 0.575 * math.sin(p2) - 0.001, p2 + a, 0.0, 0.0, p2
+        )  # fmt: skip
+        state = ControllerState(float(rng.uniform(0.05, 0.3)), 0.2, 0.1, True)
+        w = float(rng.uniform(-1, 1))
+        xh, yh = (float(v) for v in rng.uniform(-0.08, 0.08, 2))
+        inputs.append((q, w, xh, yh, state))
     it = [0]
 
     def fast() -> None:

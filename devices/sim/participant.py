@@ -156,6 +156,13 @@ class ParticipantParams:
     #: condition; where the visual cue shows the drift faster, at the cue's rate (0: only what
     #: the cue shows, as before)
     speed_correction: float = 0.0
+    #: N: in haptic conditions, from this force on it reads the feasible line off the force it
+    #: feels (the line across the force: the device pushes straight toward it) and steers its
+    #: command onto that line as onto the one it sees (its visual compliance, beyond its cue
+    #: threshold); it also expects the robots to do only its command's part along that line
+    #: (cue_expectation) from this force on. 0: it does not read the line off the force, it only
+    #: yields to it (and its expectation reads the line from FORCE_FELT), as before
+    felt_line: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -199,6 +206,7 @@ RANGES: dict[str, tuple[float, float, bool]] = {
     "view_noise": _NONNEGATIVE,
     "activation_time": _NONNEGATIVE,
     "speed_correction": _NONNEGATIVE,
+    "felt_line": _NONNEGATIVE,
 }
 
 
@@ -344,14 +352,20 @@ class SyntheticParticipant:
         self._speed = speed
         xh = self._wd / self.eta2
         yh = speed / self.eta1
-        if self.visual and self._cue is not None:
-            dx, dy = mismatch(xh, yh, *self._cue)
+        # the line it sees, or (if it reads it so) the line across the force it feels
+        line = None
+        if self.visual:
+            line = self._cue
+        elif self.haptic and p.felt_line > 0.0:
+            line = self._felt_line(p.felt_line)
+        if line is not None:
+            dx, dy = mismatch(xh, yh, *line)
             if dx * dx + dy * dy > p.cue_threshold * p.cue_threshold:
                 c = min(1.0, p.visual_compliance * dt)
                 if p.steer_to_cue:
                     # It steers the sphere onto the line at the speed it drives: the handle's
                     # sideways position toward the line's at this yh (never reversing for it).
-                    fx, fy = self._cue
+                    fx, fy = line
                     if abs(fy) > 1e-6:
                         xh += c * (yh * fx / fy - xh)
                 else:
@@ -391,10 +405,16 @@ class SyntheticParticipant:
         if self.visual and self._cue is not None:
             return self._cue
         if self.haptic:
-            fx, fy = self._felt
-            f = math.hypot(fx, fy)
-            if f > FORCE_FELT:
-                return fy / f, -fx / f
+            return self._felt_line(self.p.felt_line or FORCE_FELT)
+        return None
+
+    def _felt_line(self, least: float) -> tuple[float, float] | None:
+        """The feasible direction across the force it feels, if that force is beyond ``least``
+        N (the device's force is the mismatch's, toward the line: eq 24), else None."""
+        fx, fy = self._felt
+        f = math.hypot(fx, fy)
+        if f > least:
+            return fy / f, -fx / f
         return None
 
     def cue(self, now_ns: int, cue: CueState) -> None:

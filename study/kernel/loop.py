@@ -79,6 +79,7 @@ SLIDING_POINTS = _NAMES.index("sliding_points")
 VIEW_NOISE = _NAMES.index("view_noise")
 ACTIVATION_TIME = _NAMES.index("activation_time")
 SPEED_CORRECTION = _NAMES.index("speed_correction")
+FELT_LINE = _NAMES.index("felt_line")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -699,7 +700,8 @@ def run_compiled(  # the whole loop in one function, as the Python one
                                 known, lx, ly = True, cue_x, cue_y
                             elif haptic:
                                 ff = numeric.hypot(felt_x, felt_y)
-                                if ff > FORCE_FELT:
+                                least = pp[FELT_LINE] if pp[FELT_LINE] > 0.0 else FORCE_FELT
+                                if ff > least:
                                     known, lx, ly = True, felt_y / ff, -felt_x / ff
                             if known:
                                 along = lx * xh_now + ly * my
@@ -717,13 +719,23 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     p_speed = speed
                     xh = p_wd / peta2
                     yh = speed / peta1
-                    if visual and has_cue:
-                        dx, dy = mismatch(xh, yh, cue_x, cue_y)
+                    # the line it sees, or the line across the force it feels (felt_line)
+                    seen_line = False
+                    lx = ly = 0.0
+                    if visual:
+                        if has_cue:
+                            seen_line, lx, ly = True, cue_x, cue_y
+                    elif haptic and pp[FELT_LINE] > 0.0:
+                        ff = numeric.hypot(felt_x, felt_y)
+                        if ff > pp[FELT_LINE]:
+                            seen_line, lx, ly = True, felt_y / ff, -felt_x / ff
+                    if seen_line:
+                        dx, dy = mismatch(xh, yh, lx, ly)
                         if dx * dx + dy * dy > pp[CUE_THRESHOLD] * pp[CUE_THRESHOLD]:
                             c = min(1.0, pp[VISUAL_COMPLIANCE] * vdt)
                             if pp[STEER_TO_CUE]:
-                                if abs(cue_y) > 1e-6:
-                                    xh += c * (yh * cue_x / cue_y - xh)
+                                if abs(ly) > 1e-6:
+                                    xh += c * (yh * lx / ly - xh)
                             else:
                                 xh, yh = xh - c * dx, yh - c * dy
                     felt = felt_x * felt_x + felt_y * felt_y

@@ -5,11 +5,15 @@ down for what it finds difficult, and no hand goes past the workspace's edge."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import cast
 
 import numpy as np
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
+from controller.feedback import feasible_direction, haptic_cue, mismatch
 from devices.sim.participant import ParticipantParams
 from devices.sim.profiles import PROFILES
 from study.protocol import load_protocol
@@ -162,6 +166,49 @@ def test_a_cue_that_shows_the_feasible_set_explains_the_robots_lag() -> None:
     blind = [_run("NH/NV", seconds=20.0, caution=5.0, cue_expectation=e) for e in (0.0, 1.0)]
     assert all(np.array_equal(blind[0].signals[k], blind[1].signals[k]) for k in blind[0].signals)
     assert ParticipantParams.cue_expectation == 0.0  # the default keeps the driver of before
+
+
+def test_a_driver_who_reads_the_line_off_the_force_steers_onto_it() -> None:
+    # The expert's style (felt_line): in H/NV it reads the feasible line off the force it feels
+    # and steers onto it as onto the line it sees, so its mismatch is smaller than the same
+    # driver's that only yields to the force; without a force nothing changes (to the bit), and
+    # where it sees the line it steers onto that one.
+    style = dict(visual_compliance=4.0, steer_to_cue=1.0, haptic_yield=0.3)
+    yields = _run("H/NV", seconds=40.0, **style)
+    reads = _run("H/NV", seconds=40.0, felt_line=0.05, **style)
+    assert reads.metrics.d_rms < 0.85 * yields.metrics.d_rms  # 0.78x at these seeds
+    assert reads.metrics.d_max < 0.8 * yields.metrics.d_max  # 0.60x
+    for condition in ("NH/NV", "NH/V"):
+        a = _run(condition, seconds=20.0, **style)
+        b = _run(condition, seconds=20.0, felt_line=0.05, **style)
+        assert all(np.array_equal(a.signals[k], b.signals[k]) for k in a.signals), condition
+    assert ParticipantParams.felt_line == 0.0  # the default keeps the driver of before
+
+
+@given(st.floats(-1.5, 1.5), st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.floats(42.0, 80.0))
+def test_the_line_across_the_force_is_the_feasible_line(
+    a: float, xh: float, yh: float, kh: float
+) -> None:
+    # eq 24's force is -kh d, and d is the command's offset across the feasible line (eq 23):
+    # the line across the force is that line, up to its sense, whatever the command
+    from devices.sim.master import SimMaster
+    from devices.sim.participant import SyntheticParticipant
+
+    fx, fy = feasible_direction(math.cos(a), math.sin(a), 4.0, 3.0, 0.575)
+    dx, dy = mismatch(xh, yh, fx, fy)
+    force = haptic_cue(dx, dy, kh, 12.0)
+    assume(math.hypot(*force) > 0.06)
+    route = np.column_stack([np.linspace(0.0, 10.0, 501), np.zeros(501)])
+    driver = SyntheticParticipant(
+        participant_params(3, 2), route, 4.0, 3.0, 0.575, True, False, np.random.default_rng(1),
+        master=SimMaster(PROFILES["lab"].master, 1000),
+    )  # fmt: skip
+    driver._felt = force
+    line = driver._felt_line(0.05)
+    assert line is not None
+    assert abs(math.hypot(*line) - 1.0) < 1e-12  # a unit vector
+    assert abs(abs(line[0] * fx + line[1] * fy) - 1.0) < 1e-9  # along the feasible line
+    assert driver._felt_line(math.hypot(*force) + 1e-9) is None  # below its threshold: nothing
 
 
 def test_the_hand_pulls_through_a_first_order_activation() -> None:

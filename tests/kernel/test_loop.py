@@ -85,6 +85,17 @@ def test_the_hands_activation_is_the_python_loops(activation: float) -> None:
     same(*both(setup))
 
 
+@pytest.mark.parametrize("condition", ["H/NV", "H/V"])
+def test_a_driver_reading_the_line_off_the_force_is_the_python_loops(condition: str) -> None:
+    # the expert's style: in H/NV it steers onto the line across the force it feels (a low
+    # threshold, so it reads it often), in H/V onto the line it sees; its expectation too
+    p = dataclasses.replace(drawn(6, 2), felt_line=0.05, caution=1.0, cue_expectation=1.0,
+                            cue_threshold=0.002, steer_to_cue=1.0)  # fmt: skip
+    setup = TrialSetup(condition=condition, seed=6, participant=2, participant_params=p,
+                       time_limit=20.0)  # fmt: skip
+    same(*both(setup))
+
+
 def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
