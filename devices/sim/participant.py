@@ -19,7 +19,8 @@ activation (a first-order lag, ``activation_time``), so the hand's pull moves sm
 the decisions it takes at the camera's rate. The hand holds the handle through an impedance
 (stiffness, damping), so the device's haptic force moves it; in haptic conditions the driver
 also yields to the force by a personal degree, and in visual conditions it moves its command
-toward the feasible line it sees (10 Hz cue) by another.
+toward the feasible line it sees (10 Hz cue) by another (a driver with ``felt_line`` also toward
+the line across the force it feels, in H/NV).
 
 Styles (docs/calibration.md gives the sources): it corrects toward a cue only beyond a personal
 threshold of mismatch seen or force felt (the seed's aggressive subjects), and answers the visual
