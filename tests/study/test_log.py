@@ -470,14 +470,16 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     assert not verify(claimed).ok
 
 
-@pytest.mark.parametrize(("key", "pools"), [("activation_time", 0.04), ("speed_correction", 2.0)])
+@pytest.mark.parametrize(
+    ("key", "pools"), [("activation_time", 0.04), ("speed_correction", 2.0), ("felt_line", 0.05)]
+)
 def test_a_log_from_before_a_parameter_re_runs_without_it(
     tmp_path: Path, key: str, pools: float
 ) -> None:
     """Logs recorded before a participant parameter existed (the hand's activation, the speed
-    seen in the view's flow) have no such key in their participant parameters; they re-run with
-    the driver of then (the parameter's default, 0) and verify, and the same log claiming the
-    pools' value does not."""
+    seen in the view's flow, the line read off the force) have no such key in their participant
+    parameters; they re-run with the driver of then (the parameter's default, 0) and verify, and
+    the same log claiming a pool's value does not."""
     import dataclasses
     import json
 
@@ -485,6 +487,8 @@ def test_a_log_from_before_a_parameter_re_runs_without_it(
 
     p = dataclasses.replace(participant_params(4, 1), **{key: 0.0})
     p = dataclasses.replace(p, hand_drift=max(p.hand_drift, 0.008))  # a drift to correct
+    if key == "felt_line":  # a driver that steers onto any line it knows (the expert's)
+        p = dataclasses.replace(p, cue_threshold=0.002, visual_compliance=6.0)
     path = tmp_path / "then.mcap"
     record_trial(TrialSetup(condition="H/NV", seed=4, participant=1, participant_params=p,
                             time_limit=3.0), path)  # fmt: skip
