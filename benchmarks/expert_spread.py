@@ -1,12 +1,20 @@
 """How much one run's maxima vary for the performance protocol's expert (prints; asserts nothing).
 
-Run: ``.venv/bin/python benchmarks/expert_spread.py [--seeds 6] [--no-yield]``. Table 1's MAX
-rows are each one attempt's largest sample. This draws the performance protocol's synthetic
-expert and runs it in every condition with several trial seeds (its practice and its session
-left out: the protocol's controller, gains and fixed haptic gain, no degradation, the whole run),
-and prints each condition's |ew|MAX, |eL|MAX and ||d||MAX per seed with their median and range,
-beside the seed's Table 1. ``--no-yield``: the expert does not yield to the haptic force on
-purpose (its hand's impedance still does), to see what the haptic cue itself does to them.
+Run: ``.venv/bin/python benchmarks/expert_spread.py [--seeds 6] [--first 1] [--no-yield]
+[--set NAME=VALUE ...] [--cells]``. Table 1's MAX rows are each one attempt's largest sample.
+This draws the performance protocol's synthetic expert and runs it in every condition with
+several trial seeds (its practice and its session left out: the protocol's controller, gains and
+fixed haptic gain, no degradation, the whole run, compiled), and prints each condition's
+|ew|MAX, |eL|MAX and ||d||MAX per seed with their median and range, beside the seed's Table 1.
+
+``--first``: the first draw (draws ``first`` to ``first + seeds - 1``), so that held-out draws
+can be run. ``--no-yield``: the expert does not yield to the haptic force on purpose (its hand's
+impedance still does), to see what the haptic cue itself does to them. ``--set NAME=VALUE``
+(repeatable) sets one of the driver's parameters in every draw (``NAME=xF`` multiplies it by F
+instead), to compare a change with the pool as it is on the same draws and trial seeds.
+``--cells``: also every Table 1 cell's median ratio to the seed's and the share of draws within
++-30 %, and the cells within per draw (what ``benchmarks/fidelity.py`` counts, without the
+practice run and with these trial seeds).
 """
 
 from __future__ import annotations
@@ -24,42 +32,96 @@ sys.path.insert(0, str(_here.parent))
 import numpy as np
 
 from benchmarks import expert_setup
+from devices.sim.participant import ParticipantParams
 from study.analysis.fidelity import SEED_TABLE1
 from study.protocol import load_protocol
 from study.trial import CONDITIONS, run_trial
 
-ROWS = (("ew_max", "|ew|MAX (rad/s)"), ("eL_max", "|eL|MAX (m)"), ("d_max", "||d||MAX (m)"))
+ROWS = ("|ew|MAX (rad/s)", "|eL|MAX (m)", "||d||MAX (m)")  #: the rows printed per seed
+_SEED = np.array(list(SEED_TABLE1.values()))  # Table 1's rows x conditions
+Changes = tuple[tuple[str, str, float], ...]  # (name, "=" or "x", value)
 
 
-def _one(job: tuple[int, str, bool]) -> tuple[int, str, dict[str, float]]:
-    seed, condition, no_yield = job
+def parse_set(text: str) -> tuple[str, str, float]:
+    """``NAME=VALUE`` or ``NAME=xFACTOR`` -> (name, "=" or "x", number)."""
+    name, sep, value = text.partition("=")
+    names = {f.name for f in dataclasses.fields(ParticipantParams)}
+    if not sep or name not in names:
+        raise argparse.ArgumentTypeError(f"--set {text!r}: want NAME=VALUE with NAME a parameter")
+    how, number = ("x", value[1:]) if value.startswith("x") else ("=", value)
+    try:
+        return name, how, float(number)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--set {text!r}: {number!r} is not a number") from None
+
+
+def _one(job: tuple[int, str, bool, Changes]) -> tuple[int, str, list[float]]:
+    seed, condition, no_yield, changes = job
     protocol = load_protocol("performance")
-    unyielding = (lambda p: dataclasses.replace(p, haptic_yield=0.0)) if no_yield else None
-    setup = expert_setup(protocol, seed, condition, unyielding)
-    m = run_trial(setup).metrics
-    return seed, condition, {key: float(getattr(m, key)) for key, _ in ROWS}
+
+    def change(p: ParticipantParams) -> ParticipantParams:
+        new = {n: v if how == "=" else getattr(p, n) * v for n, how, v in changes}
+        if no_yield:
+            new["haptic_yield"] = 0.0
+        return dataclasses.replace(p, **new)
+
+    setup = expert_setup(protocol, seed, condition, change)
+    return seed, condition, [float(x) for x in run_trial(setup, compiled=True).metrics]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--first", type=int, default=1)
     ap.add_argument("--no-yield", action="store_true")
+    ap.add_argument("--set", type=parse_set, action="append", default=[], dest="changes")
+    ap.add_argument("--cells", action="store_true")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
-    jobs = [(s, c, args.no_yield) for s in range(1, args.seeds + 1) for c in CONDITIONS]
+    draws = list(range(args.first, args.first + args.seeds))
+    changes: Changes = tuple(args.changes)
+    jobs = [(s, c, args.no_yield, changes) for s in draws for c in CONDITIONS]
     with get_context("spawn").Pool(args.jobs) as pool:
         results = pool.map(_one, jobs)
-    print(f"performance protocol's expert, {args.seeds} seeds" + (", no yield" * args.no_yield))
-    for key, row in ROWS:
+    conditions = list(CONDITIONS)
+    ratio = np.zeros((len(draws), *_SEED.shape))  # draws x Table 1's rows x conditions
+    for seed, condition, metrics in results:
+        k = conditions.index(condition)
+        ratio[draws.index(seed), :, k] = np.array(metrics) / _SEED[:, k]
+    said = ", ".join(f"{n} {'x' if how == 'x' else '='}{v:g}" for n, how, v in changes)
+    print(
+        f"performance protocol's expert, draws {draws[0]}-{draws[-1]}"
+        + (", no yield" * args.no_yield)
+        + (f", {said}" if said else "")
+    )
+    rows = list(SEED_TABLE1)
+    for row in ROWS:
         print(row)
+        i = rows.index(row)
         for k, c in enumerate(CONDITIONS):
-            v = np.array([r[2][key] for r in results if r[1] == c])
             seed_value = SEED_TABLE1[row][k]
+            v = ratio[:, i, k] * seed_value
             print(
                 f"  {c:6s} median {np.median(v):.4f} (range {v.min():.4f}-{v.max():.4f}, "
                 f"{v.min() / seed_value:.2f}-{v.max() / seed_value:.2f} of the seed's "
                 f"{seed_value:.4f})  per seed: {' '.join(f'{x:.3f}' for x in v)}"
             )
+    if args.cells:
+        within = np.abs(ratio - 1.0) <= 0.3
+        per_draw = within.sum(axis=(1, 2))
+        print(
+            f"cells within +-30 % a draw: {per_draw.mean():.2f} ({per_draw.min()}-"
+            f"{per_draw.max()}), all 32 in {np.mean(per_draw == 32):.0%} of draws"
+        )
+        print("median ratio (share of draws within +-30 %): " + " / ".join(CONDITIONS))
+        median, share = np.median(ratio, axis=0), within.mean(axis=0)
+        for i, row in enumerate(rows):
+            cells = "  ".join(
+                f"{median[i, k]:5.2f}{'*' if abs(median[i, k] - 1) > 0.3 else ' '}"
+                f"({share[i, k]:.2f})"
+                for k in range(len(CONDITIONS))
+            )
+            print(f"  {row:18s} {cells}")
 
 
 if __name__ == "__main__":
