@@ -35,7 +35,7 @@ sys.path.insert(0, str(_here.parent))
 
 import numpy as np
 
-from benchmarks import expert_setup
+from benchmarks import expert_setup, table1_ratios, within
 from study.analysis.fidelity import SEED_TABLE1
 from study.protocol import load_protocol
 from study.trial import CONDITIONS, run_trial
@@ -52,8 +52,6 @@ NAMES = (
 LOW, HIGH = 1.0 / 3.0, 3.0
 #: Parameters that are a share (0..1) whatever the factor.
 SHARES = ("haptic_yield",)
-_CONDITIONS = list(CONDITIONS)
-_SEED = np.array(list(SEED_TABLE1.values()))  # Table 1's rows x conditions
 
 Scales = dict[str, float]
 _protocol: list[Any] = []
@@ -77,19 +75,13 @@ def _one(job: tuple[int, str, Scales]) -> tuple[int, str, list[float]]:
 
 def ratios(pool: Any, scales: Scales, draws: list[int]) -> np.ndarray:
     """Ours over the seed's: draws x Table 1's rows x conditions."""
-    out = np.zeros((len(draws), *_SEED.shape))
-    for draw, condition, metrics in pool.map(
-        _one, [(d, c, scales) for d in draws for c in CONDITIONS]
-    ):
-        k = _CONDITIONS.index(condition)
-        out[draws.index(draw), :, k] = np.array(metrics) / _SEED[:, k]
-    return out
+    return table1_ratios(pool.map(_one, [(d, c, scales) for d in draws for c in CONDITIONS]), draws)
 
 
 def score(r: np.ndarray, penalty: float) -> tuple[float, np.ndarray]:
     """The search's score of ``ratios``, and the cells within per draw."""
-    within = (np.abs(r - 1.0) <= 0.3).sum(axis=(1, 2))
-    return float(within.mean() - penalty * np.sum(np.log(np.median(r, axis=0)) ** 2)), within
+    per_draw = within(r).sum(axis=(1, 2))
+    return float(per_draw.mean() - penalty * np.sum(np.log(np.median(r, axis=0)) ** 2)), per_draw
 
 
 def write_pool(source: Path, target: Path, scales: Scales) -> None:

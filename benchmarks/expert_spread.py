@@ -31,14 +31,13 @@ sys.path.insert(0, str(_here.parent))
 
 import numpy as np
 
-from benchmarks import expert_setup
+from benchmarks import expert_setup, table1_ratios, within
 from devices.sim.participant import ParticipantParams
 from study.analysis.fidelity import SEED_TABLE1
 from study.protocol import load_protocol
 from study.trial import CONDITIONS, run_trial
 
 ROWS = ("|ew|MAX (rad/s)", "|eL|MAX (m)", "||d||MAX (m)")  #: the rows printed per seed
-_SEED = np.array(list(SEED_TABLE1.values()))  # Table 1's rows x conditions
 Changes = tuple[tuple[str, str, float], ...]  # (name, "=" or "x", value)
 
 
@@ -83,11 +82,7 @@ def main() -> None:
     jobs = [(s, c, args.no_yield, changes) for s in draws for c in CONDITIONS]
     with get_context("spawn").Pool(args.jobs) as pool:
         results = pool.map(_one, jobs)
-    conditions = list(CONDITIONS)
-    ratio = np.zeros((len(draws), *_SEED.shape))  # draws x Table 1's rows x conditions
-    for seed, condition, metrics in results:
-        k = conditions.index(condition)
-        ratio[draws.index(seed), :, k] = np.array(metrics) / _SEED[:, k]
+    ratio = table1_ratios(results, draws)  # draws x Table 1's rows x conditions
     said = ", ".join(f"{n} {'x' if how == 'x' else '='}{v:g}" for n, how, v in changes)
     print(
         f"performance protocol's expert, draws {draws[0]}-{draws[-1]}"
@@ -107,14 +102,14 @@ def main() -> None:
                 f"{seed_value:.4f})  per seed: {' '.join(f'{x:.3f}' for x in v)}"
             )
     if args.cells:
-        within = np.abs(ratio - 1.0) <= 0.3
-        per_draw = within.sum(axis=(1, 2))
+        inside = within(ratio)
+        per_draw = inside.sum(axis=(1, 2))
         print(
             f"cells within +-30 % a draw: {per_draw.mean():.2f} ({per_draw.min()}-"
             f"{per_draw.max()}), all 32 in {np.mean(per_draw == 32):.0%} of draws"
         )
         print("median ratio (share of draws within +-30 %): " + " / ".join(CONDITIONS))
-        median, share = np.median(ratio, axis=0), within.mean(axis=0)
+        median, share = np.median(ratio, axis=0), inside.mean(axis=0)
         for i, row in enumerate(rows):
             cells = "  ".join(
                 f"{median[i, k]:5.2f}{'*' if abs(median[i, k] - 1) > 0.3 else ' '}"
