@@ -253,6 +253,18 @@ def test_a_pool_without_learning_keeps_its_participants_as_drawn() -> None:
     assert default_population().learning.skill_gain > 0  # the default pool learns
 
 
+def test_the_practised_user_keeps_its_gains_but_slows_after_a_collision() -> None:
+    # the performance protocol's one practised user: at the plateau of practice, so its measured
+    # runs steer as drawn, but a collision makes it more careful in that condition (Fuller 2005)
+    expert = load_protocol("performance").population
+    p = expert.draw(np.random.default_rng(4))
+    after_practice = expert.learning.practised(p, 12)
+    assert after_practice == p
+    careful = expert.learning.practised(p, 5, collisions=1)
+    assert careful.k_near == p.k_near
+    assert careful.preferred_speed == pytest.approx(0.9 * p.preferred_speed, rel=1e-12)
+
+
 @pytest.mark.parametrize(
     ("learning", "message"),
     [
