@@ -36,7 +36,7 @@ _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
 from study.analysis.collect import collect
-from study.analysis.fidelity import Comparison, agreement, compare, median_ratios
+from study.analysis.fidelity import Comparison, agreement, compare, median_ratios, seed_ranks
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
@@ -168,6 +168,7 @@ def _more_studies(
         f"{row} {cond} {len(r)} ({_spread(r)})" for (row, cond), r in worst[:8]
     ) or "none"))  # fmt: skip
     _medians(studies)
+    _ranks(studies)
     same = agreement([one.result for one in studies])
     print(
         f"draws against draws (each of the {len(studies)} studies where the seed stands, "
@@ -204,6 +205,28 @@ def _medians(studies: list[Study]) -> None:
             f"{m:7.2f}{'*' if not abs(m - 1.0) <= tol else ' '}" for m in cells
         ))  # fmt: skip
     print(f"medians within +-{tol:.0%}: {inside} of {len(medians)} cells (* outside)")
+
+
+def _ranks(studies: list[Study]) -> None:
+    """Each cell's seed value among the studies' values: inside their range or not, against
+    what one more draw of the model would do (outside with probability 2 / (K + 1))."""
+    first = studies[0].result
+    ranks = seed_ranks([one.result for one in studies])
+    k = len(studies)
+    inside = sum(r.inside for r in ranks.values())
+    expected = len(ranks) * (k - 1) / (k + 1)
+    print(
+        f"the seed's value within the range of the {k} studies' values: {inside} of "
+        f"{len(ranks)} cells ({expected:.1f} expected if the seed's were one more draw of "
+        "this model, whatever each cell's spread)"
+    )
+    seed = {(c.row, c.condition): c.seed for c in first.cells}
+    out = [
+        f"{row} {cond} (studies {r.low:.3g}-{r.high:.3g}, seed {seed[(row, cond)]:.3g})"
+        for (row, cond), r in ranks.items()
+        if not r.inside
+    ]
+    print("  outside: " + ("; ".join(out) or "none"))
 
 
 if __name__ == "__main__":

@@ -236,3 +236,55 @@ def agreement(draws: Sequence[Comparison]) -> Agreement:
         most=max(counts),
         all_within=sum(n == len(keys) for n in counts) / len(counts),
     )
+
+
+@dataclass(frozen=True)
+class SeedRank:
+    """Where the seed's value of one cell falls among the model's draws (:func:`seed_ranks`)."""
+
+    below: float  #: draws whose value is below the seed's (a draw equal to it counts half)
+    above: float  #: draws whose value is above it (the other half of an equal one)
+    low: float  #: the draws' smallest value (NaN: no draw has one)
+    high: float  #: their largest
+
+    @property
+    def draws(self) -> int:
+        return round(self.below + self.above)
+
+    @property
+    def inside(self) -> bool:
+        """The seed's value within the range of the draws: some draw at or below it, and some
+        at or above it."""
+        return self.below > 0 and self.above > 0
+
+
+def seed_ranks(draws: Sequence[Comparison]) -> dict[tuple[str, str], SeedRank]:
+    """Each cell's seed value ranked among ``draws`` (comparisons of studies of one model).
+
+    The seed's tables are one draw of its subjects (or of its single user). If they were one
+    more draw of the model, the seed's value would be exchangeable with the model's ``K``
+    values, so its rank among the ``K + 1`` would be uniform and it would fall outside the range
+    of the ``K`` (below all of them or above all) with probability ``2 / (K + 1)``, whatever the
+    cell's spread: a noisy cell (one run's maximum, an SD over 7 subjects) passes when the model
+    spreads as the seed's draw could have, and a steady one fails when the model sits off it,
+    where a fixed tolerance treats both alike. A draw without a value for a cell is left out of
+    that cell."""
+    values: dict[tuple[str, str], list[float]] = {}
+    seeds: dict[tuple[str, str], float] = {}
+    for d in draws:
+        for c in d.cells:
+            seeds[(c.row, c.condition)] = c.seed
+            got = values.setdefault((c.row, c.condition), [])
+            if math.isfinite(c.value):
+                got.append(c.value)
+    out = {}
+    for key, vs in values.items():
+        s = seeds[key]
+        below = sum(v < s for v in vs) + 0.5 * sum(v == s for v in vs)
+        out[key] = SeedRank(
+            below=below,
+            above=len(vs) - below,
+            low=min(vs) if vs else math.nan,
+            high=max(vs) if vs else math.nan,
+        )
+    return out

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from study.analysis.fidelity import (
     SEED_TABLE1,
@@ -16,6 +19,7 @@ from study.analysis.fidelity import (
     agreement,
     compare,
     median_ratios,
+    seed_ranks,
 )
 from study.analysis.tables import CONDITIONS, TABLE1_ROWS, TABLE2_ROWS, Table
 
@@ -118,3 +122,51 @@ def test_median_ratios_over_draws_skip_a_missing_value() -> None:
     assert got[("|eL|RMS (m)", "NH/NV")] == pytest.approx(1.75)  # of 0.5, 1.0, 2.5, 3.0
     assert got[("|eL|RMS (m)", "H/NV")] == pytest.approx(2.0)  # of 1.0, 2.0, 4.0
     assert math.isnan(median_ratios([_draw([float("nan")])])[("|eL|RMS (m)", "NH/NV")])
+
+
+def _seeded(value: float, seed: float) -> Comparison:
+    """One made-up study with one cell: ``value`` beside the seed's ``seed``."""
+    return Comparison(1, (Cell("|eL|MAX (m)", "NH/NV", value, seed),), (), 0.30)
+
+
+@pytest.mark.parametrize(
+    ("seed", "below", "inside"),
+    [(0.5, 0.0, False), (3.0, 2.5, True), (5.0, 4.5, True), (5.5, 5.0, False), (2.5, 2.0, True)],
+)
+def test_the_seeds_rank_among_the_draws(seed: float, below: float, inside: bool) -> None:
+    # draws of 1..5 and one without a value: the seed's value below all of them, equal to the
+    # middle one (half on each side), equal to the largest (inside: a draw at or above it),
+    # above all of them, or between two
+    draws = [_seeded(v, seed) for v in (1.0, 2.0, 3.0, 4.0, 5.0, float("nan"))]
+    r = seed_ranks(draws)[("|eL|MAX (m)", "NH/NV")]
+    assert (r.below, r.above, r.draws) == (below, 5 - below, 5)
+    assert (r.low, r.high) == (1.0, 5.0)
+    assert r.inside is inside
+
+
+@given(
+    values=st.lists(st.floats(-1e3, 1e3), min_size=1, max_size=30),
+    seed=st.floats(-1e3, 1e3),
+)
+def test_the_seed_is_inside_exactly_when_between_the_draws_extremes(
+    values: list[float], seed: float
+) -> None:
+    r = seed_ranks([_seeded(v, seed) for v in values])[("|eL|MAX (m)", "NH/NV")]
+    assert r.below + r.above == len(values)
+    assert r.below == sum(v < seed for v in values) + 0.5 * values.count(seed)
+    assert r.inside == (min(values) <= seed <= max(values))
+
+
+def test_a_draw_of_the_model_falls_outside_k_draws_at_two_in_k_plus_one() -> None:
+    # the claim behind the count printed by benchmarks/fidelity.py: if the seed's value were
+    # one more draw of the same law, it would fall outside the range of K draws with
+    # probability 2 / (K + 1); checked by simulation against the formula (4000 trials of K = 8
+    # draws of a skewed law, a one-run maximum's: outside at 2/9 = 0.222, binomial SE 0.007)
+    rng = np.random.default_rng(0)
+    k, trials = 8, 4000
+    outside = 0
+    for _ in range(trials):
+        x = rng.gumbel(size=k + 1)
+        r = seed_ranks([_seeded(v, x[0]) for v in x[1:]])[("|eL|MAX (m)", "NH/NV")]
+        outside += not r.inside
+    assert outside / trials == pytest.approx(2 / (k + 1), abs=0.025)
