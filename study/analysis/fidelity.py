@@ -4,7 +4,11 @@ The seed (Sections 4.2 and 4.3) prints Table 1 (one skilled user, the performanc
 and Table 2 (seven subjects, the human-subject study); its text states orderings among the
 conditions. :func:`compare` puts a :class:`study.analysis.tables.Table` beside the seed's:
 the ratio of every cell, how many are within a tolerance (+-30 % by default), and whether each
-stated ordering holds. ``benchmarks/fidelity.py`` runs the synthetic studies and prints it.
+stated ordering holds. Over several studies of one model, :func:`median_ratios` gives each
+cell's middle, :func:`agreement` how well the studies match each other, and :func:`seed_ranks`
+whether each of the seed's values falls within the studies' range (as one more draw of the
+model would, but for 2 in K + 1). ``benchmarks/fidelity.py`` runs the synthetic studies and
+prints them.
 """
 
 from __future__ import annotations
