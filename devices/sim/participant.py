@@ -164,6 +164,13 @@ class ParticipantParams:
     #: (cue_expectation) from this force on. 0: it does not read the line off the force, it only
     #: yields to it (and its expectation reads the line from FORCE_FELT), as before
     felt_line: float = 0.0
+    #: s: it steers on its near and far angles as it predicts them this far ahead, each less
+    #: this time the turning it expects its command to make (eta2 times its handle's sideways
+    #: position; where a cue shows it the feasible line, only its command's part along that
+    #: line, as cue_expectation reads it): the operator's internal model and predictor
+    #: (Kleinman, Baron and Levison 1970), right only where a cue shows it what the robots can
+    #: do. 0: it steers on the angles it sees, as before
+    predict_ahead: float = 0.0
 
     def as_dict(self) -> dict[str, float]:
         """Plain dict, for logs and JSON."""
@@ -208,6 +215,7 @@ RANGES: dict[str, tuple[float, float, bool]] = {
     "activation_time": _NONNEGATIVE,
     "speed_correction": _NONNEGATIVE,
     "felt_line": _NONNEGATIVE,
+    "predict_ahead": (0.0, 2.0, False),
 }
 
 
@@ -315,6 +323,11 @@ class SyntheticParticipant:
         hf = self.half_fov
         near = max(-hf, min(hf, near))
         far = max(-hf, min(hf, far))
+        expected = math.nan  # the handle's sideways position whose turning it expects
+        if p.predict_ahead > 0.0:  # where its command will have turned the points by then
+            expected = self._expected_turn()
+            ahead = p.predict_ahead * self.eta2 * expected
+            near, far = near - ahead, far - ahead
         dt = (now_ns - self._last_ns) * 1e-9 if self._primed else 0.0
         if self._primed:
             self._wd += p.k_far * (far - self._theta_far) + p.k_near * (near - self._theta_near)
@@ -322,7 +335,6 @@ class SyntheticParticipant:
         self._theta_near, self._theta_far = near, far
         self._primed = True
         self._last_ns = now_ns
-        xh_now = self._master.x  # where its hand is, as it feels it
         turned = (heading - self._last_heading + math.pi) % (2.0 * math.pi) - math.pi
         seen_rate = turned / dt if dt > 0 else 0.0
         self._last_heading = heading
@@ -336,12 +348,8 @@ class SyntheticParticipant:
         if p.caution > 0.0:
             # Speed adapts to the difficulty perceived (Fuller 2005: drivers keep task demand
             # below their capability): the view turning other than the handle says.
-            expected = xh_now
-            if p.cue_expectation > 0.0:
-                line = self._known_line()
-                if line is not None:
-                    along = line[0] * xh_now + line[1] * self._master.y
-                    expected += p.cue_expectation * (along * line[0] - xh_now)
+            if math.isnan(expected):
+                expected = self._expected_turn()
             surprise = abs(self.eta2 * expected - seen_rate) if math.isfinite(seen_rate) else 0.0
             k = min(1.0, dt / p.difficulty_memory) if dt > 0 else 0.0
             self._difficulty += k * (surprise - self._difficulty)
@@ -399,6 +407,19 @@ class SyntheticParticipant:
         if r > self._reach:  # nor does its hand, drifting or not: it stops at the edge
             tx, ty = tx * self._reach / r, ty * self._reach / r
         self._queue.append((now_ns + self._delay_ns, tx, ty))
+
+    def _expected_turn(self) -> float:
+        """The handle's sideways position whose turning (times eta2) it expects the robots to
+        make: all of it, or where it knows the feasible line (cue_expectation), the part of its
+        command along that line."""
+        xh, yh = self._master.x, self._master.y
+        expected = xh
+        if self.p.cue_expectation > 0.0:
+            line = self._known_line()
+            if line is not None:
+                along = line[0] * xh + line[1] * yh
+                expected += self.p.cue_expectation * (along * line[0] - xh)
+        return expected
 
     def _known_line(self) -> tuple[float, float] | None:
         """The feasible direction a cue tells it: the line it sees, else the line across the

@@ -80,6 +80,7 @@ VIEW_NOISE = _NAMES.index("view_noise")
 ACTIVATION_TIME = _NAMES.index("activation_time")
 SPEED_CORRECTION = _NAMES.index("speed_correction")
 FELT_LINE = _NAMES.index("felt_line")
+PREDICT_AHEAD = _NAMES.index("predict_ahead")
 
 # Tasks, as bits of an instant's mask, in the Python loop's order (study.trial.run_trial; the
 # last two only in a logged trial).
@@ -675,25 +676,11 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     hf = half_fov
                     near = max(-hf, min(hf, near))
                     far = max(-hf, min(hf, far))
-                    vdt = (now - last_ns) * 1e-9 if primed else 0.0
-                    if primed:
-                        p_wd += pp[K_FAR] * (far - th_far) + pp[K_NEAR] * (near - th_near)
-                        p_wd += pp[K_INT] * near * vdt
-                    th_near, th_far = near, far
-                    primed = True
-                    last_ns = now
-                    xh_now = mx
-                    turned = (heading - last_heading + math.pi) % (2.0 * math.pi) - math.pi
-                    seen_rate = turned / vdt if vdt > 0 else 0.0
-                    last_heading = heading
-                    if pp[RESTRAINT] > 0.0 and math.isfinite(seen_rate):
-                        excess = p_wd - seen_rate
-                        if excess * p_wd > 0.0:
-                            p_wd -= min(1.0, pp[RESTRAINT] * vdt) * excess
-                    speed = pp[PREFERRED_SPEED] * (1.0 - pp[BEND_SLOWDOWN] * abs(far) / hf)
-                    if pp[CAUTION] > 0.0:
-                        expected = xh_now
-                        if pp[CUE_EXPECTATION] > 0.0:  # SyntheticParticipant._known_line
+                    expected = math.nan
+                    if pp[PREDICT_AHEAD] > 0.0 or pp[CAUTION] > 0.0:
+                        # SyntheticParticipant._expected_turn (and _known_line)
+                        expected = mx
+                        if pp[CUE_EXPECTATION] > 0.0:
                             known = False
                             lx = ly = 0.0
                             if visual and has_cue:
@@ -704,8 +691,27 @@ def run_compiled(  # the whole loop in one function, as the Python one
                                 if ff > least:
                                     known, lx, ly = True, felt_y / ff, -felt_x / ff
                             if known:
-                                along = lx * xh_now + ly * my
-                                expected += pp[CUE_EXPECTATION] * (along * lx - xh_now)
+                                along = lx * mx + ly * my
+                                expected += pp[CUE_EXPECTATION] * (along * lx - mx)
+                    if pp[PREDICT_AHEAD] > 0.0:
+                        ahead = pp[PREDICT_AHEAD] * peta2 * expected
+                        near, far = near - ahead, far - ahead
+                    vdt = (now - last_ns) * 1e-9 if primed else 0.0
+                    if primed:
+                        p_wd += pp[K_FAR] * (far - th_far) + pp[K_NEAR] * (near - th_near)
+                        p_wd += pp[K_INT] * near * vdt
+                    th_near, th_far = near, far
+                    primed = True
+                    last_ns = now
+                    turned = (heading - last_heading + math.pi) % (2.0 * math.pi) - math.pi
+                    seen_rate = turned / vdt if vdt > 0 else 0.0
+                    last_heading = heading
+                    if pp[RESTRAINT] > 0.0 and math.isfinite(seen_rate):
+                        excess = p_wd - seen_rate
+                        if excess * p_wd > 0.0:
+                            p_wd -= min(1.0, pp[RESTRAINT] * vdt) * excess
+                    speed = pp[PREFERRED_SPEED] * (1.0 - pp[BEND_SLOWDOWN] * abs(far) / hf)
+                    if pp[CAUTION] > 0.0:
                         surprise = (
                             abs(peta2 * expected - seen_rate) if math.isfinite(seen_rate) else 0.0
                         )

@@ -185,6 +185,23 @@ def test_a_driver_who_reads_the_line_off_the_force_steers_onto_it() -> None:
     assert ParticipantParams.felt_line == 0.0  # the default keeps the driver of before
 
 
+def test_a_driver_who_predicts_steers_better_only_where_its_model_is_right() -> None:
+    # predict_ahead: it steers on the angles it predicts, less the turning it expects its command
+    # to make. A short prediction is good anticipation in every condition; a long one rests on
+    # its model, which only a cue makes right: without one it expects the robots to turn as far
+    # as it commands and they turn less, so it under-steers, then over-corrects
+    d = {
+        (c, t): _run(c, seconds=40.0, predict_ahead=t).metrics.d_rms
+        for c in ("NH/NV", "NH/V")
+        for t in (0.0, 0.3, 0.6)
+    }
+    for c in ("NH/NV", "NH/V"):
+        assert d[(c, 0.3)] < 0.85 * d[(c, 0.0)], c  # 0.61x and 0.76x at these seeds
+    assert d[("NH/NV", 0.6)] > 2.0 * d[("NH/V", 0.6)]  # 3.6x: the blind loop rings
+    assert d[("NH/V", 0.6)] < 1.2 * d[("NH/V", 0.0)]  # 1.03x: the cued one does not
+    assert ParticipantParams.predict_ahead == 0.0  # the default keeps the driver of before
+
+
 @given(st.floats(-1.5, 1.5), st.floats(-0.05, 0.05), st.floats(-0.05, 0.05), st.floats(42.0, 80.0))
 def test_the_line_across_the_force_is_the_feasible_line(
     a: float, xh: float, yh: float, kh: float

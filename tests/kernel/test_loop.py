@@ -96,6 +96,16 @@ def test_a_driver_reading_the_line_off_the_force_is_the_python_loops(condition: 
     same(*both(setup))
 
 
+@pytest.mark.parametrize("condition", ["NH/NV", "H/NV", "NH/V"])
+def test_a_driver_who_predicts_is_the_python_loops(condition: str) -> None:
+    # predict_ahead, with the caution that reads the same expectation: no cue (its whole
+    # command expected), the force's line, the line it sees
+    p = dataclasses.replace(drawn(6, 2), predict_ahead=0.4, caution=2.0, cue_expectation=1.0)
+    setup = TrialSetup(condition=condition, seed=6, participant=2, participant_params=p,
+                       time_limit=20.0)  # fmt: skip
+    same(*both(setup))
+
+
 def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:

@@ -471,7 +471,13 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
 
 
 @pytest.mark.parametrize(
-    ("key", "pools"), [("activation_time", 0.04), ("speed_correction", 2.0), ("felt_line", 0.05)]
+    ("key", "pools"),
+    [
+        ("activation_time", 0.04),
+        ("speed_correction", 2.0),
+        ("felt_line", 0.05),
+        ("predict_ahead", 0.3),
+    ],
 )
 def test_a_log_from_before_a_parameter_re_runs_without_it(
     tmp_path: Path, key: str, pools: float
