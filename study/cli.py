@@ -16,6 +16,7 @@ import typer.core
 from typer.exceptions import TyperException
 
 from study import __version__
+from study.interrupts import keep_lost_interrupts
 
 app = typer.Typer(
     name="study",
@@ -839,6 +840,7 @@ def _summaries(group: typer.Typer) -> None:
 
 def main() -> None:
     """Console-script entry point: usage errors become one line on stderr and exit code 2."""
+    keep_lost_interrupts()  # Ctrl-C or SIGTERM during numba's compile: one line, not a traceback
     try:
         rc = app(standalone_mode=False)
     except TyperException as exc:

@@ -28,6 +28,7 @@ from controller import ControllerConfig, SymmetricGain, TrackingGains, gain_sche
 from controller.closed_loop import ClosedLoopResult, closed_loop, rest_pose
 from controller.metrics import TABLE1_ROWS, TrialMetrics, grasp_distance_error, trial_metrics
 from study.console import status_line
+from study.interrupts import keep_lost_interrupts
 
 #: Chosen example gains (1/s); the protocols of later issues hold the study's own values.
 HIGH_GAIN = SymmetricGain(10.0, 0.0, 10.0)
@@ -122,6 +123,7 @@ def _worker(
 
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
+    keep_lost_interrupts(signal.SIGINT)  # one raised in numba's compiler is sent again
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGINT})
     from study.protocol import load_protocol
     from study.rig import load_rig

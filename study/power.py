@@ -417,11 +417,14 @@ def _worker_init() -> None:
     SIGTERM by unwinding (its session's temporary folder is removed)."""
     import signal
 
+    from study.interrupts import keep_lost_interrupts
+
     def _end(signum: int, frame: object) -> None:
         raise SystemExit(1)
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _end)
+    keep_lost_interrupts(signal.SIGTERM, (SystemExit,))  # one raised in numba's compiler
 
 
 def _pool_session(job: SessionJob) -> dict[str, Any]:

@@ -1,0 +1,49 @@
+"""Interrupts that must not be lost: Ctrl-C or SIGTERM arriving while a C library runs Python.
+
+The commands stop on Ctrl-C and SIGTERM by raising KeyboardInterrupt (or, in the power
+analysis's workers, SystemExit) from the signal handler, wherever Python is. Python runs a
+handler at the next bytecode it executes, and that can be inside a callback that a C library
+makes into Python: numba's compiler, through llvmlite, calls back into Python while it compiles
+the trial loop, which on a fresh install takes seconds. An exception raised there cannot
+propagate through the C code; Python prints it as "Exception ignored in ..." with a traceback
+and drops it, so the command printed a traceback and did not stop until it was killed.
+
+:func:`keep_lost_interrupts` installs a ``sys.unraisablehook`` that prints nothing for such an
+exception and has the signal delivered again a few milliseconds later, so the interrupt lands
+where it can propagate (numba's compiler is Python code between its callbacks; one that lands in
+a callback again is sent again). Every other
+unraisable exception goes to the hook there was before.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from typing import Any
+
+
+def keep_lost_interrupts(
+    signum: int = signal.SIGINT,
+    kinds: tuple[type[BaseException], ...] = (KeyboardInterrupt,),
+) -> None:
+    """Make an exception of ``kinds`` that Python could not raise (an unraisable one) deliver
+    ``signum`` again, whose handler raises it where it can propagate. Installing it twice with
+    the same arguments changes nothing."""
+    previous = sys.unraisablehook
+    if getattr(previous, "_keeps", None) == (signum, kinds):
+        return
+
+    def hook(unraisable: Any) -> None:
+        if unraisable.exc_type is not None and issubclass(unraisable.exc_type, kinds):
+            # not from here: a handler run now would raise inside this hook, as unraisable
+            # again; a few milliseconds on, the main thread is out of the callback
+            again = threading.Timer(0.005, os.kill, (os.getpid(), signum))
+            again.daemon = True
+            again.start()
+            return
+        previous(unraisable)
+
+    hook._keeps = (signum, kinds)  # type: ignore[attr-defined]
+    sys.unraisablehook = hook

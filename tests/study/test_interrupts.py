@@ -1,0 +1,74 @@
+"""An interrupt raised where Python cannot raise it (a C library's callback into Python, as
+numba's compiler makes through llvmlite) is delivered again, without a traceback
+(``study.interrupts``). Each case runs in its own interpreter: the signals are real."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+_SCRIPT = """
+import ctypes, signal, sys, time
+from study.interrupts import keep_lost_interrupts
+{setup}
+
+@ctypes.CFUNCTYPE(None)
+def callback():  # called through C, as the compiler's callbacks are
+    raise {raised}
+
+try:
+    callback()
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 2.0:
+        time.sleep(0.001)
+except {caught}:
+    print("stopped")
+else:
+    print("lost")
+"""
+
+
+def _run(setup: str, raised: str, caught: str) -> subprocess.CompletedProcess[str]:
+    code = _SCRIPT.format(setup=textwrap.dedent(setup), raised=raised, caught=caught)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=30)  # fmt: skip
+
+
+def test_without_the_hook_python_prints_the_interrupt_and_loses_it() -> None:
+    # what happened to `study demo` on SIGTERM during a cold compile, once in a while
+    r = _run("", "KeyboardInterrupt", "KeyboardInterrupt")
+    assert r.stdout.strip() == "lost"
+    assert "Traceback" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("setup", "raised"),
+    [
+        ("keep_lost_interrupts()", "KeyboardInterrupt"),  # Ctrl-C, or SIGTERM as Ctrl-C
+        (  # the power analysis's workers: SIGTERM raises SystemExit
+            """
+            def end(signum, frame):
+                raise SystemExit(1)
+            signal.signal(signal.SIGTERM, end)
+            keep_lost_interrupts(signal.SIGTERM, (SystemExit,))
+            """,
+            "SystemExit(1)",
+        ),
+    ],
+)
+def test_a_lost_interrupt_is_delivered_again_without_a_traceback(setup: str, raised: str) -> None:
+    caught = raised.split("(")[0]
+    r = _run(
+        textwrap.dedent(setup) + "\nkeep_lost_interrupts()", raised, caught
+    )  # twice: no change
+    assert r.stdout.strip() == "stopped"
+    assert r.stderr == ""
+
+
+def test_other_exceptions_in_a_callback_are_still_reported() -> None:
+    r = _run("keep_lost_interrupts()", "ValueError('a real fault')", "ValueError")
+    assert r.stdout.strip() == "lost"  # it cannot propagate, and it is not an interrupt
+    assert "ValueError: a real fault" in r.stderr
