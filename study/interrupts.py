@@ -11,8 +11,8 @@ and drops it, so the command printed a traceback and did not stop until it was k
 :func:`keep_lost_interrupts` installs a ``sys.unraisablehook`` that prints nothing for such an
 exception and has the signal delivered again a few milliseconds later, so the interrupt lands
 where it can propagate (numba's compiler is Python code between its callbacks; one that lands in
-a callback again is sent again). Every other
-unraisable exception goes to the hook there was before.
+a callback again is sent again). Every other unraisable exception goes to the hook there was
+before.
 """
 
 from __future__ import annotations

@@ -61,9 +61,9 @@ def test_without_the_hook_python_prints_the_interrupt_and_loses_it() -> None:
 )
 def test_a_lost_interrupt_is_delivered_again_without_a_traceback(setup: str, raised: str) -> None:
     caught = raised.split("(")[0]
-    r = _run(
-        textwrap.dedent(setup) + "\nkeep_lost_interrupts()", raised, caught
-    )  # twice: no change
+    # with the CLI's hook installed after it (for Ctrl-C: the same hook again, which changes
+    # nothing; for the workers' SystemExit: a second hook, which passes it on)
+    r = _run(textwrap.dedent(setup) + "\nkeep_lost_interrupts()", raised, caught)
     assert r.stdout.strip() == "stopped"
     assert r.stderr == ""
 
