@@ -323,9 +323,9 @@ class SyntheticParticipant:
         hf = self.half_fov
         near = max(-hf, min(hf, near))
         far = max(-hf, min(hf, far))
-        expected = math.nan  # the handle's sideways position whose turning it expects
+        # the handle's sideways position whose turning it expects (its prediction, its caution)
+        expected = self._expected_turn() if p.predict_ahead > 0.0 or p.caution > 0.0 else 0.0
         if p.predict_ahead > 0.0:  # where its command will have turned the points by then
-            expected = self._expected_turn()
             ahead = p.predict_ahead * self.eta2 * expected
             near, far = near - ahead, far - ahead
         dt = (now_ns - self._last_ns) * 1e-9 if self._primed else 0.0
@@ -348,8 +348,6 @@ class SyntheticParticipant:
         if p.caution > 0.0:
             # Speed adapts to the difficulty perceived (Fuller 2005: drivers keep task demand
             # below their capability): the view turning other than the handle says.
-            if math.isnan(expected):
-                expected = self._expected_turn()
             surprise = abs(self.eta2 * expected - seen_rate) if math.isfinite(seen_rate) else 0.0
             k = min(1.0, dt / p.difficulty_memory) if dt > 0 else 0.0
             self._difficulty += k * (surprise - self._difficulty)

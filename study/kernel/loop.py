@@ -115,6 +115,16 @@ def controller_step_compiled(
 
 
 @compiled
+def _felt_line(felt_x: float, felt_y: float, least: float) -> tuple[bool, float, float]:
+    """SyntheticParticipant._felt_line: (found, the feasible direction across the force felt)
+    if the force is beyond ``least`` N."""
+    ff = numeric.hypot(felt_x, felt_y)
+    if ff > least:
+        return True, felt_y / ff, -felt_x / ff
+    return False, 0.0, 0.0
+
+
+@compiled
 def _f32(x: float) -> float:
     """``x`` rounded to float32 and back (study.logformat.as_float32, one value). (numba's
     ``float()`` of a float32 stays a float32, and math.cos of it would be cosf.)"""
@@ -676,7 +686,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                     hf = half_fov
                     near = max(-hf, min(hf, near))
                     far = max(-hf, min(hf, far))
-                    expected = math.nan
+                    expected = 0.0  # read only by the prediction and the caution
                     if pp[PREDICT_AHEAD] > 0.0 or pp[CAUTION] > 0.0:
                         # SyntheticParticipant._expected_turn (and _known_line)
                         expected = mx
@@ -686,10 +696,8 @@ def run_compiled(  # the whole loop in one function, as the Python one
                             if visual and has_cue:
                                 known, lx, ly = True, cue_x, cue_y
                             elif haptic:
-                                ff = numeric.hypot(felt_x, felt_y)
                                 least = pp[FELT_LINE] if pp[FELT_LINE] > 0.0 else FORCE_FELT
-                                if ff > least:
-                                    known, lx, ly = True, felt_y / ff, -felt_x / ff
+                                known, lx, ly = _felt_line(felt_x, felt_y, least)
                             if known:
                                 along = lx * mx + ly * my
                                 expected += pp[CUE_EXPECTATION] * (along * lx - mx)
@@ -732,9 +740,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
                         if has_cue:
                             seen_line, lx, ly = True, cue_x, cue_y
                     elif haptic and pp[FELT_LINE] > 0.0:
-                        ff = numeric.hypot(felt_x, felt_y)
-                        if ff > pp[FELT_LINE]:
-                            seen_line, lx, ly = True, felt_y / ff, -felt_x / ff
+                        seen_line, lx, ly = _felt_line(felt_x, felt_y, pp[FELT_LINE])
                     if seen_line:
                         dx, dy = mismatch(xh, yh, lx, ly)
                         if dx * dx + dy * dy > pp[CUE_THRESHOLD] * pp[CUE_THRESHOLD]:
