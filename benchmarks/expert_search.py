@@ -1,7 +1,7 @@
 """Search the expert pool's parameters for Table 1 (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/expert_search.py [--seconds 1500] [--train 24] [--held-out 36]
-[--penalty 3] [--start SCALES.json] [--out SCALES.json] [--write POOL.toml]``.
+[--penalty 3] [--start SCALES.json] [--out SCALES.json] [--write POOL.toml] [--controller]``.
 
 A local search (a random walk that keeps a step only when it does better) over one factor per
 parameter of the performance protocol's pool, each multiplying that parameter in every draw (so
@@ -13,7 +13,9 @@ per draw, less ``--penalty`` times the sum over cells of the squared log of the 
 (so that a cell outside in every draw costs more than one outside now and then). At the end the
 best factors run on ``--held-out`` other draws beside the pool as it is, which says how much of
 the gain was the training draws' own. ``--write`` writes a copy of the pool file with the best
-factors applied to each distribution's numbers. About 3.5 s a candidate on two cores at 12
+factors applied to each distribution's numbers. ``--controller`` also searches a factor on
+the protocol's feedforward rate filter and one on its high gain (``CONTROLLER``), which it does
+not write: set them in the protocol file. About 3.5 s a candidate on two cores at 12
 training draws.
 """
 
@@ -48,6 +50,11 @@ NAMES = (
     "force_threshold", "caution", "hand_drift", "drift_time", "restraint", "view_noise",
     "activation_time", "speed_rise", "speed_correction",
 )  # fmt: skip
+#: The controller's settings that only Table 1 reads, searched with ``--controller``: the
+#: command rates' low-pass of eq 20's feedforward (``[command] rate_filter_s``) and the high
+#: tracking gain Lambda_HG (``[gains] high``, all three entries). Table 2's degraded segment has
+#: its feedforward off and the low gain (Section 4.3), so neither reaches its cells.
+CONTROLLER = ("rate_filter", "high_gain")
 #: A factor's range.
 LOW, HIGH = 1.0 / 3.0, 3.0
 #: Parameters that are a share (0..1) whatever the factor.
@@ -63,13 +70,22 @@ def _one(job: tuple[int, str, Scales]) -> tuple[int, str, list[float]]:
         _protocol.append(load_protocol("performance"))
 
     def scaled(p: Any) -> Any:
-        changed = {k: getattr(p, k) * v for k, v in scales.items()}
+        changed = {k: getattr(p, k) * v for k, v in scales.items() if k not in CONTROLLER}
         for k in SHARES:
             if k in changed:
                 changed[k] = min(changed[k], 1.0)
         return dataclasses.replace(p, **changed)
 
     setup = expert_setup(_protocol[0], draw, condition, scaled)
+    if "rate_filter" in scales:
+        controller = setup.controller
+        rate = controller.rate_filter * scales["rate_filter"]
+        setup = dataclasses.replace(
+            setup, controller=dataclasses.replace(controller, rate_filter=rate)
+        )
+    if "high_gain" in scales:
+        g, f = setup.high_gain, scales["high_gain"]
+        setup = dataclasses.replace(setup, high_gain=type(g)(g.k11 * f, g.k12 * f, g.k22 * f))
     return draw, condition, [float(x) for x in run_trial(setup, compiled=True).metrics]
 
 
@@ -117,7 +133,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, help="write the best factors here (JSON)")
     ap.add_argument("--write", type=Path, help="write the pool file with them applied here")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument(
+        "--controller", action="store_true", help="also search the controller's CONTROLLER"
+    )
     args = ap.parse_args()
+    names = NAMES + CONTROLLER if args.controller else NAMES
     rng = np.random.default_rng(args.seed)
     train = list(range(1, args.train + 1))
     held = list(range(args.train + 1, args.train + 1 + args.held_out))
@@ -129,7 +149,7 @@ def main() -> None:
         while time.monotonic() - t0 < args.seconds:
             tried += 1
             candidate = dict(best)
-            for name in rng.choice(NAMES, size=int(rng.integers(1, 4)), replace=False):
+            for name in rng.choice(names, size=int(rng.integers(1, 4)), replace=False):
                 step = float(np.exp(rng.normal(0.0, 0.2)))
                 candidate[str(name)] = float(
                     np.clip(candidate.get(str(name), 1.0) * step, LOW, HIGH)
