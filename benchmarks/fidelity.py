@@ -17,13 +17,17 @@ outside in most studies, with their ratios, and each cell's median ratio over th
 of its single user, each cell one attempt's RMS or largest sample. Last, the draws against each
 other (``study.analysis.fidelity.agreement``): how many cells one study matches of another, the
 other standing where the seed stands. The seed's tables are one draw of its people too, so that
-is what a single draw can be expected to match of them if the model were its people.
+is what a single draw can be expected to match of them if the model were its people. And how
+much of the tracking error is mismatch, ours and the seed's at the protocol's eta
+(``study.analysis.fidelity.mismatch_share``: RMS ||d|| over the RMS of (ew/eta2, ev/eta1), at
+most 1 for a run at those eta), with the largest eta2 the seed's cells allow.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import sys
 import tempfile
 import time
@@ -36,7 +40,14 @@ _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
 from study.analysis.collect import collect
-from study.analysis.fidelity import Comparison, agreement, compare, median_ratios, seed_ranks
+from study.analysis.fidelity import (
+    Comparison,
+    agreement,
+    compare,
+    median_ratios,
+    mismatch_shares,
+    seed_ranks,
+)
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
@@ -96,6 +107,7 @@ def main() -> None:
             print("\n".join(result.lines()))
             print("failures per condition: " + ", ".join(f"{c} {failures[c]:.0f}" for c in conds))
             print(f"ultimate failures: {one.ultimate}")
+            _shares([one], name)
             if len(a["eL_true_max_run"].dropna()):
                 print(
                     "true |eL| MAX over every attempt's whole run (ground truth, /sim/truth): "
@@ -168,6 +180,7 @@ def _more_studies(
         f"{row} {cond} {len(r)} ({_spread(r)})" for (row, cond), r in worst[:8]
     ) or "none"))  # fmt: skip
     _medians(studies)
+    _shares(studies, name)
     _ranks(studies)
     same = agreement([one.result for one in studies])
     print(
@@ -205,6 +218,26 @@ def _medians(studies: list[Study]) -> None:
             f"{m:7.2f}{'*' if not abs(m - 1.0) <= tol else ' '}" for m in cells
         ))  # fmt: skip
     print(f"medians within +-{tol:.0%}: {inside} of {len(medians)} cells (* outside)")
+
+
+def _shares(studies: list[Study], name: str) -> None:
+    """How much of the tracking error is mismatch (``study.analysis.fidelity.mismatch_share``),
+    ours (the median over the studies) and the seed's, at the protocol's eta of eq 15; and the
+    largest eta2 with which the seed's cells are consistent at its eta1."""
+    command = load_protocol(name).controller
+    shares = [mismatch_shares(one.result, command.eta1, command.eta2) for one in studies]
+    conds = [c for c in studies[0].conds if all(c in s for s in shares)]
+    if not conds:
+        return
+    median = {c: statistics.median(s[c].ours for s in shares) for c in conds}
+    first = shares[0]
+    print(
+        "tracking error that is mismatch, RMS ||d|| over RMS (ew/eta2, ev/eta1) at this "
+        f"protocol's eta1 {command.eta1:g}, eta2 {command.eta2:g} (at most 1): "
+        + ", ".join(f"{c} {median[c]:.2f} (seed {first[c].seed:.2f})" for c in conds)
+        + "; the seed's cells allow eta2 up to "
+        + ", ".join(f"{first[c].seed_eta2_max:.2f}" for c in conds)
+    )
 
 
 def _ranks(studies: list[Study]) -> None:

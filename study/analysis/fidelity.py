@@ -292,3 +292,60 @@ def seed_ranks(draws: Sequence[Comparison]) -> dict[tuple[str, str], SeedRank]:
             high=max(vs) if vs else math.nan,
         )
     return out
+
+
+#: The Table rows (the same in both tables) that :func:`mismatch_shares` reads.
+RMS_ROWS = ("||d||RMS (m)", "|ev|RMS (m/s)", "|ew|RMS (rad/s)")
+
+
+def mismatch_share(d_rms: float, ev_rms: float, ew_rms: float, eta1: float, eta2: float) -> float:
+    r"""The share of the tracking error that is mismatch: RMS :math:`\|d\|` over the RMS of the
+    tracking error in the command space of eq 15, :math:`E = (e_w / \eta_2, e_v / \eta_1)`.
+
+    At every controller step :math:`E` is the feasible point
+    :math:`u_1^L (s / (L \eta_2), c / \eta_1)` less the command :math:`(x_h, y_h)` (eqs 15-18).
+    The feasible point lies on the feasible line of :math:`e_f`, so the component of :math:`E`
+    across the line is :math:`-d` (eq 23) and :math:`\|d\| \le |E|`; the rest of :math:`E` is
+    along the line, the rigid pair's speed :math:`u_1^L` behind the command's. Averaged over a
+    run, :math:`\mathrm{RMS}\|d\|^2 \le \mathrm{RMS}(e_w)^2 / \eta_2^2
+    + \mathrm{RMS}(e_v)^2 / \eta_1^2`, so the share is at most 1 for any run made with these
+    :math:`\eta` (tested on the controller's own functions in tests/controller/test_feedback.py)."""
+    return d_rms / math.sqrt((ew_rms / eta2) ** 2 + (ev_rms / eta1) ** 2)
+
+
+def largest_eta2(d_rms: float, ev_rms: float, ew_rms: float, eta1: float) -> float:
+    r"""The largest :math:`\eta_2` with which a table's three RMS cells are consistent given
+    :math:`\eta_1` (the :func:`mismatch_share` at most 1):
+    :math:`e_w / \sqrt{\|d\|^2 - e_v^2 / \eta_1^2}`; infinite when the mismatch is no larger than
+    the forward error alone allows."""
+    rest = d_rms**2 - (ev_rms / eta1) ** 2
+    return ew_rms / math.sqrt(rest) if rest > 0 else math.inf
+
+
+@dataclass(frozen=True)
+class MismatchShare:
+    """:func:`mismatch_share` of one condition, ours and the seed's (both at the protocol's
+    eta), and the largest eta2 the seed's cells allow at its eta1."""
+
+    ours: float
+    seed: float
+    seed_eta2_max: float
+
+
+def mismatch_shares(c: Comparison, eta1: float, eta2: float) -> dict[str, MismatchShare]:
+    """Per condition of a comparison that has the three :data:`RMS_ROWS`."""
+    got: dict[str, dict[str, Cell]] = {}
+    for cell in c.cells:
+        if cell.row in RMS_ROWS:
+            got.setdefault(cell.condition, {})[cell.row] = cell
+    out = {}
+    for cond, cells in got.items():
+        if len(cells) < len(RMS_ROWS):
+            continue
+        d, ev, ew = (cells[r] for r in RMS_ROWS)
+        out[cond] = MismatchShare(
+            ours=mismatch_share(d.value, ev.value, ew.value, eta1, eta2),
+            seed=mismatch_share(d.seed, ev.seed, ew.seed, eta1, eta2),
+            seed_eta2_max=largest_eta2(d.seed, ev.seed, ew.seed, eta1),
+        )
+    return out

@@ -15,7 +15,7 @@ from controller.feedback import (
     haptic_cue,
     mismatch,
 )
-from controller.tracking import command_from_master
+from controller.tracking import command_from_master, tracking_errors
 from tests.strategies import angles, lengths, master, scalings, speeds
 
 
@@ -103,3 +103,25 @@ def test_haptic_cue_pushes_towards_the_line_within_the_force_limit(
 
 def test_haptic_cue_is_eq_24_below_the_limit() -> None:
     assert haptic_cue(0.01, -0.02, 52.0, 12.0) == (-0.52, 1.04)
+
+
+@given(angles, scalings, scalings, lengths, speeds, master, master)
+def test_the_tracking_error_across_the_feasible_line_is_the_mismatch(
+    a: float, eta1: float, eta2: float, L: float, u1L: float, xh: float, yh: float
+) -> None:
+    # eq 18's errors in the command space of eq 15, E = (ew / eta2, ev / eta1), are the feasible
+    # point less the command: across the line they are -d, so ||d|| <= |E| (what
+    # study.analysis.fidelity.mismatch_share relies on), and the rest is along e_f.
+    ca, sa = math.cos(a), math.sin(a)
+    fx, fy = feasible_direction(ca, sa, eta1, eta2, L)
+    d = np.array(mismatch(xh, yh, fx, fy))
+    vd, wd = command_from_master(xh, yh, eta1, eta2)
+    ev, ew = tracking_errors(u1L, ca, sa, vd, wd, L)
+    e = np.array([ew / eta2, ev / eta1])
+    scale = 1.0 + float(np.abs(e).max() + np.abs(d).max())
+    assert abs(float((e + d) @ np.array([-fy, fx]))) < 1e-12 * scale  # E + d lies along e_f
+    assert float(np.linalg.norm(d)) <= float(np.linalg.norm(e)) + 1e-12 * scale
+    along = float(e @ np.array([fx, fy]))
+    assert math.isclose(
+        float(e @ e), along**2 + float(d @ d), rel_tol=1e-9, abs_tol=1e-15 * scale**2
+    )

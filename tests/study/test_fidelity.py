@@ -18,7 +18,10 @@ from study.analysis.fidelity import (
     Comparison,
     agreement,
     compare,
+    largest_eta2,
     median_ratios,
+    mismatch_share,
+    mismatch_shares,
     seed_ranks,
 )
 from study.analysis.tables import CONDITIONS, TABLE1_ROWS, TABLE2_ROWS, Table
@@ -170,3 +173,59 @@ def test_a_draw_of_the_model_falls_outside_k_draws_at_two_in_k_plus_one() -> Non
         r = seed_ranks([_seeded(v, x[0]) for v in x[1:]])[("|eL|MAX (m)", "NH/NV")]
         outside += not r.inside
     assert outside / trials == pytest.approx(2 / (k + 1), abs=0.025)
+
+
+def test_the_mismatch_share_of_a_run_through_the_controllers_own_functions() -> None:
+    # A made-up run: random relative headings, rigid-pair speeds and commands, each step's d and
+    # (ev, ew) from the controller's functions; the share from the three RMS values equals the
+    # RMS of ||d|| over that of |E| computed sample by sample, and stays at most 1.
+    from controller.feedback import feasible_direction, mismatch
+    from controller.tracking import command_from_master, tracking_errors
+
+    rng = np.random.default_rng(5)
+    eta1, eta2, L = 1.6, 1.2, 0.575
+    d2, e2, ev2, ew2 = [], [], [], []
+    for a, u, xh, yh in zip(
+        rng.uniform(-1, 1, 500), rng.uniform(0, 0.2, 500), *rng.normal(0, 0.04, (2, 500)),
+        strict=True,
+    ):  # fmt: skip
+        ca, sa = math.cos(a), math.sin(a)
+        d = mismatch(xh, yh, *feasible_direction(ca, sa, eta1, eta2, L))
+        ev, ew = tracking_errors(u, ca, sa, *command_from_master(xh, yh, eta1, eta2), L)
+        d2.append(d[0] ** 2 + d[1] ** 2)
+        e2.append((ew / eta2) ** 2 + (ev / eta1) ** 2)
+        ev2.append(ev**2)
+        ew2.append(ew**2)
+    d_rms, ev_rms, ew_rms = (math.sqrt(float(np.mean(x))) for x in (d2, ev2, ew2))
+    share = mismatch_share(d_rms, ev_rms, ew_rms, eta1, eta2)
+    assert math.isclose(share, math.sqrt(np.mean(d2) / np.mean(e2)), rel_tol=1e-12)
+    assert 0.3 < share < 1.0
+    # its cells allow any eta2 up to one above the run's own
+    assert largest_eta2(d_rms, ev_rms, ew_rms, eta1) > eta2
+
+
+def test_the_largest_eta2_the_seeds_table_2_allows_is_where_its_share_reaches_1() -> None:
+    d, ev, ew = (SEED_TABLE2[r][0] for r in ("||d||RMS (m)", "|ev|RMS (m/s)", "|ew|RMS (rad/s)"))
+    top = largest_eta2(d, ev, ew, 1.6)
+    # by hand: 0.062530 / sqrt(0.049297^2 - (0.018598 / 1.6)^2) = 0.062530 / 0.047907
+    assert top == pytest.approx(1.3052, abs=1e-4)
+    assert mismatch_share(d, ev, ew, 1.6, top) == pytest.approx(1.0, abs=1e-12)
+    assert mismatch_share(d, ev, ew, 1.6, 1.2) < 1.0 < mismatch_share(d, ev, ew, 1.6, 1.4)
+    # a mismatch no larger than the forward error alone allows bounds nothing
+    assert largest_eta2(0.01, 0.032, 0.05, 1.6) == math.inf
+
+
+def test_mismatch_shares_per_condition_ours_and_the_seeds() -> None:
+    half = compare(_table(2, 0.5), 2)  # every cell half the seed's: the same shares
+    shares = mismatch_shares(half, 1.6, 1.2)
+    assert list(shares) == list(CONDITIONS)
+    for cond, got in shares.items():
+        assert got.ours == pytest.approx(got.seed, rel=1e-12)
+        k = CONDITIONS.index(cond)
+        by_hand = SEED_TABLE2["||d||RMS (m)"][k] / math.hypot(
+            SEED_TABLE2["|ew|RMS (rad/s)"][k] / 1.2, SEED_TABLE2["|ev|RMS (m/s)"][k] / 1.6
+        )
+        assert got.seed == pytest.approx(by_hand, rel=1e-12)
+    assert 0.84 < min(s.seed for s in shares.values()) < max(s.seed for s in shares.values()) < 0.94
+    # a comparison without the three RMS rows has none
+    assert mismatch_shares(_draw([1.0, 1.0, 1.0, 1.0]), 1.6, 1.2) == {}
