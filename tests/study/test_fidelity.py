@@ -200,7 +200,7 @@ def test_the_mismatch_share_of_a_run_through_the_controllers_own_functions() -> 
     share = mismatch_share(d_rms, ev_rms, ew_rms, eta1, eta2)
     assert math.isclose(share, math.sqrt(np.mean(d2) / np.mean(e2)), rel_tol=1e-12)
     assert 0.3 < share < 1.0
-    # its cells allow any eta2 up to one above the run's own
+    # and the largest eta2 its cells allow is above the one it was made with
     assert largest_eta2(d_rms, ev_rms, ew_rms, eta1) > eta2
 
 
