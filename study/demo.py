@@ -18,6 +18,7 @@ import contextlib
 import math
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from controller import ControllerConfig, SymmetricGain, TrackingGains, gain_sche
 from controller.closed_loop import ClosedLoopResult, closed_loop, rest_pose
 from controller.metrics import TABLE1_ROWS, TrialMetrics, grasp_distance_error, trial_metrics
 from study.console import status_line
-from study.interrupts import keep_lost_interrupts
+from study.interrupts import keep_lost_interrupts, quiet_stderr
 
 #: Chosen example gains (1/s); the protocols of later issues hold the study's own values.
 HIGH_GAIN = SymmetricGain(10.0, 0.0, 10.0)
@@ -105,6 +106,20 @@ class DemoError(RuntimeError):
     """A synthetic session that could not run (its message says why)."""
 
 
+def _stop_handler(in_session: list[bool]) -> Callable[[int, object], None]:
+    """A session worker's handler of SIGTERM and SIGINT: from now on it prints nothing
+    (:func:`study.interrupts.quiet_stderr`: the main process says the command stopped), and it
+    interrupts the session it runs (``in_session[0]``), or ends the worker between sessions."""
+
+    def handler(signum: int, frame: object) -> None:
+        quiet_stderr()
+        if in_session[0]:
+            raise KeyboardInterrupt
+        os._exit(130)
+
+    return handler
+
+
 def _worker(
     jobs: list[tuple[str, str, str, str]], taken: Any, done: Any, failed: Any, why: Any
 ) -> None:
@@ -115,12 +130,7 @@ def _worker(
     import signal
 
     in_session = [False]
-
-    def handler(signum: int, frame: object) -> None:
-        if in_session[0]:
-            raise KeyboardInterrupt
-        os._exit(130)
-
+    handler = _stop_handler(in_session)
     signal.signal(signal.SIGTERM, handler)
     signal.signal(signal.SIGINT, handler)
     keep_lost_interrupts(signal.SIGINT)  # one raised in numba's compiler is sent again

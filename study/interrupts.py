@@ -13,6 +13,13 @@ exception and has the signal delivered again a few milliseconds later, so the in
 where it can propagate (numba's compiler is Python code between its callbacks; one that lands in
 a callback again is sent again). Every other unraisable exception goes to the hook there was
 before.
+
+Some C code catches the exception itself and prints it, with a traceback but without "Exception
+ignored" (``PyErr_Print``, as ``PyRun_SimpleString`` does; the demo's workers met it during an
+import that numba makes from C), and that goes on as if nothing happened. A worker told to stop
+has nothing left to say: its main process says once that the command stopped, and ends the
+worker after a grace period if the interrupt was lost. So the demo's workers call
+:func:`quiet_stderr` as they are told to stop.
 """
 
 from __future__ import annotations
@@ -47,3 +54,16 @@ def keep_lost_interrupts(
 
     hook._keeps = (signum, kinds)  # type: ignore[attr-defined]
     sys.unraisablehook = hook
+
+
+def quiet_stderr() -> None:
+    """Send this process's standard error to the null device from now on (file descriptor 2, so
+    C code's writes too). For a worker that has been told to stop: whatever it would print now,
+    a traceback of the interrupt printed by C code included, its main process has said already.
+    Does nothing if the null device cannot be opened."""
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        return
+    os.dup2(null, 2)
+    os.close(null)

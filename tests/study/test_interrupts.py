@@ -72,3 +72,50 @@ def test_other_exceptions_in_a_callback_are_still_reported() -> None:
     r = _run("keep_lost_interrupts()", "ValueError('a real fault')", "ValueError")
     assert r.stdout.strip() == "lost"  # it cannot propagate, and it is not an interrupt
     assert "ValueError: a real fault" in r.stderr
+
+
+# C code that catches an exception itself and prints it (PyErr_Print, as PyRun_SimpleString does):
+# a traceback without "Exception ignored", and the interrupt is gone. The demo's workers met it
+# once, in an import that numba makes from C, on a fresh clone's CI.
+_PRINTED = """
+import ctypes, os, signal, sys, threading
+from study.demo import _stop_handler
+{setup}
+threading.Timer(0.2, os.kill, (os.getpid(), signal.SIGTERM)).start()
+r = ctypes.pythonapi.PyRun_SimpleString(b"import time\\nfor _ in range(100): time.sleep(0.02)")
+sys.stdout.write(f"went on ({{r}})\\n")
+sys.stdout.flush()
+os._exit(0)
+"""
+
+
+def _printed(setup: str) -> subprocess.CompletedProcess[str]:
+    code = _PRINTED.format(setup=textwrap.dedent(setup))
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=30)  # fmt: skip
+
+
+def test_an_interrupt_that_c_code_prints_is_printed_with_a_traceback() -> None:
+    r = _printed(
+        """
+        def handler(signum, frame):
+            raise KeyboardInterrupt
+        signal.signal(signal.SIGTERM, handler)
+        """
+    )
+    assert r.stdout.strip() == "went on (-1)"  # caught in C, not propagated
+    assert "Traceback" in r.stderr
+    assert "KeyboardInterrupt" in r.stderr
+
+
+def test_a_demo_worker_told_to_stop_prints_nothing_even_where_c_code_prints_it() -> None:
+    r = _printed("signal.signal(signal.SIGTERM, _stop_handler([True]))  # in a session")
+    assert r.stdout.strip() == "went on (-1)"  # lost still: its main process ends it
+    assert r.stderr == ""
+
+
+def test_a_demo_worker_between_sessions_ends_at_once_with_130() -> None:
+    r = _printed("signal.signal(signal.SIGTERM, _stop_handler([False]))")
+    assert r.returncode == 130
+    assert r.stdout == ""
+    assert r.stderr == ""
