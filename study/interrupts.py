@@ -15,10 +15,10 @@ a callback again is sent again). Every other unraisable exception goes to the ho
 before.
 
 Some C code catches the exception itself and prints it, with a traceback but without "Exception
-ignored" (``PyErr_Print``, as ``PyRun_SimpleString`` does; the demo's workers met it during an
-import that numba makes from C), and that goes on as if nothing happened. A worker told to stop
-has nothing left to say: its main process says once that the command stopped, and ends the
-worker after a grace period if the interrupt was lost. So the demo's workers call
+ignored" (``PyErr_Print``, as ``PyRun_SimpleString`` does; a demo worker met it once, by its
+traceback during an import made from C), and that goes on as if nothing happened. A worker told
+to stop has nothing left to say: its main process says once that the command stopped, and ends
+the worker after a grace period if the interrupt was lost. So the demo's workers call
 :func:`quiet_stderr` as they are told to stop.
 """
 
