@@ -63,13 +63,15 @@ class Study:
     failures: dict[str, float]  #: failed attempts per condition
     result: Comparison
     ultimate: int  #: ultimate failures
+    eta: tuple[float, float]  #: the protocol's eta1, eta2 of eq 15 (its command space)
 
 
 def _study(which: int, name: str, subjects: int, seed: int, root: Path, jobs: int) -> Study:
     """One synthetic study of Table ``which``'s protocol, compared with the seed."""
     data = root / f"table{which}-seed{seed}" / "data"
     t0 = time.perf_counter()
-    run_synthetic_study(data, load_protocol(name), subjects, seed, jobs)
+    protocol = load_protocol(name)
+    run_synthetic_study(data, protocol, subjects, seed, jobs)
     study = collect(data, None, jobs=jobs)
     wall = time.perf_counter() - t0
     a = study.attempts
@@ -79,7 +81,8 @@ def _study(which: int, name: str, subjects: int, seed: int, root: Path, jobs: in
     failures = {c: float(a[a["condition"] == c]["failed"].sum()) for c in conds}
     result = compare(table, which, failures if which == 2 else None)
     ultimate = a.groupby(["subject", "condition"])["measured"].any()
-    return Study(a, wall, conds, failures, result, int((~ultimate).sum()))
+    eta = (protocol.controller.eta1, protocol.controller.eta2)
+    return Study(a, wall, conds, failures, result, int((~ultimate).sum()), eta)
 
 
 def main() -> None:
@@ -107,7 +110,7 @@ def main() -> None:
             print("\n".join(result.lines()))
             print("failures per condition: " + ", ".join(f"{c} {failures[c]:.0f}" for c in conds))
             print(f"ultimate failures: {one.ultimate}")
-            _shares([one], name)
+            _shares([one])
             if len(a["eL_true_max_run"].dropna()):
                 print(
                     "true |eL| MAX over every attempt's whole run (ground truth, /sim/truth): "
@@ -180,7 +183,7 @@ def _more_studies(
         f"{row} {cond} {len(r)} ({_spread(r)})" for (row, cond), r in worst[:8]
     ) or "none"))  # fmt: skip
     _medians(studies)
-    _shares(studies, name)
+    _shares(studies)
     _ranks(studies)
     same = agreement([one.result for one in studies])
     print(
@@ -220,12 +223,12 @@ def _medians(studies: list[Study]) -> None:
     print(f"medians within +-{tol:.0%}: {inside} of {len(medians)} cells (* outside)")
 
 
-def _shares(studies: list[Study], name: str) -> None:
+def _shares(studies: list[Study]) -> None:
     """How much of the tracking error is mismatch (``study.analysis.fidelity.mismatch_share``),
     ours (the median over the studies) and the seed's, at the protocol's eta of eq 15; and the
     largest eta2 with which the seed's cells are consistent at its eta1."""
-    command = load_protocol(name).controller
-    shares = [mismatch_shares(one.result, command.eta1, command.eta2) for one in studies]
+    eta1, eta2 = studies[0].eta
+    shares = [mismatch_shares(one.result, eta1, eta2) for one in studies]
     conds = [c for c in studies[0].conds if all(c in s for s in shares)]
     if not conds:
         return
@@ -233,7 +236,7 @@ def _shares(studies: list[Study], name: str) -> None:
     first = shares[0]
     print(
         "tracking error that is mismatch, RMS ||d|| over RMS (ew/eta2, ev/eta1) at this "
-        f"protocol's eta1 {command.eta1:g}, eta2 {command.eta2:g} (at most 1): "
+        f"protocol's eta1 {eta1:g}, eta2 {eta2:g} (at most 1): "
         + ", ".join(f"{c} {median[c]:.2f} (seed {first[c].seed:.2f})" for c in conds)
         + "; the seed's cells allow eta2 up to "
         + ", ".join(f"{first[c].seed_eta2_max:.2f}" for c in conds)

@@ -219,13 +219,12 @@ def test_mismatch_shares_per_condition_ours_and_the_seeds() -> None:
     half = compare(_table(2, 0.5), 2)  # every cell half the seed's: the same shares
     shares = mismatch_shares(half, 1.6, 1.2)
     assert list(shares) == list(CONDITIONS)
-    for cond, got in shares.items():
-        assert got.ours == pytest.approx(got.seed, rel=1e-12)
-        k = CONDITIONS.index(cond)
-        by_hand = SEED_TABLE2["||d||RMS (m)"][k] / math.hypot(
-            SEED_TABLE2["|ew|RMS (rad/s)"][k] / 1.2, SEED_TABLE2["|ev|RMS (m/s)"][k] / 1.6
-        )
-        assert got.seed == pytest.approx(by_hand, rel=1e-12)
+    for got in shares.values():
+        assert got.ours == pytest.approx(got.seed, rel=1e-12)  # the share has no scale
+    # by hand, NH/NV: (0.062530 / 1.2)^2 = 0.00271528, (0.018598 / 1.6)^2 = 0.00013511,
+    # 0.049297 / sqrt(0.00285039) = 0.049297 / 0.0533891
+    assert shares["NH/NV"].seed == pytest.approx(0.92335, abs=1e-5)
+    assert shares["NH/NV"].seed_eta2_max == pytest.approx(1.3052, abs=1e-4)
     assert 0.84 < min(s.seed for s in shares.values()) < max(s.seed for s in shares.values()) < 0.94
     # a comparison without the three RMS rows has none
     assert mismatch_shares(_draw([1.0, 1.0, 1.0, 1.0]), 1.6, 1.2) == {}
