@@ -50,7 +50,8 @@ SURVEY_ITEMS = (("satisfaction", "satisfaction"), ("helpfulness", "helpfulness")
 #: What each figure shows, under it in report.md.
 FIGURE_CAPTIONS = {
     "trajectories": "Trajectories of both robots in the corridor, per subject and condition",
-    "timeseries-eL": "Grasping distance error |eL| against time (mm), per subject",
+    "timeseries-eL": "Grasping distance error eL (the robots' distance less L, signed, from the "
+    "pose estimate) against time (mm), per subject",
     "timeseries-ev": "Tracking error ev against time (m/s), per subject",
     "timeseries-ew": "Tracking error ew against time (rad/s), per subject",
     "timeseries-d": "Mismatch ||d|| against time (mm), per subject",

@@ -307,6 +307,8 @@ def test_the_report_leads_with_the_declared_primary_analysis_and_embeds_its_figu
         assert not link.startswith("/")
         assert (reports / link).is_file(), link
     assert "error bars +-1 SD" in md  # each figure's caption says what it shows
+    # the eL figure plots the signed error from the pose estimate (extract.py's series), not |eL|
+    assert "eL (the robots' distance less L, signed, from the pose estimate)" in md
 
 
 def test_a_mixed_model_that_did_not_converge_is_marked_where_its_numbers_stand() -> None:
