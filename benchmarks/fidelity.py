@@ -20,7 +20,9 @@ other standing where the seed stands. The seed's tables are one draw of its peop
 is what a single draw can be expected to match of them if the model were its people. And how
 much of the tracking error is mismatch, ours and the seed's at the protocol's eta
 (``study.analysis.fidelity.mismatch_share``: RMS ||d|| over the RMS of (ew/eta2, ev/eta1), at
-most 1 for a run at those eta), with the largest eta2 the seed's cells allow.
+most 1 for a run at those eta), with the largest eta2 the seed's cells allow. And each row's
+spread over the four conditions (``study.analysis.fidelity.spread_ranks``: its coefficient of
+variation), the seed's among the studies': whether the seed's cues change a row as much as ours.
 """
 
 from __future__ import annotations
@@ -44,9 +46,11 @@ from study.analysis.fidelity import (
     Comparison,
     agreement,
     compare,
+    condition_spread,
     median_ratios,
     mismatch_shares,
     seed_ranks,
+    spread_ranks,
 )
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
@@ -185,6 +189,7 @@ def _more_studies(
     _medians(studies)
     _shares(studies)
     _ranks(studies)
+    _spread_ranks(studies)
     same = agreement([one.result for one in studies])
     print(
         f"draws against draws (each of the {len(studies)} studies where the seed stands, "
@@ -263,6 +268,27 @@ def _ranks(studies: list[Study]) -> None:
         if not r.inside
     ]
     print("  outside: " + ("; ".join(out) or "none"))
+
+
+def _spread_ranks(studies: list[Study]) -> None:
+    """Each row's spread over the conditions (its coefficient of variation), the seed's among
+    the studies': whether the seed's conditions differ in that row as much as a study's do."""
+    ranks = spread_ranks([one.result for one in studies])
+    seed = {
+        row: condition_spread([c.seed for c in studies[0].result.cells if c.row == row])
+        for row in ranks
+    }
+    inside = sum(r.inside for r in ranks.values())
+    print(
+        f"each row's spread over the conditions (CV), the seed's within the {len(studies)} "
+        f"studies' range: {inside} of {len(ranks)} rows"
+    )
+    for row, r in ranks.items():
+        mark = " " if r.inside else "*"
+        print(
+            f"  {row:<20} seed {seed[row]:6.1%}{mark} studies {r.low:6.1%}-{r.high:6.1%}, "
+            f"{r.below:g} of {r.draws} below the seed's"
+        )
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ the ratio of every cell, how many are within a tolerance (+-30 % by default), an
 stated ordering holds. Over several studies of one model, :func:`median_ratios` gives each
 cell's middle, :func:`agreement` how well the studies match each other, and :func:`seed_ranks`
 whether each of the seed's values falls within the studies' range (as one more draw of the
-model would, but for 2 in K + 1). ``benchmarks/fidelity.py`` runs the synthetic studies and
+model would, but for 2 in K + 1), and :func:`spread_ranks` the same for how much each row
+differs between the conditions. ``benchmarks/fidelity.py`` runs the synthetic studies and
 prints them.
 """
 
@@ -281,16 +282,45 @@ def seed_ranks(draws: Sequence[Comparison]) -> dict[tuple[str, str], SeedRank]:
             got = values.setdefault((c.row, c.condition), [])
             if math.isfinite(c.value):
                 got.append(c.value)
+    return {key: _rank(seeds[key], vs) for key, vs in values.items()}
+
+
+def _rank(seed: float, values: Sequence[float]) -> SeedRank:
+    """``seed`` among ``values`` (finite numbers)."""
+    below = sum(v < seed for v in values) + 0.5 * sum(v == seed for v in values)
+    return SeedRank(
+        below=below,
+        above=len(values) - below,
+        low=min(values) if values else math.nan,
+        high=max(values) if values else math.nan,
+    )
+
+
+def condition_spread(values: Sequence[float]) -> float:
+    """How much one row differs between the conditions: the coefficient of variation of its
+    values over them (sample standard deviation, ``n - 1``, over the mean). NaN with fewer than
+    two values, a value that is not finite, or a mean of 0."""
+    if len(values) < 2 or not all(math.isfinite(v) for v in values):
+        return math.nan
+    mean = statistics.fmean(values)
+    return statistics.stdev(values) / mean if mean != 0 else math.nan
+
+
+def spread_ranks(draws: Sequence[Comparison]) -> dict[str, SeedRank]:
+    """Each row's :func:`condition_spread` of the seed's values ranked among the draws' (as
+    :func:`seed_ranks` ranks cells): whether the seed's conditions differ as much as a draw's
+    do. A cell-by-cell check passes a model whose every cell is near the seed's while its cues
+    change a row the seed's leave alone (or the other way round); this asks about the pattern.
+    A draw without a value in some condition of a row is left out of that row."""
+    if not draws:
+        return {}
+    seeds: dict[str, list[float]] = {}
+    for c in draws[0].cells:
+        seeds.setdefault(c.row, []).append(c.seed)
     out = {}
-    for key, vs in values.items():
-        s = seeds[key]
-        below = sum(v < s for v in vs) + 0.5 * sum(v == s for v in vs)
-        out[key] = SeedRank(
-            below=below,
-            above=len(vs) - below,
-            low=min(vs) if vs else math.nan,
-            high=max(vs) if vs else math.nan,
-        )
+    for row, seed in seeds.items():
+        spreads = [condition_spread([c.value for c in d.cells if c.row == row]) for d in draws]
+        out[row] = _rank(condition_spread(seed), [v for v in spreads if math.isfinite(v)])
     return out
 
 

@@ -18,11 +18,13 @@ from study.analysis.fidelity import (
     Comparison,
     agreement,
     compare,
+    condition_spread,
     largest_eta2,
     median_ratios,
     mismatch_share,
     mismatch_shares,
     seed_ranks,
+    spread_ranks,
 )
 from study.analysis.tables import CONDITIONS, TABLE1_ROWS, TABLE2_ROWS, Table
 
@@ -228,3 +230,48 @@ def test_mismatch_shares_per_condition_ours_and_the_seeds() -> None:
     assert 0.84 < min(s.seed for s in shares.values()) < max(s.seed for s in shares.values()) < 0.94
     # a comparison without the three RMS rows has none
     assert mismatch_shares(_draw([1.0, 1.0, 1.0, 1.0]), 1.6, 1.2) == {}
+
+
+def test_a_rows_spread_over_the_conditions_worked_by_hand() -> None:
+    # the seed's Table 1 |eL|RMS, in mm: 2.195, 2.161, 2.179, 2.078; mean 2.15325, deviations
+    # 0.04175, 0.00775, 0.02575, -0.07525, squares summing to 0.0081288, over 3: 0.0027096,
+    # sd 0.052054, CV 0.052054 / 2.15325
+    assert condition_spread(SEED_TABLE1["|eL|RMS (m)"]) == pytest.approx(0.024175, abs=2e-6)
+    assert condition_spread([2.0, 2.0, 2.0, 2.0]) == 0.0
+    assert condition_spread([1.0, 3.0]) == pytest.approx(math.sqrt(2.0) / 2.0)  # sd sqrt(2), mean 2
+    assert condition_spread([3.0, 6.0]) == pytest.approx(condition_spread([1.0, 2.0]))  # no scale
+    for bad in ([1.0], [1.0, float("nan")], [1.0, -1.0]):
+        assert math.isnan(condition_spread(bad))
+
+
+def test_the_seeds_spread_ranked_among_the_draws() -> None:
+    # draws whose every row is the seed's times one factor per condition: factors alike (the
+    # seed's own spread, so equal: half on each side), twice as far apart, and flat
+    seed = compare(_table(1), 1)
+
+    def scaled(factors: tuple[float, float, float, float]) -> Comparison:
+        k = dict(zip(CONDITIONS, factors, strict=True))
+        return Comparison(1, tuple(Cell(c.row, c.condition, c.seed * k[c.condition], c.seed)
+                                   for c in seed.cells), (), 0.30)  # fmt: skip
+
+    draws = [scaled((1.0, 1.0, 1.0, 1.0)), scaled((1.0, 1.0, 1.0, 1.0))]
+    ranks = spread_ranks(draws)
+    assert list(ranks) == list(SEED_TABLE1)
+    assert all((r.below, r.above, r.inside) == (1.0, 1.0, True) for r in ranks.values())
+    # every row of the seed's differs between its conditions, so a draw that is flat lies
+    # below it in every row, and one that differs much more lies above
+    flat = [Comparison(1, tuple(Cell(c.row, c.condition, 1.0, c.seed) for c in seed.cells),
+                       (), 0.30)]  # fmt: skip
+    wide = [scaled((1.0, 3.0, 0.3, 2.0))]
+    for r in spread_ranks(flat + wide).values():
+        assert (r.below, r.above, r.inside) == (1.0, 1.0, True)
+    for r in spread_ranks(flat + flat).values():
+        assert (r.below, r.inside) == (2.0, False)
+    # a draw missing a condition's value is left out of that row only
+    gap = Comparison(1, tuple(Cell(c.row, c.condition, math.nan if c.row == "|eL|RMS (m)" and
+                                   c.condition == "H/V" else c.value, c.seed)
+                              for c in seed.cells), (), 0.30)  # fmt: skip
+    got = spread_ranks([gap, scaled((1.0, 1.0, 1.0, 1.0))])
+    assert got["|eL|RMS (m)"].draws == 1
+    assert got["|ev|RMS (m/s)"].draws == 2
+    assert spread_ranks([]) == {}
