@@ -1,5 +1,5 @@
 """``python -m study``: the same as the ``study`` command."""
 
-from study.cli import main
+from study.launch import main
 
 main()

@@ -82,6 +82,19 @@ def _fail(message: str) -> typer.Exit:
     return typer.Exit(code=1)
 
 
+#: Whether the command has said why it stopped with status 130 (:func:`_stopped`).
+_said_stop = False
+
+
+def _stopped(message: str) -> typer.Exit:
+    """Say why the command stops (interrupted, a form left) and exit with status 130; the entry
+    point then says nothing more."""
+    global _said_stop
+    typer.echo(message, err=True)
+    _said_stop = True
+    return typer.Exit(code=130)
+
+
 #: Every command that takes one subject takes it either way: ``study plan A`` or, as ``study run``
 #: is usually typed, ``study plan --subject A``.
 SubjectArgument = Annotated[
@@ -160,8 +173,7 @@ def demo(
         with _terminate_as_interrupt():
             lines = run_synthetic_study(data, proto, subjects, seed, jobs, the_rig)
     except KeyboardInterrupt:
-        typer.echo("error: interrupted; run 'study demo' again to resume", err=True)
-        raise typer.Exit(code=130) from None
+        raise _stopped("error: interrupted; run 'study demo' again to resume") from None
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, DemoError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
@@ -238,12 +250,10 @@ def power(
         rows, per_study = power_table(spec, cache.results)
         files = write_outputs(spec, rows, per_study, reports / "power" / spec.protocol.name)
     except KeyboardInterrupt:
-        typer.echo(
+        raise _stopped(
             "error: interrupted; the sessions finished so far are kept: run the same command "
-            "to resume",
-            err=True,
-        )
-        raise typer.Exit(code=130) from None
+            "to resume"
+        ) from None
     except (PowerError, ProtocolError, PopulationError) as exc:
         raise _fail(str(exc)) from None
     except OSError as exc:
@@ -508,8 +518,7 @@ RigOption = Annotated[
 
 
 def _left_form() -> typer.Exit:
-    typer.echo("error: left the form; nothing was saved", err=True)
-    return typer.Exit(code=130)
+    return _stopped("error: left the form; nothing was saved")
 
 
 @subjects_app.command("add")
@@ -669,8 +678,7 @@ def run(
                 data, subject, proto, on_event=typer.echo, console=console, rig=the_rig, live=view
             )
     except KeyboardInterrupt:
-        typer.echo(f"error: interrupted; 'study run --subject {subject}' resumes", err=True)
-        raise typer.Exit(code=130) from None
+        raise _stopped(f"error: interrupted; 'study run --subject {subject}' resumes") from None
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, ScreenError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"{subject}: session complete")
@@ -852,13 +860,16 @@ def main() -> None:
         typer.echo(f"error: {exc.format_message()}{hint}", err=True)
         sys.exit(exc.exit_code)
     except (typer.Abort, KeyboardInterrupt):
-        typer.echo("error: interrupted", err=True)
-        sys.exit(130)
+        rc = 130
     except OSError as exc:  # a read-only folder, a full disk, ... whatever the command did
         where = f"{exc.filename}: " if exc.filename else ""
         what = exc.strerror or str(exc)
         typer.echo(f"error: {where}{what}; what was recorded before is kept", err=True)
         sys.exit(1)
+    if rc == 130 and not _said_stop:
+        # typer turns a KeyboardInterrupt the command did not catch into status 130 without a
+        # word (and click's Abort, raised for one, carries none): say it, once
+        typer.echo("error: interrupted", err=True)
     sys.exit(rc if isinstance(rc, int) else 0)
 
 

@@ -162,6 +162,7 @@ def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: P
     out, err = child.communicate(timeout=60)
     assert child.returncode == 130, (out, err)
     assert err.strip().splitlines()[-1] == "error: interrupted; 'study run --subject R' resumes"
+    assert err.count("error: interrupted") == 1  # said once, not again by the entry point
     rec = json.loads(first.with_suffix(".json").read_text())
     assert rec["outcome"] == "aborted"
     assert read_log(first).complete  # the interrupted attempt's log was finished, not lost
@@ -486,6 +487,7 @@ def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(tmp_path
         assert "Traceback" not in err
         last = err.strip().splitlines()[-1]
         assert last == "error: interrupted; run 'study demo' again to resume"
+        assert err.count("error: interrupted") == 1
         for pid in workers:  # every worker gone (or a zombie nobody waits for)
             status = Path(f"/proc/{pid}/status")
             assert not status.exists() or "zombie" in status.read_text()
