@@ -30,6 +30,10 @@ def main() -> None:
             previous[s] = signal.signal(s, _stop_loading)
     from study.cli import main as run
 
-    for s, handler in previous.items():
-        signal.signal(s, handler)
-    run()
+    try:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        run()
+    except KeyboardInterrupt:  # between the handlers put back and the command's own catching
+        os.write(2, b"error: interrupted\n")
+        raise SystemExit(130) from None

@@ -94,3 +94,19 @@ def test_python_dash_m_study_goes_through_the_entry_point(tmp_path: Path) -> Non
     )
     assert got.returncode == 130
     assert got.stderr == "error: interrupted\n"
+
+
+def test_an_interrupt_before_the_command_catches_its_own_says_one_line() -> None:
+    # the few instructions between the handlers put back and the command's own try: an
+    # interrupt there (here the command itself raising it at once) is said in one line too
+    code = """
+import study.cli
+def interrupted():
+    raise KeyboardInterrupt
+study.cli.main = interrupted
+from study.launch import main
+main()
+"""
+    got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert got.returncode == 130
+    assert got.stderr == "error: interrupted\n"
