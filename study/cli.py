@@ -848,6 +848,8 @@ def _summaries(group: typer.Typer) -> None:
 
 def main() -> None:
     """Console-script entry point: usage errors become one line on stderr and exit code 2."""
+    global _said_stop
+    _said_stop = False
     keep_lost_interrupts()  # Ctrl-C or SIGTERM during numba's compile: one line, not a traceback
     try:
         rc = app(standalone_mode=False)

@@ -6,7 +6,8 @@ landed in. Until the command is loaded, Ctrl-C and SIGTERM now end the process a
 commands' own line and exit status 130: nothing can have been recorded yet. Then the handlers
 there were are put back, and the command handles interrupts as before (docs/protocols.md). A
 signal that was ignored (a background job's Ctrl-C) stays ignored. What this cannot cover is
-Python's own start-up before this module runs (its ``site`` imports, a few milliseconds)."""
+Python's own start-up before this module runs (its ``site`` imports and the console script's
+own, the first 10-30 ms: ``benchmarks/interrupts.py``)."""
 
 from __future__ import annotations
 
