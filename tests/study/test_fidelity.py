@@ -245,8 +245,9 @@ def test_a_rows_spread_over_the_conditions_worked_by_hand() -> None:
 
 
 def test_the_seeds_spread_ranked_among_the_draws() -> None:
-    # draws whose every row is the seed's times one factor per condition: factors alike (the
-    # seed's own spread, so equal: half on each side), twice as far apart, and flat
+    # draws whose every row is the seed's times one factor per condition: factors alike give
+    # the seed's own spread (equal: half on each side); a flat draw lies below the seed's in
+    # every row, one with factors far apart above
     seed = compare(_table(1), 1)
 
     def scaled(factors: tuple[float, float, float, float]) -> Comparison:
@@ -258,8 +259,6 @@ def test_the_seeds_spread_ranked_among_the_draws() -> None:
     ranks = spread_ranks(draws)
     assert list(ranks) == list(SEED_TABLE1)
     assert all((r.below, r.above, r.inside) == (1.0, 1.0, True) for r in ranks.values())
-    # every row of the seed's differs between its conditions, so a draw that is flat lies
-    # below it in every row, and one that differs much more lies above
     flat = [Comparison(1, tuple(Cell(c.row, c.condition, 1.0, c.seed) for c in seed.cells),
                        (), 0.30)]  # fmt: skip
     wide = [scaled((1.0, 3.0, 0.3, 2.0))]
