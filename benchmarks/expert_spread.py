@@ -14,7 +14,8 @@ impedance still does), to see what the haptic cue itself does to them. ``--set N
 instead), to compare a change with the pool as it is on the same draws and trial seeds.
 ``--cells``: also every Table 1 cell's median ratio to the seed's and the share of draws within
 +-30 %, and the cells within per draw (what ``benchmarks/fidelity.py`` counts, without the
-practice run and with these trial seeds).
+practice run and with these trial seeds), and each row's spread over the conditions beside the
+seed's (as ``fidelity.py --studies K`` ranks it).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ import numpy as np
 
 from benchmarks import expert_setup, table1_ratios, within
 from devices.sim.participant import ParticipantParams
-from study.analysis.fidelity import SEED_TABLE1
+from study.analysis.fidelity import SEED_TABLE1, condition_spread
 from study.protocol import load_protocol
 from study.trial import CONDITIONS, run_trial
 
@@ -117,6 +118,17 @@ def main() -> None:
                 for k in range(len(CONDITIONS))
             )
             print(f"  {row:18s} {cells}")
+        print(
+            "each row's spread over the conditions (CV, study.analysis.fidelity.condition_spread): "
+            "the seed's, the draws' median and range, the share of draws as flat as the seed's"
+        )
+        for i, row in enumerate(rows):
+            seed_cv = condition_spread(SEED_TABLE1[row])
+            ours = np.array([condition_spread(list(r * SEED_TABLE1[row])) for r in ratio[:, i]])
+            print(
+                f"  {row:18s} seed {seed_cv:6.1%}  draws {np.median(ours):6.1%} "
+                f"({ours.min():.1%}-{ours.max():.1%}), {np.mean(ours <= seed_cv):.2f} as flat"
+            )
 
 
 if __name__ == "__main__":
