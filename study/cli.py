@@ -871,7 +871,9 @@ def main() -> None:
     if rc == 130 and not _said_stop:
         # typer turns a KeyboardInterrupt the command did not catch into status 130 without a
         # word (and click's Abort, raised for one, carries none): say it, once
-        typer.echo("error: interrupted", err=True)
+        from study.launch import INTERRUPTED
+
+        typer.echo(INTERRUPTED, err=True)
     sys.exit(rc if isinstance(rc, int) else 0)
 
 

@@ -16,10 +16,16 @@ import signal
 from types import FrameType
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
+#: What every command says when it is interrupted and has nothing more to say (study.cli too).
+INTERRUPTED = "error: interrupted"
+
+
+def _say_interrupted() -> None:
+    os.write(2, (INTERRUPTED + "\n").encode())
 
 
 def _stop_loading(signum: int, frame: FrameType | None) -> None:
-    os.write(2, b"error: interrupted\n")
+    _say_interrupted()
     os._exit(130)
 
 
@@ -36,5 +42,5 @@ def main() -> None:
             signal.signal(s, handler)
         run()
     except KeyboardInterrupt:  # between the handlers put back and the command's own catching
-        os.write(2, b"error: interrupted\n")
+        _say_interrupted()
         raise SystemExit(130) from None
