@@ -1,7 +1,7 @@
 """How much one run's maxima vary for the performance protocol's expert (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/expert_spread.py [--seeds 6] [--first 1] [--no-yield]
-[--set NAME=VALUE ...] [--cells]``. Table 1's MAX rows are each one attempt's largest sample.
+[--set NAME=VALUE ...] [--lab NAME=VALUE ...] [--cells]``. Table 1's MAX rows are each one attempt's largest sample.
 This draws the performance protocol's synthetic expert and runs it in every condition with
 several trial seeds (its practice and its session left out: the protocol's controller, gains and
 fixed haptic gain, no degradation, the whole run, compiled), and prints each condition's
@@ -12,6 +12,10 @@ can be run. ``--no-yield``: the expert does not yield to the haptic force on pur
 impedance still does), to see what the haptic cue itself does to them. ``--set NAME=VALUE``
 (repeatable) sets one of the driver's parameters in every draw (``NAME=xF`` multiplies it by F
 instead), to compare a change with the pool as it is on the same draws and trial seeds.
+``--lab NAME=VALUE`` (repeatable, the same forms) sets one of the lab profile's robot figures
+(``devices.sim.profiles.RobotProfile``: ``traction_std``, ``speed_error_std``, ...), compiled
+all the same; a figure whose random draws come last (the speed error) leaves the streams before
+it as they were.
 ``--cells``: also every Table 1 cell's median ratio to the seed's and the share of draws within
 +-30 %, and the cells within per draw (what ``benchmarks/fidelity.py`` counts, without the
 practice run and with these trial seeds), and each row's spread over the conditions beside the
@@ -25,6 +29,7 @@ import dataclasses
 import sys
 from multiprocessing import get_context
 from pathlib import Path
+from typing import TypeVar
 
 _here = Path(__file__).resolve().parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
@@ -34,36 +39,55 @@ import numpy as np
 
 from benchmarks import expert_setup, table1_ratios, within
 from devices.sim.participant import ParticipantParams
+from devices.sim.profiles import LAB, PROFILES, RobotProfile
 from study.analysis.fidelity import SEED_TABLE1, condition_spread
 from study.protocol import load_protocol
 from study.trial import CONDITIONS, run_trial
 
 ROWS = ("|ew|MAX (rad/s)", "|eL|MAX (m)", "||d||MAX (m)")  #: the rows printed per seed
 Changes = tuple[tuple[str, str, float], ...]  # (name, "=" or "x", value)
+T = TypeVar("T")
 
 
-def parse_set(text: str) -> tuple[str, str, float]:
-    """``NAME=VALUE`` or ``NAME=xFACTOR`` -> (name, "=" or "x", number)."""
+def _change(text: str, option: str, of: type, what: str) -> tuple[str, str, float]:
+    """``NAME=VALUE`` or ``NAME=xFACTOR`` with NAME a number field of dataclass ``of`` ->
+    (name, "=" or "x", number)."""
     name, sep, value = text.partition("=")
-    names = {f.name for f in dataclasses.fields(ParticipantParams)}
+    names = {f.name for f in dataclasses.fields(of) if f.type in ("float", float)}
     if not sep or name not in names:
-        raise argparse.ArgumentTypeError(f"--set {text!r}: want NAME=VALUE with NAME a parameter")
+        raise argparse.ArgumentTypeError(f"{option} {text!r}: want NAME=VALUE with NAME {what}")
     how, number = ("x", value[1:]) if value.startswith("x") else ("=", value)
     try:
         return name, how, float(number)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--set {text!r}: {number!r} is not a number") from None
+        raise argparse.ArgumentTypeError(f"{option} {text!r}: {number!r} is not a number") from None
 
 
-def _one(job: tuple[int, str, bool, Changes]) -> tuple[int, str, list[float]]:
-    seed, condition, no_yield, changes = job
+def parse_set(text: str) -> tuple[str, str, float]:
+    """``--set``: one of the driver's parameters."""
+    return _change(text, "--set", ParticipantParams, "a parameter")
+
+
+def parse_lab(text: str) -> tuple[str, str, float]:
+    """``--lab``: one of the lab profile's robot figures (devices.sim.profiles.RobotProfile)."""
+    return _change(text, "--lab", RobotProfile, "a robot figure of the lab profile")
+
+
+def _changed(thing: T, changes: Changes) -> T:
+    """``thing`` (a dataclass) with ``changes`` made."""
+    new = {n: v if how == "=" else getattr(thing, n) * v for n, how, v in changes}
+    return dataclasses.replace(thing, **new)  # type: ignore[type-var]
+
+
+def _one(job: tuple[int, str, bool, Changes, Changes]) -> tuple[int, str, list[float]]:
+    seed, condition, no_yield, changes, lab = job
     protocol = load_protocol("performance")
+    if lab:  # this worker's lab profile, changed (the trial looks it up by name)
+        PROFILES["lab"] = dataclasses.replace(LAB, robot=_changed(LAB.robot, lab))
 
     def change(p: ParticipantParams) -> ParticipantParams:
-        new = {n: v if how == "=" else getattr(p, n) * v for n, how, v in changes}
-        if no_yield:
-            new["haptic_yield"] = 0.0
-        return dataclasses.replace(p, **new)
+        p = _changed(p, changes)
+        return dataclasses.replace(p, haptic_yield=0.0) if no_yield else p
 
     setup = expert_setup(protocol, seed, condition, change)
     return seed, condition, [float(x) for x in run_trial(setup, compiled=True).metrics]
@@ -75,16 +99,21 @@ def main() -> None:
     ap.add_argument("--first", type=int, default=1)
     ap.add_argument("--no-yield", action="store_true")
     ap.add_argument("--set", type=parse_set, action="append", default=[], dest="changes")
+    ap.add_argument("--lab", type=parse_lab, action="append", default=[])
     ap.add_argument("--cells", action="store_true")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
     draws = list(range(args.first, args.first + args.seeds))
     changes: Changes = tuple(args.changes)
-    jobs = [(s, c, args.no_yield, changes) for s in draws for c in CONDITIONS]
+    lab: Changes = tuple(args.lab)
+    jobs = [(s, c, args.no_yield, changes, lab) for s in draws for c in CONDITIONS]
     with get_context("spawn").Pool(args.jobs) as pool:
         results = pool.map(_one, jobs)
     ratio = table1_ratios(results, draws)  # draws x Table 1's rows x conditions
-    said = ", ".join(f"{n} {'x' if how == 'x' else '='}{v:g}" for n, how, v in changes)
+    said = ", ".join(
+        [f"{n} {'x' if how == 'x' else '='}{v:g}" for n, how, v in changes]
+        + [f"the lab's {n} {'x' if how == 'x' else '='}{v:g}" for n, how, v in lab]
+    )
     print(
         f"performance protocol's expert, draws {draws[0]}-{draws[-1]}"
         + (", no yield" * args.no_yield)
@@ -118,6 +147,19 @@ def main() -> None:
                 for k in range(len(CONDITIONS))
             )
             print(f"  {row:18s} {cells}")
+        el = [rows.index("|eL|RMS (m)"), rows.index("|eL|MAX (m)")]
+        tail = (
+            ratio[:, el[1]]
+            * SEED_TABLE1[rows[el[1]]]
+            / (ratio[:, el[0]] * SEED_TABLE1[rows[el[0]]])
+        )
+        seed_tail = np.array(SEED_TABLE1[rows[el[1]]]) / np.array(SEED_TABLE1[rows[el[0]]])
+        print(
+            "a run's |eL|MAX over its |eL|RMS, medians (the grasp's tails): "
+            + " / ".join(f"{m:.2f}" for m in np.median(tail, axis=0))
+            + "; the seed's "
+            + " / ".join(f"{m:.2f}" for m in seed_tail)
+        )
         print(
             "each row's spread over the conditions (CV, study.analysis.fidelity.condition_spread): "
             "the seed's, the draws' median and range, the share of draws as flat as the seed's"

@@ -33,6 +33,15 @@ class RobotProfile:
     #: through the normal distribution function to a uniform law of the same std, bounded at
     #: +-sqrt(3) std (see devices.sim.robots.traction)
     traction_shape: str = "normal"
+    #: std (rad/s at the wheel) of an error added to each wheel's speed: its velocity servo
+    #: following the command under a varying load (casters, floor, the sponge's pull), an error
+    #: that a load torque sets whatever the wheel's speed; the traction's process with the
+    #: uniform law, correlated over ``speed_error_time`` (0: none; neither built-in profile has it:
+    #: probed in docs/calibration.md)
+    speed_error_std: float = 0.0
+    speed_error_time: float = 1.0  #: s, its correlation time
+    #: rad/s: below this wheel speed the error shrinks in proportion, so a stopped robot stands
+    speed_error_onset: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -56,8 +56,9 @@ class SimRobots:
 
     A command (v, w) per robot becomes wheel speeds (clipped to the limit), is quantised like a
     PWM duty cycle, reaches the wheels after the radio latency, and the wheels follow it with a
-    first-order lag. Wheel slip scales each wheel's ground speed by a random factor. Between plant
-    steps each robot moves along the exact arc of its wheel speeds.
+    first-order lag. Wheel slip scales each wheel's ground speed by a random factor, and a
+    profile's speed error (none in the built-in ones) adds to it. Between plant steps each robot
+    moves along the exact arc of its wheel speeds.
     """
 
     def __init__(
@@ -94,6 +95,17 @@ class SimRobots:
         #: reads this array; the Python loop a list of it, faster to index: ``lists``)
         self.slip = slip
         self._slip = slip.tolist() if slip is not None and lists else None
+        offset = None
+        if profile.speed_error_std > 0:  # drawn last, so the streams before it are unchanged
+            p = profile
+            if not p.speed_error_onset > 0:
+                raise ValueError(f"speed_error_onset: must be > 0 rad/s, got {p.speed_error_onset}")
+            offset = traction(rng, n, self.dt, p.speed_error_std, p.speed_error_time, "uniform")
+        #: the error added to each wheel's speed per plant step (n, 4), rad/s, at and above the
+        #: onset speed (below it in proportion); None: none (the compiled loop reads the array)
+        self.offset = offset
+        self._offset = offset.tolist() if offset is not None and lists else None
+        self._onset = profile.speed_error_onset
         self._k = 0
         self._wheel = (profile.wheel_radius, 0.5 * profile.track, profile.wheel_speed_limit)
         levels = profile.pwm_levels
@@ -148,6 +160,13 @@ class SimRobots:
         if slip is not None and self._k < len(slip):
             s = slip[self._k]
             l1, r1, l2, r2 = l1 * s[0], r1 * s[1], l2 * s[2], r2 * s[3]
+        offset = self._offset
+        if offset is not None and self._k < len(offset):
+            e, onset = offset[self._k], self._onset  # each wheel's servo error, faded near 0
+            l1 += e[0] * min(1.0, abs(w[0]) / onset)
+            r1 += e[1] * min(1.0, abs(w[1]) / onset)
+            l2 += e[2] * min(1.0, abs(w[2]) / onset)
+            r2 += e[3] * min(1.0, abs(w[3]) / onset)
         self._k += 1
         g = self.geometry
         rad = 0.5 * g.wheel_radius

@@ -405,7 +405,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
     pattern_ns: Any, pattern_mask: Any, cycle_ns: int, limit_ns: int,
     # plant (devices.sim.robots.SimRobots)
     q0: Any, plant_dt: float, lag: float, radio_ns: int, wheel: Any, pwm_step: float,
-    slip: Any, has_slip: bool,
+    slip: Any, has_slip: bool, offset: Any, has_offset: bool, onset: float,
     # motion capture (devices.sim.mocap.SimMocap) and the estimator
     noise: Any, drop1: Any, drop2: Any, mocap_ns: int, alpha: float, beta: float,
     cutoff: float,
@@ -547,6 +547,11 @@ def run_compiled(  # the whole loop in one function, as the Python one
                         l1 * slip[k_slip, 0], r1 * slip[k_slip, 1], l2 * slip[k_slip, 2],
                         r2 * slip[k_slip, 3],
                     )  # fmt: skip
+                if has_offset and k_slip < offset.shape[0]:  # the servos' errors, faded near 0
+                    l1 += offset[k_slip, 0] * min(1.0, abs(wheels[0]) / onset)
+                    r1 += offset[k_slip, 1] * min(1.0, abs(wheels[1]) / onset)
+                    l2 += offset[k_slip, 2] * min(1.0, abs(wheels[2]) / onset)
+                    r2 += offset[k_slip, 3] * min(1.0, abs(wheels[3]) / onset)
                 k_slip += 1
                 v = rad * (l1 + r1)
                 rate = turn_k * (r1 - l1)
@@ -999,6 +1004,7 @@ def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult
         names, hz = names[:-2], hz[:-2]
     pattern_ns, pattern_mask, cycle_ns = _pattern(names, hz)
     slip = robots.slip if robots.slip is not None else np.ones((0, 4))
+    offset = robots.offset if robots.offset is not None else np.zeros((0, 4))
     filt = PoseFilterConfig()
     a = filt.alpha
     pp = np.array([getattr(person.p, n) for n in _NAMES], dtype=np.float64)
@@ -1036,6 +1042,7 @@ def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult
         pattern_ns, pattern_mask, cycle_ns, limit_ns,
         np.array(robots.q), robots.dt, robots._lag, robots._latency_ns,
         np.array(robots._wheel), robots._pwm_step, slip, robots.slip is not None,
+        offset, robots.offset is not None, robots._onset,
         mocap.noise, mocap.drop1, mocap.drop2,
         mocap._latency_ns, a, a * a / (2.0 - a), filt.velocity_cutoff_hz,
         np.array([profile.mass, profile.damping, profile.workspace_radius,

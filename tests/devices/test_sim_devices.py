@@ -97,6 +97,61 @@ def test_dropout_mask_statistics() -> None:
     assert sum(r >= 10 for r in runs) > 10  # real bursts happen
 
 
+def _servo(std: float = 0.16, seed: int = 3) -> SimRobots:
+    """The ideal robots with only the wheels' speed error (and no lag: the wheel is its
+    command), over 40 s."""
+    profile = dataclasses.replace(IDEAL.robot, speed_error_std=std, speed_error_time=1.0)
+    return SimRobots(profile, Q0, 1000, np.random.default_rng(seed), 40.0)
+
+
+def test_the_wheels_speed_error_is_added_whatever_the_speed_and_fades_as_a_wheel_stops() -> None:
+    """A profile's speed error adds the same rad/s to a wheel at 3 and at 12 rad/s (the traction
+    scales with the speed), with the uniform law's std and bound; a wheel at half the onset gets
+    half of it; a stopped robot stands (a velocity servo holds a wheel it is not told to turn)."""
+    r, half = IDEAL.robot.wheel_radius, 0.5 * IDEAL.robot.track
+    errors = {}
+    for wheel in (3.0, 12.0, 0.5, 0.0):
+        robots = _servo()
+        robots.send(0, (wheel * r, 0.0, wheel * r, 0.0))
+        got = []
+        for k in range(40_000):
+            before = list(robots.pose())
+            robots.advance(k * 1_000_000)
+            after = robots.pose()
+            # robot 2's ground speed and turning rate give its two wheels' ground speeds
+            v = math.hypot(after[3] - before[3], after[4] - before[4]) / 0.001
+            w = (after[5] - before[5]) / 0.001
+            got.append(((v - half * w) / r - wheel, (v + half * w) / r - wheel))
+        errors[wheel] = np.array(got)
+    assert robots.offset is not None
+    drawn = robots.offset[:40_000, 2:4]  # the same draws in every run (the same seed)
+    assert np.allclose(errors[3.0], drawn, atol=1e-6)
+    assert np.allclose(errors[12.0], drawn, atol=1e-6)  # not 4 times as large
+    assert np.allclose(errors[0.5], 0.5 * drawn, atol=1e-6)  # onset 1 rad/s
+    assert np.max(np.abs(errors[0.0])) < 1e-9
+    assert robots.pose()[3] == Q0[3]  # a robot told to stand stands
+    big = _servo(seed=4).offset
+    assert big is not None
+    assert np.allclose(big.std(axis=0), 0.16, rtol=0.25)  # 40 correlation times
+    assert np.max(np.abs(big)) <= math.sqrt(3.0) * 0.16
+
+
+def test_the_wheels_speed_error_leaves_the_lab_streams_before_it_and_needs_an_onset() -> None:
+    """The error is drawn after the slip and the traction, so a profile with it has the same
+    slip and traction as one without; an onset of 0 is refused with a clear error."""
+    with_error = dataclasses.replace(LAB.robot, speed_error_std=0.1)
+    a = SimRobots(LAB.robot, Q0, 1000, np.random.default_rng(9), 5.0)
+    b = SimRobots(with_error, Q0, 1000, np.random.default_rng(9), 5.0)
+    assert a.slip is not None
+    assert b.slip is not None
+    assert np.array_equal(a.slip, b.slip)
+    assert a.offset is None
+    assert b.offset is not None
+    bad = dataclasses.replace(with_error, speed_error_onset=0.0)
+    with pytest.raises(ValueError, match="speed_error_onset: must be > 0"):
+        SimRobots(bad, Q0, 1000, np.random.default_rng(9), 5.0)
+
+
 def test_mocap_noise_latency_and_rate() -> None:
     q = (1.0, 2.0, 3.0, 4.0, 5.0, -3.1)
     mocap = SimMocap(LAB.mocap, lambda: q, np.random.default_rng(2), 20.0)

@@ -106,6 +106,25 @@ def test_a_driver_who_predicts_is_the_python_loops(condition: str) -> None:
     same(*both(setup))
 
 
+@pytest.mark.parametrize(("condition", "traction"), [("NH/NV", 0.0), ("H/V", 0.03)])
+def test_a_lab_with_the_wheels_speed_error_is_the_python_loops(
+    condition: str, traction: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # a lab whose wheels' servos add an error (with or without the traction), as probed in
+    # docs/calibration.md; whole runs (one ends at the finish, one in a wall), through the
+    # start and the stops, where the error fades
+    from devices.sim.profiles import PROFILES
+
+    lab = PROFILES["lab"]
+    robot = dataclasses.replace(lab.robot, traction_std=traction, speed_error_std=0.16)
+    monkeypatch.setitem(PROFILES, "servo", dataclasses.replace(lab, name="servo", robot=robot))
+    compiled, python = both(TrialSetup(condition=condition, seed=3, participant=2, profile="servo"))
+    assert python.outcome == ("success" if traction == 0.0 else "collision")
+    same(compiled, python)
+    plain = run_trial(TrialSetup(condition=condition, seed=3, participant=2), compiled=True)
+    assert python.metrics != plain.metrics  # the error is there
+
+
 def test_a_plain_trial_runs_compiled_by_default_and_others_do_not(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
