@@ -1,11 +1,12 @@
 """How much one run's maxima vary for the performance protocol's expert (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/expert_spread.py [--seeds 6] [--first 1] [--no-yield]
-[--set NAME=VALUE ...] [--lab NAME=VALUE ...] [--cells]``. Table 1's MAX rows are each one attempt's largest sample.
-This draws the performance protocol's synthetic expert and runs it in every condition with
-several trial seeds (its practice and its session left out: the protocol's controller, gains and
-fixed haptic gain, no degradation, the whole run, compiled), and prints each condition's
-|ew|MAX, |eL|MAX and ||d||MAX per seed with their median and range, beside the seed's Table 1.
+[--set NAME=VALUE ...] [--lab NAME=VALUE ...] [--cells]``. Table 1's MAX rows are each one
+attempt's largest sample. This draws the performance protocol's synthetic expert and runs it in
+every condition with several trial seeds (its practice and its session left out: the protocol's
+controller, gains and fixed haptic gain, no degradation, the whole run, compiled), and prints
+each condition's |ew|MAX, |eL|MAX and ||d||MAX per seed with their median and range, beside the
+seed's Table 1.
 
 ``--first``: the first draw (draws ``first`` to ``first + seeds - 1``), so that held-out draws
 can be run. ``--no-yield``: the expert does not yield to the haptic force on purpose (its hand's
