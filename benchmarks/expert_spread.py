@@ -20,7 +20,8 @@ it as they were.
 ``--cells``: also every Table 1 cell's median ratio to the seed's and the share of draws within
 +-30 %, and the cells within per draw (what ``benchmarks/fidelity.py`` counts, without the
 practice run and with these trial seeds), and each row's spread over the conditions beside the
-seed's (as ``fidelity.py --studies K`` ranks it).
+seed's (as ``fidelity.py --studies K`` ranks it), and the grasp's tails (the median of each
+run's |eL|MAX over its |eL|RMS beside the seed's).
 """
 
 from __future__ import annotations
