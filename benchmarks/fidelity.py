@@ -1,8 +1,9 @@
 """How much the synthetic participants behave like the seed's subjects (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/fidelity.py [--subjects 7] [--seed 1] [--studies 1] [--jobs 2]
-[--keep DIR] [--paper PROTOCOL] [--performance PROTOCOL] [--tables 2,1]`` (the built-in protocols by default; a file to try
-other gains, command scaling or participant pool).
+[--keep DIR] [--paper PROTOCOL] [--performance PROTOCOL] [--tables 2,1] [--rig RIG]`` (the
+built-in protocols by default; a file to try other gains, command scaling or participant pool;
+``--rig`` a simulated rig whose ``[lab.robot]`` and the like change the lab, for both tables).
 Runs the paper protocol's synthetic study (as ``study demo`` does: sessions with practice, redo
 on failure, ultimate failures) and the performance protocol's single synthetic user, then prints
 Table 2 and Table 1 beside the seed's values: every cell's ratio, how many are within +-30 %,
@@ -55,6 +56,7 @@ from study.analysis.fidelity import (
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
+from study.rig import load_rig
 
 
 @dataclass(frozen=True)
@@ -70,12 +72,15 @@ class Study:
     eta: tuple[float, float]  #: the protocol's eta1, eta2 of eq 15 (its command space)
 
 
-def _study(which: int, name: str, subjects: int, seed: int, root: Path, jobs: int) -> Study:
-    """One synthetic study of Table ``which``'s protocol, compared with the seed."""
+def _study(
+    which: int, name: str, subjects: int, seed: int, root: Path, jobs: int, rig: str | None = None
+) -> Study:
+    """One synthetic study of Table ``which``'s protocol, compared with the seed (on ``rig``, a
+    simulated rig's name or file; None: the default)."""
     data = root / f"table{which}-seed{seed}" / "data"
     t0 = time.perf_counter()
     protocol = load_protocol(name)
-    run_synthetic_study(data, protocol, subjects, seed, jobs)
+    run_synthetic_study(data, protocol, subjects, seed, jobs, load_rig(rig) if rig else None)
     study = collect(data, None, jobs=jobs)
     wall = time.perf_counter() - t0
     a = study.attempts
@@ -101,13 +106,18 @@ def main() -> None:
     ap.add_argument("--paper", default="paper", help="the Table 2 study's protocol")
     ap.add_argument("--performance", default="performance", help="the Table 1 user's protocol")
     ap.add_argument("--tables", default="2,1", help="which tables to run (default: 2,1)")
+    ap.add_argument(
+        "--rig",
+        help="a simulated rig (name or file) for both tables, such as one whose [lab.robot] "
+        "changes the lab's robots (docs/simulated-lab.md); default: sim-lab",
+    )
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
         runs = {2: (args.paper, args.subjects), 1: (args.performance, 1)}
         for which in (int(t) for t in args.tables.split(",")):
             name, subjects = runs[which]
-            one = _study(which, name, subjects, args.seed, root, args.jobs)
+            one = _study(which, name, subjects, args.seed, root, args.jobs, args.rig)
             a, conds, failures, result = one.attempts, one.conds, one.failures, one.result
             print(f"== {name} protocol: {subjects} synthetic subject(s), seed {args.seed}, "
                   f"{len(a)} attempts ({one.wall:.0f} s)")  # fmt: skip
@@ -144,7 +154,7 @@ def _more_studies(
     single user): each one's cells and failures, the failures pooled, and how often each stated
     ordering held."""
     studies = [first] + [
-        _study(which, name, subjects, args.seed + k, root, args.jobs)
+        _study(which, name, subjects, args.seed + k, root, args.jobs, args.rig)
         for k in range(1, args.studies)
     ]
     conds = first.conds

@@ -1,7 +1,8 @@
 """The rig a session runs on, from a small TOML file (``protocols/rigs/<name>.toml``).
 
 A rig says what fills the trial loop's slots: the simulated lab (``kind = "simulated"``, with a
-device profile) or the real one (``kind = "hardware"``: the robots' serial ports, the VICON
+device profile, which ``[lab.robot]``, ``[lab.mocap]`` and ``[lab.master]`` tables can change
+figure by figure) or the real one (``kind = "hardware"``: the robots' serial ports, the VICON
 stream, the webcam, the Omega 3, each in a section of its own; docs/hardware.md), and who
 drives: a synthetic participant (simulated lab only), or a person at the participant's screen
 with an input device (``input = "omega" | "mouse" | "gamepad" | "keyboard"``; an optional
@@ -125,13 +126,15 @@ def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
         raise RigError(f'{p}: kind: must be "simulated" or "hardware", got {kind!r}')
     hardware = kind == "hardware"
     top = {"kind", "participant", "input", "script", "master"}
-    top |= {"robots", "mocap", "camera", "object"} if hardware else {"profile"}
+    top |= {"robots", "mocap", "camera", "object"} if hardware else {"profile", "lab"}
     unknown = sorted(set(data) - top)
     if unknown:
         raise RigError(f"{p}: unknown key {unknown[0]!r}")
     profile: Any = HARDWARE_PROFILE if hardware else data.get("profile")
     if not hardware and profile not in PROFILES:
         raise RigError(f"{p}: profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
+    if "lab" in data:
+        profile = _changed_lab(p, profile, data["lab"])
     participant = data.get("participant")
     if participant not in ("synthetic", "person"):
         raise RigError(f'{p}: participant: must be "synthetic" or "person", got {participant!r}')
@@ -153,6 +156,25 @@ def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
     script = _script(p, data["script"]) if "script" in data else None
     spec = _hardware(p, data) if hardware else None
     return Rig(p.stem, str(kind), str(profile), str(participant), p, device, script, spec, sdk)
+
+
+def _changed_lab(p: Path, profile: str, lab: Any) -> str:
+    """The profile's name with a simulated rig's ``[lab.robot]``, ``[lab.mocap]`` and
+    ``[lab.master]`` changes made (devices.sim.profiles.changed_name: each log records it, so
+    its trial re-runs on the same lab)."""
+    from devices.sim.profiles import PARTS, ProfileError, changed_name
+
+    if not isinstance(lab, dict):
+        raise RigError(f"{p}: lab: must be tables [lab.robot], [lab.mocap] or [lab.master]")
+    for part, figures in lab.items():
+        if part not in PARTS:
+            raise RigError(f"{p}: lab.{part}: unknown key (one of {', '.join(PARTS)})")
+        if not isinstance(figures, dict):
+            raise RigError(f"{p}: lab.{part}: must be a table of figures ([lab.{part}])")
+    try:
+        return changed_name(profile, lab)
+    except ProfileError as exc:
+        raise RigError(f"{p}: lab.{exc}") from None
 
 
 def _section(p: Path, data: dict[str, Any], name: str, keys: set[str], *, required: bool = True

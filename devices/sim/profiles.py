@@ -9,6 +9,7 @@ seed gives no wheel, motor or noise figures, so every number below is chosen and
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
@@ -172,25 +173,113 @@ EARLIER_PROFILES = {
 }
 
 
+#: The parts of a profile that a rig file can change (its ``[lab.robot]``, ``[lab.mocap]`` and
+#: ``[lab.master]`` tables), their number figures only.
+PARTS: dict[str, type] = {"robot": RobotProfile, "mocap": MocapProfile, "master": MasterProfile}
+#: Figures that a change must keep above zero (rates, sizes, times); every other one >= 0.
+_POSITIVE = {
+    "wheel_radius", "track", "wheel_speed_limit", "footprint_radius", "traction_time",
+    "speed_error_time", "speed_error_onset", "rate_hz", "mass", "workspace_radius",
+}  # fmt: skip
+
+
+class ProfileError(ValueError):
+    """A change to a profile that no profile part has, or a value it cannot take (one line)."""
+
+
+def _number_fields(part: str) -> dict[str, type]:
+    kinds = {"int": int, "float": float}
+    return {f.name: kinds[str(f.type)] for f in dataclasses.fields(PARTS[part]) if f.type in kinds}
+
+
+def _checked(part: str, figure: str, value: object) -> int | float:
+    """``value`` as the type of ``part.figure``, or ProfileError."""
+    if part not in PARTS:
+        raise ProfileError(f"{part}: no such part of a lab profile (one of {', '.join(PARTS)})")
+    kinds = _number_fields(part)
+    if figure not in kinds:
+        raise ProfileError(f"{part}.{figure}: no such figure (one of {', '.join(sorted(kinds))})")
+    kind = kinds[figure]
+    whole = kind is int
+    if isinstance(value, bool) or not isinstance(value, int if whole else int | float):
+        want = "a whole number" if whole else "a number"
+        raise ProfileError(f"{part}.{figure}: must be {want}, got {value!r}")
+    number: int | float = int(value) if whole else float(value)
+    positive = figure in _POSITIVE
+    if not math.isfinite(number) or number < 0 or (positive and number == 0):
+        raise ProfileError(
+            f"{part}.{figure}: must be {'> 0' if positive else '>= 0'}, got {value!r}"
+        )
+    return number
+
+
+def changed_name(name: str, changes: Mapping[str, Mapping[str, object]]) -> str:
+    """The name of profile ``name`` with ``changes`` (part -> figure -> value) made: ``name``
+    followed by ``+PART.FIGURE=VALUE`` for each, sorted, each value as Python writes it (so the
+    name gives back the same numbers exactly). A log records this name, so a trial on a changed
+    lab re-runs on it. ProfileError for a figure no part has or a value it cannot take."""
+    items = [
+        f"{part}.{figure}={_checked(part, figure, value)!r}"
+        for part, figures in changes.items()
+        for figure, value in figures.items()
+    ]
+    return name + "".join(f"+{item}" for item in sorted(items))
+
+
+def _changes(items: list[str]) -> dict[str, dict[str, int | float]]:
+    """``PART.FIGURE=VALUE`` items (a changed name's) -> part -> figure -> value; ProfileError."""
+    out: dict[str, dict[str, int | float]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        part, dot, figure = key.partition(".")
+        if not sep or not dot:
+            raise ProfileError(f"{item}: want PART.FIGURE=VALUE")
+        kinds = _number_fields(part) if part in PARTS else {}
+        try:
+            value: int | float = kinds.get(figure, float)(text)
+        except ValueError:
+            raise ProfileError(f"{item}: {text!r} is not a number") from None
+        out.setdefault(part, {})[figure] = _checked(part, figure, value)
+    return out
+
+
 def profile_named(name: str) -> LabProfile | None:
     """The profile ``name``, or ``NAME@REVISION`` as that revision defined it (see
-    :func:`revised_name`); None: no such profile."""
-    base, _, rev = name.partition("@")
+    :func:`revised_name`), either with the changes a :func:`changed_name` adds; None: no such
+    profile, or a change it cannot take."""
+    base, *items = name.split("+")
+    core, _, rev = base.partition("@")
     if rev:
-        return EARLIER_PROFILES.get((base, int(rev))) if rev.isdigit() else None
-    return PROFILES.get(name)
+        profile = EARLIER_PROFILES.get((core, int(rev))) if rev.isdigit() else None
+    else:
+        profile = PROFILES.get(base)
+    if profile is None or not items:
+        return profile
+    try:
+        changes = _changes(items)
+    except ProfileError:
+        return None
+    for part, figures in changes.items():
+        profile = dataclasses.replace(
+            profile, **{part: dataclasses.replace(getattr(profile, part), **figures)}
+        )
+    return profile
 
 
 def revised_name(name: str, revision: int) -> str:
     """The name that gives profile ``name`` as revision ``revision`` defined it: ``NAME@1`` if
-    it has changed since, else ``name``."""
-    return f"{name}@{revision}" if (name, revision) in EARLIER_PROFILES else name
+    it has changed since, else ``name`` (a changed name's changes kept after it)."""
+    base, plus, items = name.partition("+")
+    return (f"{base}@{revision}" if (base, revision) in EARLIER_PROFILES else base) + plus + items
 
 
 def lab_label(name: str, revision: int) -> str:
     """What a study calls the lab a log ran on: the profile's name (``NAME@1`` is ``NAME``) and
-    the revision, such as ``lab revision 2``."""
-    return f"{name.partition('@')[0]} revision {revision}"
+    the revision, such as ``lab revision 2``, and a rig's changes to it, such as ``lab
+    revision 2 with robot.traction_std=0.0``."""
+    base, _, items = name.partition("+")
+    label = f"{base.partition('@')[0]} revision {revision}"
+    return label + (f" with {items.replace('+', ', ')}" if items else "")
 
 
 def logged_revision(meta: Mapping[str, str]) -> int:
@@ -201,5 +290,5 @@ def logged_revision(meta: Mapping[str, str]) -> int:
 
 def revision_of(name: str) -> int:
     """The revision a profile name stands for (``NAME@1``: 1; a plain name: the current)."""
-    rev = name.partition("@")[2]
+    rev = name.partition("+")[0].partition("@")[2]
     return int(rev) if rev.isdigit() else PROFILE_REVISION

@@ -15,6 +15,8 @@ from study.session import run_session
 from study.subjects import add_subject, make_plan
 from tests.study.conftest import run_study
 
+_LAB = 'kind = "simulated"\nprofile = "lab"\nparticipant = "synthetic"\n'
+
 
 def test_the_named_rigs_load() -> None:
     lab = load_rig()
@@ -133,6 +135,15 @@ def test_a_bad_hardware_rig_names_its_key(
             "unknown key 'speed'",
         ),
         ("kind = ", "not valid TOML"),
+        (_LAB + "[lab.wheels]\ntrack = 0.3\n", "lab.wheels: unknown key"),
+        (_LAB + "[lab.robot]\ngrip = 2\n", "lab.robot.grip: no such figure"),
+        (_LAB + "[lab.robot]\ntraction_std = -0.01\n", "lab.robot.traction_std: must be >= 0"),
+        (_LAB + "[lab.robot]\ntrack = 0\n", "lab.robot.track: must be > 0"),
+        (_LAB + "[lab.robot]\ntraction_std = true\n", "lab.robot.traction_std: must be a number"),
+        (_LAB + '[lab.robot]\ntraction_shape = "normal"\n', "traction_shape: no such figure"),
+        (_LAB + "[lab.mocap]\nrate_hz = 120.5\n", "lab.mocap.rate_hz: must be a whole number"),
+        (_LAB + "lab = 3\n", "lab: must be tables"),
+        (_LAB + "[lab]\nrobot = 3\n", "lab.robot: must be a table"),
     ],
 )
 def test_a_bad_rig_file_names_its_key(tmp_path: Path, text: str, message: str) -> None:
@@ -191,6 +202,78 @@ def test_a_session_runs_on_the_rig_it_is_given(tmp_path: Path) -> None:
     run_session(data, "A", proto, rig=load_rig("sim-ideal"))
     for log in (data / "A" / "H-V").glob("*.mcap"):
         assert read_log(log, ["/events"]).metadata["trial"]["profile"] == "ideal"
+
+
+def test_a_rig_changes_the_simulated_lab_and_its_logs_re_run_on_the_changed_lab(
+    tmp_path: Path,
+) -> None:
+    """A simulated rig's ``[lab.robot]`` (and ``[lab.mocap]``, ``[lab.master]``) change the
+    profile figure by figure. Each log names the changed lab, so it re-runs on it and verifies,
+    a study calls it by its changes, and the same log claiming the plain lab does not verify."""
+    from devices.sim.profiles import LAB, PROFILES, lab_label, profile_named
+    from study.analysis.extract import summarize_log
+    from study.record import verify
+    from tests.study.test_log import _alter_one_command
+
+    rig_file = tmp_path / "servo.toml"
+    rig_file.write_text(
+        _LAB + "[lab.robot]\ntraction_std = 0\nspeed_error_std = 0.16\n[lab.mocap]\nrate_hz = 120\n"
+    )
+    rig = load_rig(rig_file)
+    assert rig.profile == "lab+mocap.rate_hz=120+robot.speed_error_std=0.16+robot.traction_std=0.0"
+    lab = profile_named(rig.profile)
+    assert lab is not None
+    assert (lab.robot.traction_std, lab.robot.speed_error_std, lab.mocap.rate_hz) == (0, 0.16, 120)
+    assert lab.robot.track == LAB.robot.track  # the rest as the profile has it
+    assert PROFILES["lab"] is LAB  # the built-in profile itself is left alone
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    paper = load_protocol("paper")
+    proto = dataclasses.replace(paper, conditions=paper.conditions[3:], tlx=False, survey=False)
+    make_plan(data, "A", proto, seed=3)
+    run_session(data, "A", proto, rig=rig)
+    log = next((data / "A" / "H-V").glob("attempt-*.mcap"))
+    meta = read_log(log, ["/events"]).metadata["trial"]
+    assert meta["profile"] == rig.profile
+    assert verify(log).ok
+    label = "lab revision 2 with mocap.rate_hz=120, robot.speed_error_std=0.16, "
+    assert summarize_log(log).meta["lab"] == label + "robot.traction_std=0.0"
+    assert lab_label(rig.profile, 2) == label + "robot.traction_std=0.0"
+    plain = tmp_path / "plain.mcap"  # the same log claiming the lab as built in
+    _alter_one_command(log, plain, alter=False, meta={"profile": "lab"})
+    assert not verify(plain).ok
+
+
+def test_a_changed_lab_name_keeps_its_revision_and_refuses_what_no_profile_has() -> None:
+    from devices.sim.profiles import (
+        EARLIER_PROFILES,
+        ProfileError,
+        changed_name,
+        profile_named,
+        revised_name,
+        revision_of,
+    )
+
+    name = changed_name("lab", {"robot": {"slip_std": 0.01, "pwm_levels": 256}})
+    assert name == "lab+robot.pwm_levels=256+robot.slip_std=0.01"  # sorted, exact
+    then = revised_name(name, 1)  # as a log of revision 1 names it, to re-run
+    assert then == "lab@1+robot.pwm_levels=256+robot.slip_std=0.01"
+    assert revision_of(then) == 1
+    old = profile_named(then)
+    assert old is not None
+    assert old.robot.traction_shape == EARLIER_PROFILES[("lab", 1)].robot.traction_shape
+    assert (old.robot.slip_std, old.robot.pwm_levels) == (0.01, 256)
+    x = 0.1 + 0.2  # a value Python writes with all its digits comes back the same
+    assert profile_named(changed_name("lab", {"master": {"mass": x}})).master.mass == x  # type: ignore[union-attr]
+    for bad in (
+        "lab+robot.grip=1",
+        "lab+robot.track=wide",
+        "lab+robot.track",
+        "moon+robot.track=1",
+    ):
+        assert profile_named(bad) is None
+    with pytest.raises(ProfileError, match=r"mocap\.latency: must be >= 0"):
+        changed_name("lab", {"mocap": {"latency": -0.001}})
 
 
 def test_the_study_folders_readme_makes_a_pilot_protocol_a_mouse_can_run(tmp_path: Path) -> None:
