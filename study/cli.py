@@ -218,6 +218,13 @@ def power(
     ] = "processes",
     data: DataOption = Path("data"),
     reports: ReportsOption = Path("reports"),
+    rig: Annotated[
+        str,
+        typer.Option(
+            help="A simulated rig with synthetic participants (a file or a name in "
+            "protocols/rigs), whose lab every session runs on."
+        ),
+    ] = "sim-lab",
 ) -> None:
     """How many participants the study needs: simulate --studies whole synthetic studies per
     sample size, run the protocol's primary analysis on each and report the power of each
@@ -236,13 +243,14 @@ def power(
         write_outputs,
     )
     from study.protocol import ProtocolError
+    from study.rig import RigError
 
     try:
         if jobs < 1:
             raise PowerError(f"jobs: must be >= 1, got {jobs}")
         check_scheduler(scheduler)
         spec = make_spec(
-            protocol, subjects, studies, seed, None if population is None else str(population)
+            protocol, subjects, studies, seed, None if population is None else str(population), rig
         )
         cache = SessionCache(cache_path(data / "power", spec))
         with _terminate_as_interrupt():
@@ -254,7 +262,7 @@ def power(
             "error: interrupted; the sessions finished so far are kept: run the same command "
             "to resume"
         ) from None
-    except (PowerError, ProtocolError, PopulationError) as exc:
+    except (PowerError, ProtocolError, PopulationError, RigError) as exc:
         raise _fail(str(exc)) from None
     except OSError as exc:
         raise _fail(f"{exc.filename or data}: {exc.strerror}") from None

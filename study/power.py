@@ -168,10 +168,21 @@ def make_spec(
     studies: int,
     seed: int,
     population: str | None = None,
+    rig: str = "sim-lab",
 ) -> PowerSpec:
-    """The run's spec, every input checked (PowerError, ProtocolError or PopulationError)."""
+    """The run's spec, every input checked (PowerError, ProtocolError, PopulationError or
+    RigError). ``rig``: a simulated rig with synthetic participants, whose lab (its profile and
+    any ``[lab.*]`` changes) every session runs on."""
     from study.population import load_population
     from study.protocol import load_protocol
+    from study.rig import load_rig
+
+    the_rig = load_rig(rig)
+    if the_rig.kind != "simulated" or the_rig.person:
+        raise PowerError(
+            f"rig {the_rig.name}: power simulates synthetic participants on the simulated lab "
+            '(kind = "simulated", participant = "synthetic")'
+        )
 
     if not 1 <= studies <= MAX_STUDIES:
         raise PowerError(f"studies: must be 1-{MAX_STUDIES}, got {studies}")
@@ -193,7 +204,7 @@ def make_spec(
         pop_ref = str(Path(population).resolve())
         proto = dataclasses.replace(proto, population=load_population(pop_ref))
     ref = str(proto.path) if proto.path is not None else proto.name
-    return PowerSpec(proto, ref, pop_ref, parse_sizes(sizes), studies, seed)
+    return PowerSpec(proto, ref, pop_ref, parse_sizes(sizes), studies, seed, the_rig.profile)
 
 
 # --- one session ---------------------------------------------------------------------------------
@@ -250,6 +261,7 @@ def simulate_session(job: SessionJob) -> dict[str, Any]:
     """Run the job's synthetic session (in a temporary folder, without logs) and return what the
     power analysis needs of it: per condition, the measured attempt's metrics, the failures, and
     every attempt that ran to an outcome."""
+    from devices.sim.profiles import profile_named
     from study.rig import load_rig
     from study.session import run_session
     from study.subjects import add_subject, make_plan
@@ -260,9 +272,11 @@ def simulate_session(job: SessionJob) -> dict[str, Any]:
             f"{code_digest()}, not {job.code}): install the same version on every worker"
         )
     protocol = _protocol_of(job)
-    rig = load_rig("sim-lab")
-    if rig.profile != job.profile:
-        raise PowerError(f"this worker's simulated lab is {rig.profile!r}, not {job.profile!r}")
+    # the job names its lab whole (a profile and any changes a rig made to it), so every worker
+    # runs the planning machine's lab whatever rig files it has
+    rig = dataclasses.replace(load_rig("sim-lab"), profile=job.profile)
+    if profile_named(job.profile) is None:
+        raise PowerError(f"this worker has no simulated lab {job.profile!r}")
     sid = f"S{job.subject + 1:02d}"
     with tempfile.TemporaryDirectory(prefix="study-power-", dir=_SCRATCH) as tmp:
         data = Path(tmp)

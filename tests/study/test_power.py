@@ -347,6 +347,8 @@ def test_study_power_interrupted_resumes_to_the_same_table(
         (["--population", "/no/such.toml"], "/no/such.toml: cannot read"),
         (["--jobs", "0"], "jobs: must be >= 1"),
         (["--protocol", "nope"], "nope"),
+        (["--rig", "sim-person"], "power simulates synthetic participants on the simulated lab"),
+        (["--rig", "/no/such-rig.toml"], "/no/such-rig.toml: no such file"),
     ],
 )
 def test_bad_power_input_is_one_line(args: list[str], message: str, tmp_path: Path) -> None:
@@ -441,6 +443,30 @@ def test_a_pilot_pool_replaces_the_protocols(quick: Path, tmp_path: Path) -> Non
     job = pilot.jobs()[0]
     assert job.population == str(pool.resolve())
     assert job.population_sha256 == pilot.protocol.population.sha256
+
+
+def test_a_rig_that_changes_the_lab_runs_every_session_on_its_lab(
+    quick: Path, tmp_path: Path
+) -> None:
+    """--rig: a simulated rig's [lab.robot] changes reach every session (the job names the lab
+    whole, so a worker runs it whatever rig files it has), and its results are kept apart."""
+    import dataclasses
+
+    rig = tmp_path / "servo.toml"
+    rig.write_text(
+        'kind = "simulated"\nprofile = "lab"\nparticipant = "synthetic"\n'
+        "[lab.robot]\ntraction_std = 0\nspeed_error_std = 0.3\n"
+    )
+    plain = make_spec(str(quick), "2", 1, 1)
+    servo = make_spec(str(quick), "2", 1, 1, rig=str(rig))
+    assert plain.profile == "lab"
+    assert servo.profile == "lab+robot.speed_error_std=0.3+robot.traction_std=0.0"
+    assert cache_path(tmp_path, servo) != cache_path(tmp_path, plain)
+    job = servo.jobs()[0]
+    assert job.profile == servo.profile
+    assert simulate_session(job) != simulate_session(plain.jobs()[0])
+    with pytest.raises(PowerError, match="has no simulated lab 'moon'"):
+        simulate_session(dataclasses.replace(job, profile="moon"))
 
 
 def test_a_latin_square_studys_subjects_take_its_rows_in_turn(quick: Path, tmp_path: Path) -> None:
