@@ -262,7 +262,7 @@ def simulate_session(job: SessionJob) -> dict[str, Any]:
     power analysis needs of it: per condition, the measured attempt's metrics, the failures, and
     every attempt that ran to an outcome."""
     from devices.sim.profiles import profile_named
-    from study.rig import load_rig
+    from study.rig import Rig
     from study.session import run_session
     from study.subjects import add_subject, make_plan
 
@@ -273,10 +273,10 @@ def simulate_session(job: SessionJob) -> dict[str, Any]:
         )
     protocol = _protocol_of(job)
     # the job names its lab whole (a profile and any changes a rig made to it), so every worker
-    # runs the planning machine's lab whatever rig files it has
-    rig = dataclasses.replace(load_rig("sim-lab"), profile=job.profile)
+    # runs the planning machine's lab with synthetic participants, whatever rig files it has
     if profile_named(job.profile) is None:
         raise PowerError(f"this worker has no simulated lab {job.profile!r}")
+    rig = Rig("power", "simulated", job.profile, "synthetic", Path(job.profile))
     sid = f"S{job.subject + 1:02d}"
     with tempfile.TemporaryDirectory(prefix="study-power-", dir=_SCRATCH) as tmp:
         data = Path(tmp)
