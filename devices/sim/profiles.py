@@ -219,7 +219,8 @@ def changed_name(name: str, changes: Mapping[str, Mapping[str, object]]) -> str:
     name gives back the same numbers exactly). A log records this name, so a trial on a changed
     lab re-runs on it. ProfileError for a figure no part has or a value it cannot take."""
     items = [
-        f"{part}.{figure}={_checked(part, figure, value)!r}"
+        # (1e+16 is written 1e16, which Python reads the same: "+" parts the name's items)
+        f"{part}.{figure}={_checked(part, figure, value)!r}".replace("e+", "e")
         for part, figures in changes.items()
         for figure, value in figures.items()
     ]

@@ -263,8 +263,10 @@ def test_a_changed_lab_name_keeps_its_revision_and_refuses_what_no_profile_has()
     assert old is not None
     assert old.robot.traction_shape == EARLIER_PROFILES[("lab", 1)].robot.traction_shape
     assert (old.robot.slip_std, old.robot.pwm_levels) == (0.01, 256)
-    x = 0.1 + 0.2  # a value Python writes with all its digits comes back the same
-    assert profile_named(changed_name("lab", {"master": {"mass": x}})).master.mass == x  # type: ignore[union-attr]
+    for x in (0.1 + 0.2, 1e16, 3e-7):  # every digit comes back, and no "+" of an exponent
+        big = profile_named(changed_name("lab", {"robot": {"wheel_speed_limit": x}}))
+        assert big is not None
+        assert big.robot.wheel_speed_limit == x
     for bad in (
         "lab+robot.grip=1",
         "lab+robot.track=wide",
