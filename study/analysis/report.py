@@ -561,6 +561,11 @@ def _grasp_note(measured: pd.DataFrame) -> str:
             " the lab changed between them (docs/simulated-lab.md, Profile revisions), so their"
             " errors are not one population."
         )
+    elif len(counts) == 1 and " with " in counts.index[0]:  # a rig's own lab ([lab.*] changes)
+        text += (
+            f" The attempts ran on the simulated lab as the rig changed it: {counts.index[0]}"
+            " (docs/protocols.md, the rig)."
+        )
     true_run = measured.get("eL_true_max_run", pd.Series(dtype=float)).dropna()
     if true_run.empty:
         return text + " These logs hold no ground truth."

@@ -106,6 +106,9 @@ def test_the_grasp_note_says_when_the_attempts_ran_on_different_labs() -> None:
     )
     assert "versions of the simulated lab" not in note(["lab revision 2"] * 8)
     assert "versions of the simulated lab" not in note([""] * 8)
+    assert "as the rig changed it" not in note(["lab revision 2"] * 8)
+    own = note(["lab revision 2 with robot.traction_std=0.04"] * 8)  # a rig's [lab.robot]
+    assert "ran on the simulated lab as the rig changed it: lab revision 2 with robot." in own
     assert "largest true |eL| of a measured attempt is 9.0 mm" in mixed
 
 
