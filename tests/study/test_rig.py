@@ -244,6 +244,24 @@ def test_a_rig_changes_the_simulated_lab_and_its_logs_re_run_on_the_changed_lab(
     assert not verify(plain).ok
 
 
+def test_the_default_rigs_example_of_a_lab_of_your_own_loads_once_uncommented(
+    tmp_path: Path,
+) -> None:
+    import re
+
+    from study.protocol import find_file
+
+    text = find_file("sim-lab", "rigs").read_text()
+    assert "\n[lab." not in text  # the default rig is the built-in lab itself
+    example = re.sub(r"(?m)^# (\[lab\.\w+\]|\w+ = )", r"\1", text)
+    path = tmp_path / "mine.toml"
+    path.write_text(example)
+    rig = load_rig(path)
+    assert rig.profile.startswith("lab+")
+    assert "robot.wheel_radius=0.05" in rig.profile
+    assert "mocap.latency=0.01" in rig.profile
+
+
 def test_a_changed_lab_name_keeps_its_revision_and_refuses_what_no_profile_has() -> None:
     from devices.sim.profiles import (
         EARLIER_PROFILES,
