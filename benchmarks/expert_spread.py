@@ -149,18 +149,15 @@ def main() -> None:
                 for k in range(len(CONDITIONS))
             )
             print(f"  {row:18s} {cells}")
-        el = [rows.index("|eL|RMS (m)"), rows.index("|eL|MAX (m)")]
-        tail = (
-            ratio[:, el[1]]
-            * SEED_TABLE1[rows[el[1]]]
-            / (ratio[:, el[0]] * SEED_TABLE1[rows[el[0]]])
-        )
-        seed_tail = np.array(SEED_TABLE1[rows[el[1]]]) / np.array(SEED_TABLE1[rows[el[0]]])
+        seed = np.array(list(SEED_TABLE1.values()))  # Table 1's rows x conditions
+        rms, top = rows.index("|eL|RMS (m)"), rows.index("|eL|MAX (m)")
+        values = ratio * seed
+        tail = values[:, top] / values[:, rms]
         print(
             "a run's |eL|MAX over its |eL|RMS, medians (the grasp's tails): "
             + " / ".join(f"{m:.2f}" for m in np.median(tail, axis=0))
             + "; the seed's "
-            + " / ".join(f"{m:.2f}" for m in seed_tail)
+            + " / ".join(f"{m:.2f}" for m in seed[top] / seed[rms])
         )
         print(
             "each row's spread over the conditions (CV, study.analysis.fidelity.condition_spread): "
