@@ -444,9 +444,12 @@ def _read(p: Path, raw: bytes, wanted: set[str] | None) -> LogData:
         v = np.concatenate([c[1] for c in chunks]) if chunks else np.zeros(0, layout)
         names = layout.names or ()
         kinds = {f: _PRIMITIVE_OF[layout[f].char] for f in names}
-        out.signals[topic] = SignalData(
-            topic, t, {f: v[f].astype(np.float64) for f in names}, kinds
-        )
+        # A float32 field's bytes can be a signalling NaN (a damaged or hand-made file): widening
+        # one sets the FPU's invalid flag, which numpy reports as a warning; the value is NaN all
+        # the same, as the file says.
+        with np.errstate(invalid="ignore"):
+            fields = {f: v[f].astype(np.float64) for f in names}
+        out.signals[topic] = SignalData(topic, t, fields, kinds)
     return out
 
 

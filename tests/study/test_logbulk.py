@@ -348,6 +348,33 @@ def test_the_compiled_walk_of_a_chunk_finds_what_the_python_walk_finds(
     assert compiled == python
 
 
+def test_a_signalling_nan_in_a_float32_field_reads_as_nan_without_a_warning(
+    tmp_path: Path, recwarn: pytest.WarningsRecorder
+) -> None:
+    """The bytes 0x7fa00001 are a float32 signalling NaN: widening it to float64 raises the FPU's
+    invalid flag (numpy's "invalid value encountered in cast"); the reader gives NaN, quietly,
+    and every other field as written."""
+    fields = SIGNALS["/controller"].fields
+    values = np.arange(1.0, 1.0 + len(fields))[None, :]
+    rows = pack_signals("/controller", values)
+    first = SIGNALS["/controller"].types.index("f")  # the first float32 field
+    at = 4 + 8 * first  # after the CDR header and the float64 fields
+    rows[0, at : at + 4] = np.frombuffer(bytes.fromhex("0100a07f"), np.uint8)
+    head = bytes([5]) + (22 + rows.shape[1]).to_bytes(8, "little") + (1).to_bytes(2, "little")
+    head += bytes(4) + (2_000_000).to_bytes(8, "little") * 2
+    path = tmp_path / "snan.mcap"
+    path.write_bytes(_file_with_chunk(head + rows.tobytes()))
+    with pytest.MonkeyPatch.context() as mp:
+        for found in _read_both(path, mp):
+            assert not isinstance(found, str), found
+    sig = read_log(path).signals["/controller"]
+    got = [float(sig.fields[f][0]) for f in fields]
+    assert math.isnan(got[first])
+    written = [float(x) for i, x in enumerate(values[0]) if i != first]
+    assert got[:first] + got[first + 1 :] == written
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
 @pytest.mark.parametrize("length", [0, 1, 2])
 def test_a_message_too_short_for_its_channel_at_a_chunks_end_is_damage(
     tmp_path: Path, length: int
