@@ -174,8 +174,12 @@ EARLIER_PROFILES = {
 
 
 #: The parts of a profile that a rig file can change (its ``[lab.robot]``, ``[lab.mocap]`` and
-#: ``[lab.master]`` tables), their number figures only.
+#: ``[lab.master]`` tables): their number figures, and the word figures of ``_WORDS``.
 PARTS: dict[str, type] = {"robot": RobotProfile, "mocap": MocapProfile, "master": MasterProfile}
+#: Figures that take a word, and the words each takes.
+_WORDS: dict[tuple[str, str], tuple[str, ...]] = {
+    ("robot", "traction_shape"): ("normal", "uniform"),
+}
 #: Figures that a change must keep above zero (rates, sizes, times); every other one >= 0.
 _POSITIVE = {
     "wheel_radius", "track", "wheel_speed_limit", "footprint_radius", "traction_time",
@@ -192,13 +196,19 @@ def _number_fields(part: str) -> dict[str, type]:
     return {f.name: kinds[str(f.type)] for f in dataclasses.fields(PARTS[part]) if f.type in kinds}
 
 
-def _checked(part: str, figure: str, value: object) -> int | float:
+def _checked(part: str, figure: str, value: object) -> int | float | str:
     """``value`` as the type of ``part.figure``, or ProfileError."""
     if part not in PARTS:
         raise ProfileError(f"{part}: no such part of a lab profile (one of {', '.join(PARTS)})")
     kinds = _number_fields(part)
+    words = _WORDS.get((part, figure))
+    if words is not None:
+        if value not in words or not isinstance(value, str):
+            raise ProfileError(f"{part}.{figure}: must be one of {', '.join(words)}, got {value!r}")
+        return value
     if figure not in kinds:
-        raise ProfileError(f"{part}.{figure}: no such figure (one of {', '.join(sorted(kinds))})")
+        known = sorted([*kinds, *(f for p, f in _WORDS if p == part)])
+        raise ProfileError(f"{part}.{figure}: no such figure (one of {', '.join(known)})")
     kind = kinds[figure]
     whole = kind is int
     if isinstance(value, bool) or not isinstance(value, int if whole else int | float):
@@ -219,17 +229,22 @@ def changed_name(name: str, changes: Mapping[str, Mapping[str, object]]) -> str:
     name gives back the same numbers exactly). A log records this name, so a trial on a changed
     lab re-runs on it. ProfileError for a figure no part has or a value it cannot take."""
     items = [
-        # (1e+16 is written 1e16, which Python reads the same: "+" parts the name's items)
-        f"{part}.{figure}={_checked(part, figure, value)!r}".replace("e+", "e")
+        f"{part}.{figure}={_written(_checked(part, figure, value))}"
         for part, figures in changes.items()
         for figure, value in figures.items()
     ]
     return name + "".join(f"+{item}" for item in sorted(items))
 
 
-def _changes(items: list[str]) -> dict[str, dict[str, int | float]]:
+def _written(value: int | float | str) -> str:
+    """A changed figure as its name writes it: a word as it is, a number as Python writes it,
+    1e+16 as 1e16 (which Python reads the same: "+" parts the name's items)."""
+    return value if isinstance(value, str) else repr(value).replace("e+", "e")
+
+
+def _changes(items: list[str]) -> dict[str, dict[str, int | float | str]]:
     """``PART.FIGURE=VALUE`` items (a changed name's) -> part -> figure -> value; ProfileError."""
-    out: dict[str, dict[str, int | float]] = {}
+    out: dict[str, dict[str, int | float | str]] = {}
     for item in items:
         key, sep, text = item.partition("=")
         part, dot, figure = key.partition(".")
@@ -237,7 +252,9 @@ def _changes(items: list[str]) -> dict[str, dict[str, int | float]]:
             raise ProfileError(f"{item}: want PART.FIGURE=VALUE")
         kinds = _number_fields(part) if part in PARTS else {}
         try:
-            value: int | float = kinds.get(figure, float)(text)
+            value: int | float | str = (
+                text if (part, figure) in _WORDS else kinds.get(figure, float)(text)
+            )
         except ValueError:
             raise ProfileError(f"{item}: {text!r} is not a number") from None
         out.setdefault(part, {})[figure] = _checked(part, figure, value)

@@ -140,7 +140,12 @@ def test_a_bad_hardware_rig_names_its_key(
         (_LAB + "[lab.robot]\ntraction_std = -0.01\n", "lab.robot.traction_std: must be >= 0"),
         (_LAB + "[lab.robot]\ntrack = 0\n", "lab.robot.track: must be > 0"),
         (_LAB + "[lab.robot]\ntraction_std = true\n", "lab.robot.traction_std: must be a number"),
-        (_LAB + '[lab.robot]\ntraction_shape = "normal"\n', "traction_shape: no such figure"),
+        (
+            _LAB + '[lab.robot]\ntraction_shape = "square"\n',
+            "lab.robot.traction_shape: must be one of normal, uniform, got 'square'",
+        ),
+        (_LAB + "[lab.robot]\ntraction_shape = 1\n", "traction_shape: must be one of normal"),
+        (_LAB + '[lab.robot]\ntrack = "wide"\n', "lab.robot.track: must be a number"),
         (_LAB + "[lab.mocap]\nrate_hz = 120.5\n", "lab.mocap.rate_hz: must be a whole number"),
         (_LAB + "lab = 3\n", "lab: must be tables"),
         (_LAB + "[lab]\nrobot = 3\n", "lab.robot: must be a table"),
@@ -281,6 +286,15 @@ def test_a_changed_lab_name_keeps_its_revision_and_refuses_what_no_profile_has()
     assert old is not None
     assert old.robot.traction_shape == EARLIER_PROFILES[("lab", 1)].robot.traction_shape
     assert (old.robot.slip_std, old.robot.pwm_levels) == (0.01, 256)
+    word = changed_name("lab", {"robot": {"traction_shape": "normal", "traction_std": 0.05}})
+    assert word == "lab+robot.traction_shape=normal+robot.traction_std=0.05"  # a word as it is
+    normal = profile_named(word)
+    assert normal is not None
+    assert (normal.robot.traction_shape, normal.robot.traction_std) == ("normal", 0.05)
+    assert profile_named("lab+robot.traction_shape=square") is None
+    # revision 1's lab, described as a change of today's: the same profile, figure for figure
+    as_then = changed_name("lab", {"robot": {"traction_shape": "normal", "traction_std": 0.06}})
+    assert profile_named(as_then) == EARLIER_PROFILES[("lab", 1)]
     for x in (0.1 + 0.2, 1e16, 3e-7):  # every digit comes back, and no "+" of an exponent
         big = profile_named(changed_name("lab", {"robot": {"wheel_speed_limit": x}}))
         assert big is not None
