@@ -21,9 +21,11 @@ other standing where the seed stands. The seed's tables are one draw of its peop
 is what a single draw can be expected to match of them if the model were its people. And how
 much of the tracking error is mismatch, ours and the seed's at the protocol's eta
 (``study.analysis.fidelity.mismatch_share``: RMS ||d|| over the RMS of (ew/eta2, ev/eta1), at
-most 1 for a run at those eta), with the largest eta2 the seed's cells allow. And each row's
-spread over the four conditions (``study.analysis.fidelity.spread_ranks``: its coefficient of
-variation), the seed's among the studies': whether the seed's cues change a row as much as ours.
+most 1 for a run at those eta), with the largest eta2 the seed's cells allow, and for Table 1
+the same of one run's maxima (``MAX_ROWS``: a run's largest ||d|| is bounded by its largest |ew|
+and |ev| as the RMS are). And each row's spread over the four conditions
+(``study.analysis.fidelity.spread_ranks``: its coefficient of variation), the seed's among the
+studies': whether the seed's cues change a row as much as ours.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _here]
 
 from study.analysis.collect import collect
 from study.analysis.fidelity import (
+    MAX_ROWS,
+    RMS_ROWS,
     Comparison,
     agreement,
     compare,
@@ -243,19 +247,24 @@ def _shares(studies: list[Study]) -> None:
     ours (the median over the studies) and the seed's, at the protocol's eta of eq 15; and the
     largest eta2 with which the seed's cells are consistent at its eta1."""
     eta1, eta2 = studies[0].eta
-    shares = [mismatch_shares(one.result, eta1, eta2) for one in studies]
-    conds = [c for c in studies[0].conds if all(c in s for s in shares)]
-    if not conds:
-        return
-    median = {c: statistics.median(s[c].ours for s in shares) for c in conds}
-    first = shares[0]
-    print(
-        "tracking error that is mismatch, RMS ||d|| over RMS (ew/eta2, ev/eta1) at this "
-        f"protocol's eta1 {eta1:g}, eta2 {eta2:g} (at most 1): "
-        + ", ".join(f"{c} {median[c]:.2f} (seed {first[c].seed:.2f})" for c in conds)
-        + "; the seed's cells allow eta2 up to "
-        + ", ".join(f"{first[c].seed_eta2_max:.2f}" for c in conds)
-    )
+    for rows, what in (
+        (RMS_ROWS, "tracking error that is mismatch, RMS ||d|| over RMS (ew/eta2, ev/eta1)"),
+        # Table 1 only: one run's maxima bound each other; a mean of maxima over subjects does not
+        (MAX_ROWS, "one run's largest mismatch over its largest (ew/eta2, ev/eta1), MAX ||d|| "
+         "over (MAX ew/eta2, MAX ev/eta1)"),
+    ):  # fmt: skip
+        shares = [mismatch_shares(one.result, eta1, eta2, rows) for one in studies]
+        conds = [c for c in studies[0].conds if all(c in s for s in shares)]
+        if not conds:
+            continue
+        median = {c: statistics.median(s[c].ours for s in shares) for c in conds}
+        first = shares[0]
+        print(
+            f"{what} at this protocol's eta1 {eta1:g}, eta2 {eta2:g} (at most 1): "
+            + ", ".join(f"{c} {median[c]:.2f} (seed {first[c].seed:.2f})" for c in conds)
+            + "; the seed's cells allow eta2 up to "
+            + ", ".join(f"{first[c].seed_eta2_max:.2f}" for c in conds)
+        )
 
 
 def _ranks(studies: list[Study]) -> None:

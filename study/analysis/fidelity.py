@@ -326,6 +326,9 @@ def spread_ranks(draws: Sequence[Comparison]) -> dict[str, SeedRank]:
 
 #: The Table rows (the same in both tables) that :func:`mismatch_shares` reads.
 RMS_ROWS = ("||d||RMS (m)", "|ev|RMS (m/s)", "|ew|RMS (rad/s)")
+#: Table 1's maxima of one run each, which bound each other as the RMS do (:func:`mismatch_shares`
+#: with ``rows=MAX_ROWS``). Not Table 2's AVE-MAX: a mean of maxima over subjects bounds nothing.
+MAX_ROWS = ("||d||MAX (m)", "|ev|MAX (m/s)", "|ew|MAX (rad/s)")
 
 
 def mismatch_share(d_rms: float, ev_rms: float, ew_rms: float, eta1: float, eta2: float) -> float:
@@ -339,7 +342,12 @@ def mismatch_share(d_rms: float, ev_rms: float, ew_rms: float, eta1: float, eta2
     along the line, the rigid pair's speed :math:`u_1^L` behind the command's. Averaged over a
     run, :math:`\mathrm{RMS}\|d\|^2 \le \mathrm{RMS}(e_w)^2 / \eta_2^2
     + \mathrm{RMS}(e_v)^2 / \eta_1^2`, so the share is at most 1 for any run made with these
-    :math:`\eta` (tested on the controller's own functions in tests/controller/test_feedback.py)."""
+    :math:`\eta` (tested on the controller's own functions in tests/controller/test_feedback.py).
+
+    The same holds of one run's maxima: :math:`\max\|d\| \le \max|E| \le
+    \sqrt{\max|e_w|^2 / \eta_2^2 + \max|e_v|^2 / \eta_1^2}` (the largest :math:`|E|` has its
+    two parts no larger than their own maxima), so given the three MAX values the same
+    quotient is at most 1 too."""
     return d_rms / math.sqrt((ew_rms / eta2) ** 2 + (ev_rms / eta1) ** 2)
 
 
@@ -362,17 +370,20 @@ class MismatchShare:
     seed_eta2_max: float
 
 
-def mismatch_shares(c: Comparison, eta1: float, eta2: float) -> dict[str, MismatchShare]:
-    """Per condition of a comparison that has the three :data:`RMS_ROWS`."""
+def mismatch_shares(
+    c: Comparison, eta1: float, eta2: float, rows: tuple[str, str, str] = RMS_ROWS
+) -> dict[str, MismatchShare]:
+    """Per condition of a comparison that has the three ``rows`` (||d||, |ev|, |ew|):
+    :data:`RMS_ROWS`, or Table 1's :data:`MAX_ROWS`."""
     got: dict[str, dict[str, Cell]] = {}
     for cell in c.cells:
-        if cell.row in RMS_ROWS:
+        if cell.row in rows:
             got.setdefault(cell.condition, {})[cell.row] = cell
     out = {}
     for cond, cells in got.items():
-        if len(cells) < len(RMS_ROWS):
+        if len(cells) < len(rows):
             continue
-        d, ev, ew = (cells[r] for r in RMS_ROWS)
+        d, ev, ew = (cells[r] for r in rows)
         out[cond] = MismatchShare(
             ours=mismatch_share(d.value, ev.value, ew.value, eta1, eta2),
             seed=mismatch_share(d.seed, ev.seed, ew.seed, eta1, eta2),

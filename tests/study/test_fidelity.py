@@ -11,6 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from study.analysis.fidelity import (
+    MAX_ROWS,
     SEED_TABLE1,
     SEED_TABLE2,
     SEED_TABLES,
@@ -230,6 +231,56 @@ def test_mismatch_shares_per_condition_ours_and_the_seeds() -> None:
     assert 0.84 < min(s.seed for s in shares.values()) < max(s.seed for s in shares.values()) < 0.94
     # a comparison without the three RMS rows has none
     assert mismatch_shares(_draw([1.0, 1.0, 1.0, 1.0]), 1.6, 1.2) == {}
+
+
+@given(
+    st.integers(0, 2**32 - 1),
+    st.floats(0.5, 8.0),
+    st.floats(0.3, 12.0),
+    st.floats(0.2, 1.0),
+    st.integers(1, 200),
+)
+def test_one_runs_maxima_bound_each_other_as_the_rms_do(
+    seed: int, eta1: float, eta2: float, L: float, n: int
+) -> None:
+    """Any run through the controller's own functions (random relative headings, rigid-pair
+    speeds, commands): its largest ||d|| is at most the norm of (its largest |ew| / eta2, its
+    largest |ev| / eta1), so the share of its MAX cells is at most 1 and the eta2 they allow is
+    at least the one it ran with."""
+    from controller.feedback import feasible_direction, mismatch
+    from controller.tracking import command_from_master, tracking_errors
+
+    rng = np.random.default_rng(seed)
+    d_max = ev_max = ew_max = 0.0
+    for a, u, xh, yh in zip(
+        rng.uniform(-1.5, 1.5, n), rng.uniform(-0.1, 0.3, n), *rng.normal(0, 0.05, (2, n)),
+        strict=True,
+    ):  # fmt: skip
+        ca, sa = math.cos(a), math.sin(a)
+        d = mismatch(xh, yh, *feasible_direction(ca, sa, eta1, eta2, L))
+        ev, ew = tracking_errors(u, ca, sa, *command_from_master(xh, yh, eta1, eta2), L)
+        d_max, ev_max, ew_max = (
+            max(d_max, math.hypot(*d)),
+            max(ev_max, abs(ev)),
+            max(ew_max, abs(ew)),
+        )
+    if ev_max == ew_max == 0.0:
+        return
+    assert mismatch_share(d_max, ev_max, ew_max, eta1, eta2) <= 1.0 + 1e-9
+    assert largest_eta2(d_max, ev_max, ew_max, eta1) >= eta2 * (1.0 - 1e-9)
+
+
+def test_the_seeds_table_1_maxima_are_out_of_reach_at_the_performance_protocols_eta() -> None:
+    # by hand, NH/NV at eta1 4, eta2 3: (0.074306 / 3)^2 = 0.00061349, (0.033519 / 4)^2 =
+    # 0.00007022, 0.035118 / sqrt(0.00068371) = 0.035118 / 0.026148 = 1.343: no run at these eta
+    # has these three maxima; 0.074306 / sqrt(0.035118^2 - 0.00007022) = 2.1788
+    shares = mismatch_shares(compare(_table(1, 1.0), 1), 4.0, 3.0, MAX_ROWS)
+    assert list(shares) == list(CONDITIONS)
+    assert shares["NH/NV"].seed == pytest.approx(1.3431, abs=1e-4)
+    assert shares["NH/NV"].seed_eta2_max == pytest.approx(2.1788, abs=1e-4)
+    assert shares["H/NV"].seed > 1.0 > shares["NH/V"].seed > shares["H/V"].seed
+    # Table 2 has AVE-MAX rows (a mean of maxima over subjects bounds nothing): no MAX shares
+    assert mismatch_shares(compare(_table(2, 1.0), 2), 1.6, 1.2, MAX_ROWS) == {}
 
 
 def test_a_rows_spread_over_the_conditions_worked_by_hand() -> None:
