@@ -14,8 +14,8 @@ per draw, less ``--penalty`` times the sum over cells of the squared log of the 
 best factors run on ``--held-out`` other draws beside the pool as it is, which says how much of
 the gain was the training draws' own. ``--write`` writes a copy of the pool file with the best
 factors applied to each distribution's numbers. ``--controller`` also searches a factor on
-the protocol's feedforward rate filter and one on its high gain (``CONTROLLER``), which it does
-not write: set them in the protocol file. About 3.5 s a candidate on two cores at 12
+the protocol's feedforward rate filter, one on its high gain and one on its eta2 (``CONTROLLER``),
+which it does not write: set them in the protocol file. About 3.5 s a candidate on two cores at 12
 training draws.
 """
 
@@ -51,10 +51,11 @@ NAMES = (
     "activation_time", "speed_rise", "speed_correction",
 )  # fmt: skip
 #: The controller's settings that only Table 1 reads, searched with ``--controller``: the
-#: command rates' low-pass of eq 20's feedforward (``[command] rate_filter_s``) and the high
-#: tracking gain Lambda_HG (``[gains] high``, all three entries). Table 2's degraded segment has
-#: its feedforward off and the low gain (Section 4.3), so neither reaches its cells.
-CONTROLLER = ("rate_filter", "high_gain")
+#: command rates' low-pass of eq 20's feedforward (``[command] rate_filter_s``), the high
+#: tracking gain Lambda_HG (``[gains] high``, all three entries) and the turning scale of eq 15
+#: (``[command] eta2``; the driver's mapping with it). Table 2's degraded segment has its
+#: feedforward off and the low gain (Section 4.3), and the paper protocol its own eta.
+CONTROLLER = ("rate_filter", "high_gain", "eta2")
 #: A factor's range.
 LOW, HIGH = 1.0 / 3.0, 3.0
 #: Parameters that are a share (0..1) whatever the factor.
@@ -77,12 +78,13 @@ def _one(job: tuple[int, str, Scales]) -> tuple[int, str, list[float]]:
         return dataclasses.replace(p, **changed)
 
     setup = expert_setup(_protocol[0], draw, condition, scaled)
-    if "rate_filter" in scales:
-        controller = setup.controller
-        rate = controller.rate_filter * scales["rate_filter"]
-        setup = dataclasses.replace(
-            setup, controller=dataclasses.replace(controller, rate_filter=rate)
-        )
+    for name in ("rate_filter", "eta2"):  # the controller's, and the driver's eq 15 with it
+        if name in scales:
+            controller = setup.controller
+            value = getattr(controller, name) * scales[name]
+            setup = dataclasses.replace(
+                setup, controller=dataclasses.replace(controller, **{name: value})
+            )
     if "high_gain" in scales:
         g, f = setup.high_gain, scales["high_gain"]
         setup = dataclasses.replace(setup, high_gain=type(g)(g.k11 * f, g.k12 * f, g.k22 * f))
