@@ -203,7 +203,7 @@ def _checked(part: str, figure: str, value: object) -> int | float | str:
     kinds = _number_fields(part)
     words = _WORDS.get((part, figure))
     if words is not None:
-        if value not in words or not isinstance(value, str):
+        if not isinstance(value, str) or value not in words:
             raise ProfileError(f"{part}.{figure}: must be one of {', '.join(words)}, got {value!r}")
         return value
     if figure not in kinds:
