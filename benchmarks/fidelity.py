@@ -116,10 +116,21 @@ def main() -> None:
         "changes the lab's robots (docs/simulated-lab.md); default: sim-lab",
     )
     args = ap.parse_args()
+    runs = {2: (args.paper, args.subjects), 1: (args.performance, 1)}
+    try:  # bad input: one line before anything runs (ProtocolError and RigError are ValueErrors)
+        names = [t.strip() for t in args.tables.split(",")]
+        if not all(t in ("1", "2") for t in names):
+            raise ValueError(f"--tables {args.tables!r}: want 1, 2 or both (2,1)")
+        tables = [int(t) for t in names]
+        for which in tables:
+            load_protocol(runs[which][0])
+        if args.rig:
+            load_rig(args.rig)
+    except ValueError as exc:
+        sys.exit(f"error: {exc}")
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
-        runs = {2: (args.paper, args.subjects), 1: (args.performance, 1)}
-        for which in (int(t) for t in args.tables.split(",")):
+        for which in tables:
             name, subjects = runs[which]
             one = _study(which, name, subjects, args.seed, root, args.jobs, args.rig)
             a, conds, failures, result = one.attempts, one.conds, one.failures, one.result

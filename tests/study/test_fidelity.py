@@ -325,3 +325,34 @@ def test_the_seeds_spread_ranked_among_the_draws() -> None:
     assert got["|eL|RMS (m)"].draws == 1
     assert got["|ev|RMS (m/s)"].draws == 2
     assert spread_ranks([]) == {}
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--paper", "nowhere.toml"], "nowhere.toml: no such file"),
+        (["--tables", "3"], "--tables '3': want 1, 2 or both"),
+        (["--tables", "x"], "--tables 'x': want 1, 2 or both"),
+        (["--tables", "12"], "--tables '12': want 1, 2 or both"),
+        (["--tables", "1", "--rig", "nowhere"], "nowhere: no such file"),
+    ],
+)
+def test_the_fidelity_benchmark_refuses_bad_input_in_one_line(
+    args: list[str], message: str
+) -> None:
+    """Before running any study: a clear one-line error and a non-zero exit, no traceback."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    run = subprocess.run(
+        [sys.executable, str(root / "benchmarks" / "fidelity.py"), *args],
+        capture_output=True, text=True, timeout=60, cwd=root,
+    )  # fmt: skip
+    assert run.returncode != 0
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1, run.stderr
+    assert lines[0].startswith("error: ")
+    assert message in lines[0]
+    assert run.stdout == ""
