@@ -125,7 +125,12 @@ def main() -> None:
         for which in tables:
             load_protocol(runs[which][0])
         if args.rig:
-            load_rig(args.rig)
+            rig = load_rig(args.rig)
+            if rig.kind != "simulated" or rig.participant != "synthetic":
+                raise ValueError(
+                    f"--rig {args.rig}: want a simulated rig with synthetic participants, got "
+                    f"{rig.kind} with a {rig.participant} participant"
+                )
     except ValueError as exc:
         sys.exit(f"error: {exc}")
     with tempfile.TemporaryDirectory() as tmp:

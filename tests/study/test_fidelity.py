@@ -335,6 +335,7 @@ def test_the_seeds_spread_ranked_among_the_draws() -> None:
         (["--tables", "x"], "--tables 'x': want 1, 2 or both"),
         (["--tables", "12"], "--tables '12': want 1, 2 or both"),
         (["--tables", "1", "--rig", "nowhere"], "nowhere: no such file"),
+        (["--tables", "1", "--rig", "sim-person"], "want a simulated rig with synthetic"),
     ],
 )
 def test_the_fidelity_benchmark_refuses_bad_input_in_one_line(
