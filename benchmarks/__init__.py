@@ -10,19 +10,25 @@ from numpy.typing import NDArray
 
 
 def expert_setup(
-    protocol: Any, draw: int, condition: str, change: Callable[[Any], Any] | None = None
+    protocol: Any,
+    draw: int,
+    condition: str,
+    change: Callable[[Any], Any] | None = None,
+    profile: str = "lab",
 ) -> Any:
     """The setting of ``benchmarks/expert_spread.py``, ``tails.py`` and ``expert_search.py``:
     the performance protocol's synthetic user of draw ``draw`` (its parameters passed through
     ``change`` if given) in ``condition``, with the protocol's controller, gains and fixed
-    haptic gain, trial seed ``1000 + draw``, no practice, the whole run (the protocol's limit)."""
+    haptic gain, trial seed ``1000 + draw``, no practice, the whole run (the protocol's limit),
+    on the simulated lab ``profile`` (a profile's name, with a rig's changes if any:
+    ``devices.sim.profiles.changed_name``)."""
     from study.session import _setup
 
     p = protocol.population.draw(np.random.default_rng([draw, 1, 0]))
     if change is not None:
         p = change(p)
     kh = protocol.haptic_gain or protocol.haptic_default_gain
-    return _setup(protocol, condition, 1000 + draw, "lab", p, kh, False, protocol.time_limit_s)
+    return _setup(protocol, condition, 1000 + draw, profile, p, kh, False, protocol.time_limit_s)
 
 
 def table1_ratios(

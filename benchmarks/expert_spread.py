@@ -41,7 +41,7 @@ import numpy as np
 
 from benchmarks import expert_setup, table1_ratios, within
 from devices.sim.participant import ParticipantParams
-from devices.sim.profiles import LAB, PROFILES, RobotProfile
+from devices.sim.profiles import LAB, ProfileError, RobotProfile, changed_name
 from study.analysis.fidelity import SEED_TABLE1, condition_spread
 from study.protocol import load_protocol
 from study.trial import CONDITIONS, run_trial
@@ -81,17 +81,22 @@ def _changed(thing: T, changes: Changes) -> T:
     return dataclasses.replace(thing, **new)  # type: ignore[type-var]
 
 
-def _one(job: tuple[int, str, bool, Changes, Changes]) -> tuple[int, str, list[float]]:
-    seed, condition, no_yield, changes, lab = job
+def _lab_named(lab: Changes) -> str:
+    """The lab profile with ``lab``'s robot figures changed, by name, as a rig would change it
+    (devices.sim.profiles.changed_name; ProfileError for a value the figure cannot take)."""
+    robot = dataclasses.asdict(_changed(LAB.robot, lab))
+    return changed_name("lab", {"robot": {n: robot[n] for n, _, _ in lab}}) if lab else "lab"
+
+
+def _one(job: tuple[int, str, bool, Changes, str]) -> tuple[int, str, list[float]]:
+    seed, condition, no_yield, changes, profile = job
     protocol = load_protocol("performance")
-    if lab:  # this worker's lab profile, changed (the trial looks it up by name)
-        PROFILES["lab"] = dataclasses.replace(LAB, robot=_changed(LAB.robot, lab))
 
     def change(p: ParticipantParams) -> ParticipantParams:
         p = _changed(p, changes)
         return dataclasses.replace(p, haptic_yield=0.0) if no_yield else p
 
-    setup = expert_setup(protocol, seed, condition, change)
+    setup = expert_setup(protocol, seed, condition, change, profile)
     return seed, condition, [float(x) for x in run_trial(setup, compiled=True).metrics]
 
 
@@ -108,7 +113,11 @@ def main() -> None:
     draws = list(range(args.first, args.first + args.seeds))
     changes: Changes = tuple(args.changes)
     lab: Changes = tuple(args.lab)
-    jobs = [(s, c, args.no_yield, changes, lab) for s in draws for c in CONDITIONS]
+    try:
+        profile = _lab_named(lab)
+    except ProfileError as exc:
+        ap.error(f"--lab: {exc}")
+    jobs = [(s, c, args.no_yield, changes, profile) for s in draws for c in CONDITIONS]
     with get_context("spawn").Pool(args.jobs) as pool:
         results = pool.map(_one, jobs)
     ratio = table1_ratios(results, draws)  # draws x Table 1's rows x conditions

@@ -60,7 +60,7 @@ from study.analysis.fidelity import (
 from study.analysis.tables import CONDITIONS, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
-from study.rig import load_rig
+from study.rig import Rig, load_rig
 
 
 @dataclass(frozen=True)
@@ -77,14 +77,14 @@ class Study:
 
 
 def _study(
-    which: int, name: str, subjects: int, seed: int, root: Path, jobs: int, rig: str | None = None
+    which: int, name: str, subjects: int, seed: int, root: Path, jobs: int, rig: Rig | None = None
 ) -> Study:
     """One synthetic study of Table ``which``'s protocol, compared with the seed (on ``rig``, a
-    simulated rig's name or file; None: the default)."""
+    simulated rig with synthetic participants; None: the default)."""
     data = root / f"table{which}-seed{seed}" / "data"
     t0 = time.perf_counter()
     protocol = load_protocol(name)
-    run_synthetic_study(data, protocol, subjects, seed, jobs, load_rig(rig) if rig else None)
+    run_synthetic_study(data, protocol, subjects, seed, jobs, rig)
     study = collect(data, None, jobs=jobs)
     wall = time.perf_counter() - t0
     a = study.attempts
@@ -124,20 +124,19 @@ def main() -> None:
         tables = [int(t) for t in names]
         for which in tables:
             load_protocol(runs[which][0])
-        if args.rig:
-            rig = load_rig(args.rig)
-            if rig.kind != "simulated" or rig.participant != "synthetic":
-                raise ValueError(
-                    f"--rig {args.rig}: want a simulated rig with synthetic participants, got "
-                    f"{rig.kind} with a {rig.participant} participant"
-                )
+        rig = load_rig(args.rig) if args.rig else None
+        if rig is not None and (rig.kind != "simulated" or rig.person):
+            raise ValueError(
+                f"--rig {args.rig}: want a simulated rig with synthetic participants, got "
+                f"{rig.kind} with a {rig.participant} participant"
+            )
     except ValueError as exc:
         sys.exit(f"error: {exc}")
     with tempfile.TemporaryDirectory() as tmp:
         root = args.keep or Path(tmp)
         for which in tables:
             name, subjects = runs[which]
-            one = _study(which, name, subjects, args.seed, root, args.jobs, args.rig)
+            one = _study(which, name, subjects, args.seed, root, args.jobs, rig)
             a, conds, failures, result = one.attempts, one.conds, one.failures, one.result
             print(f"== {name} protocol: {subjects} synthetic subject(s), seed {args.seed}, "
                   f"{len(a)} attempts ({one.wall:.0f} s)")  # fmt: skip
@@ -152,7 +151,7 @@ def main() -> None:
                 )
             print()
             if args.studies > 1:
-                _more_studies(one, which, name, subjects, args, root)
+                _more_studies(one, which, name, subjects, args, root, rig)
 
 
 def _true_peaks(studies: list[Study]) -> str:
@@ -168,13 +167,19 @@ def _true_peaks(studies: list[Study]) -> str:
 
 
 def _more_studies(
-    first: Study, which: int, name: str, subjects: int, args: argparse.Namespace, root: Path
+    first: Study,
+    which: int,
+    name: str,
+    subjects: int,
+    args: argparse.Namespace,
+    root: Path,
+    rig: Rig | None,
 ) -> None:
     """Table ``which``'s study at ``args.studies`` seeds (for Table 1, as many draws of its
     single user): each one's cells and failures, the failures pooled, and how often each stated
     ordering held."""
     studies = [first] + [
-        _study(which, name, subjects, args.seed + k, root, args.jobs, args.rig)
+        _study(which, name, subjects, args.seed + k, root, args.jobs, rig)
         for k in range(1, args.studies)
     ]
     conds = first.conds
