@@ -5,7 +5,7 @@ Draws that many drivers from the default pool, scales each one's lapse rate (fai
 the pool's own rate), and runs each in the four conditions with the same trial seed, so the
 conditions differ only by their cues. Prints the outcomes per condition, then every failed
 trial (driver, what hit what, when): a collision at the same moment in every condition is one
-the cues did not change. The runs behind docs/calibration.md's failure paragraph.
+the cues did not change. The runs behind docs/calibration-record.md's failure paragraph.
 """
 
 from __future__ import annotations

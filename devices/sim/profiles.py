@@ -38,7 +38,7 @@ class RobotProfile:
     #: following the command under a varying load (casters, floor, the sponge's pull), an error
     #: that a load torque sets whatever the wheel's speed; the traction's process with the
     #: uniform law, correlated over ``speed_error_time`` (0: none; neither built-in profile has it:
-    #: probed in docs/calibration.md)
+    #: probed in docs/calibration-record.md)
     speed_error_std: float = 0.0
     speed_error_time: float = 1.0  #: s, its correlation time
     #: rad/s: below this wheel speed the error shrinks in proportion, so a stopped robot stands
