@@ -31,6 +31,12 @@ TLX_ITEMS: tuple[tuple[str, str, str, str], ...] = (
      "How insecure, discouraged, irritated, stressed, and annoyed were you?", _LOW_HIGH),
 )  # fmt: skip
 
+#: The closing survey's two items per condition (seed Figure 23, bottom): key and display name.
+SURVEY_ITEMS: tuple[tuple[str, str], ...] = (
+    ("satisfaction", "Satisfaction"),
+    ("helpfulness", "Helpfulness"),
+)
+
 PAIRS = tuple(itertools.combinations([k for k, *_ in TLX_ITEMS], 2))  # the 15 comparisons
 
 UP, DOWN, LEFT, RIGHT, ENTER, CTRL_C = "up", "down", "left", "right", "enter", "ctrl-c"

@@ -27,7 +27,7 @@ from study import __version__
 from study.analysis import stats
 from study.analysis.collect import Study, code_hash, collect, fork_is_safe
 from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
-from study.forms import TLX_ITEMS
+from study.forms import SURVEY_ITEMS, TLX_ITEMS
 
 #: Dependent variables of the attempt-level analyses: (column, label, unit).
 MEASURES = (
@@ -46,7 +46,6 @@ FORM_ITEMS = (
     ("weighted", "TLX weighted"),
     ("performance_index", "performance index"),
 )
-SURVEY_ITEMS = (("satisfaction", "satisfaction"), ("helpfulness", "helpfulness"))
 #: What each figure shows, under it in report.md.
 FIGURE_CAPTIONS = {
     "trajectories": "Trajectories of both robots in the corridor, per subject and condition",

@@ -415,6 +415,26 @@ def test_no_legend_covers_a_panel_or_its_title(demo_study: DemoStudy) -> None:
     matplotlib.pyplot.close(fig)
 
 
+def test_the_forms_figure_names_each_item_as_the_forms_do(demo_study: DemoStudy) -> None:
+    """The survey's items were labelled by their keys ("satisfaction") beside the TLX's names
+    ("Mental Demand"), in the forms figure, the polygon and the report's table."""
+    import matplotlib.pyplot
+
+    from study.analysis import figures
+    from study.forms import SURVEY_ITEMS, TLX_ITEMS
+
+    study, _ = _measured_runs(demo_study)
+    conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
+    fig = figures.fig_tlx(study.tlx, study.survey, conds)
+    top, _, bottom = fig.axes[:3]
+    assert [t.get_text() for t in top.get_xticklabels()] == [n for _, n, *_ in TLX_ITEMS]
+    assert [t.get_text() for t in bottom.get_xticklabels()] == ["Satisfaction", "Helpfulness"]
+    matplotlib.pyplot.close(fig)
+    report = (demo_study.reports / "report.md").read_text()
+    for _, name in SURVEY_ITEMS:
+        assert f"| {name} |" in report
+
+
 def test_the_degradation_line_only_where_the_trial_degraded(demo_study: DemoStudy) -> None:
     # the performance protocol (Section 4.2) crosses line 2 too, but does not degrade
     import dataclasses
