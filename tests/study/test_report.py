@@ -417,7 +417,8 @@ def test_no_legend_covers_a_panel_or_its_title(demo_study: DemoStudy) -> None:
 
 def test_the_forms_figure_names_each_item_as_the_forms_do(demo_study: DemoStudy) -> None:
     """The survey's items were labelled by their keys ("satisfaction") beside the TLX's names
-    ("Mental Demand"), in the forms figure, the polygon and the report's table."""
+    ("Mental Demand"), in the forms figure and the report's table (and the polygon, which takes
+    its axes from the same SURVEY_ITEMS)."""
     import matplotlib.pyplot
 
     from study.analysis import figures
