@@ -11,8 +11,9 @@ and drops it, so the command printed a traceback and did not stop until it was k
 :func:`keep_lost_interrupts` installs a ``sys.unraisablehook`` that prints nothing for such an
 exception and has the signal delivered again a few milliseconds later, so the interrupt lands
 where it can propagate (numba's compiler is Python code between its callbacks; one that lands in
-a callback again is sent again). Every other unraisable exception goes to the hook there was
-before.
+a callback again is sent again, and so is one that lands in the hook itself while it starts the
+sending thread, as it can on a loaded machine: :func:`deliver_later`). Every other unraisable
+exception goes to the hook there was before.
 
 Some C code catches the exception itself and prints it, with a traceback but without "Exception
 ignored" (``PyErr_Print``, as ``PyRun_SimpleString`` does; a demo worker met it once, by its
@@ -46,14 +47,38 @@ def keep_lost_interrupts(
         if unraisable.exc_type is not None and issubclass(unraisable.exc_type, kinds):
             # not from here: a handler run now would raise inside this hook, as unraisable
             # again; a few milliseconds on, the main thread is out of the callback
-            again = threading.Timer(0.005, os.kill, (os.getpid(), signum))
-            again.daemon = True
-            again.start()
+            deliver_later(signum, kinds)
             return
         previous(unraisable)
 
     hook._keeps = (signum, kinds)  # type: ignore[attr-defined]
     sys.unraisablehook = hook
+
+
+#: How many times :func:`deliver_later` starts its timer again before it gives up.
+RETRIES = 100
+
+
+def deliver_later(
+    signum: int,
+    kinds: tuple[type[BaseException], ...],
+    timer: Any = threading.Timer,
+) -> None:
+    """Send ``signum`` to this process a few milliseconds from now, from another thread.
+
+    Starting the thread waits for it to start, and on a loaded machine the main thread may
+    not run again until the signal has been sent. Its handler then raises in here, inside the
+    unraisable hook, where the interrupt would be lost again, with a traceback ("Exception
+    ignored in sys.unraisablehook"). So an exception of ``kinds`` raised while the timer starts
+    is the signal come back too early: it is sent once more (at most ``RETRIES`` times)."""
+    for _ in range(RETRIES):
+        try:
+            again = timer(0.005, os.kill, (os.getpid(), signum))
+            again.daemon = True
+            again.start()
+            return
+        except kinds:
+            continue
 
 
 def quiet_stderr() -> None:

@@ -4,11 +4,15 @@ numba's compiler makes through llvmlite) is delivered again, without a traceback
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
 import textwrap
 
 import pytest
+
+from study.interrupts import deliver_later
 
 _SCRIPT = """
 import ctypes, signal, sys, time
@@ -66,6 +70,56 @@ def test_a_lost_interrupt_is_delivered_again_without_a_traceback(setup: str, rai
     r = _run(textwrap.dedent(setup) + "\nkeep_lost_interrupts()", raised, caught)
     assert r.stdout.strip() == "stopped"
     assert r.stderr == ""
+
+
+def test_an_interrupt_sent_again_that_lands_in_the_hook_is_sent_once_more() -> None:
+    # On a loaded machine the main thread may not run again until the thread it started has
+    # sent the signal, whose handler then raised inside the hook, as unraisable again: "lost",
+    # "Exception ignored in sys.unraisablehook" (4 of 60 runs with six busy processes on two
+    # cores; once in CI). A timer that sends at once and a start that dawdles make it certain.
+    slow = """
+        import threading, time
+        class Dawdling(threading.Timer):
+            first = True
+            def __init__(self, interval, function, args):
+                super().__init__(0.0 if Dawdling.first else interval, function, args)
+            def start(self):
+                first, Dawdling.first = Dawdling.first, False
+                super().start()
+                if first:
+                    time.sleep(0.2)  # the signal arrives by now, inside the hook
+        threading.Timer = Dawdling
+        """
+    code = _SCRIPT.format(
+        setup="keep_lost_interrupts()", raised="KeyboardInterrupt", caught="KeyboardInterrupt"
+    )
+    code = textwrap.dedent(slow) + code
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    assert r.stdout.strip() == "stopped", r.stderr
+    assert r.stderr == ""
+
+
+def test_an_interrupt_raised_while_the_timer_starts_starts_another() -> None:
+    started: list[tuple[float, tuple[int, int]]] = []
+
+    class Timer:
+        def __init__(self, interval: float, function: object, args: tuple[int, int]) -> None:
+            assert function is os.kill
+            self.call = (interval, args)
+            self.daemon = False
+
+        def start(self) -> None:
+            assert self.daemon
+            started.append(self.call)
+            if len(started) < 3:  # the signal of the one before lands here
+                raise KeyboardInterrupt
+
+    deliver_later(signal.SIGINT, (KeyboardInterrupt,), timer=Timer)
+    assert started == [(0.005, (os.getpid(), signal.SIGINT))] * 3
+    # an exception of another kind is not the signal: it goes on up
+    started.clear()
+    with pytest.raises(KeyboardInterrupt):
+        deliver_later(signal.SIGTERM, (SystemExit,), timer=Timer)
 
 
 def test_other_exceptions_in_a_callback_are_still_reported() -> None:
