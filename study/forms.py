@@ -31,6 +31,14 @@ TLX_ITEMS: tuple[tuple[str, str, str, str], ...] = (
      "How insecure, discouraged, irritated, stressed, and annoyed were you?", _LOW_HIGH),
 )  # fmt: skip
 
+#: The scores made from the TLX's answers (raw and weighted means, the seed's performance index):
+#: key and display name.
+TLX_SCORES: tuple[tuple[str, str], ...] = (
+    ("raw", "TLX raw"),
+    ("weighted", "TLX weighted"),
+    ("performance_index", "performance index"),
+)
+
 #: The closing survey's two items per condition (seed Figure 23, bottom): key and display name.
 SURVEY_ITEMS: tuple[tuple[str, str], ...] = (
     ("satisfaction", "Satisfaction"),

@@ -24,7 +24,7 @@ from matplotlib.figure import Figure
 
 from study.analysis.extract import LogSummary
 from study.course import Course
-from study.forms import SURVEY_ITEMS, TLX_ITEMS
+from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_SCORES
 from study.replay import draw_course
 
 COLOURS = {"NH/NV": "tab:gray", "H/NV": "tab:red", "NH/V": "tab:blue", "H/V": "tab:purple"}
@@ -202,11 +202,7 @@ def fig_tlx(tlx: pd.DataFrame, survey: pd.DataFrame, conditions: Sequence[str]) 
     fig, axes = plt.subplots(3, 1, figsize=(9, 9.5))
     groups = (
         [(k, name) for k, name, *_ in TLX_ITEMS],
-        [
-            ("raw", "TLX raw"),
-            ("weighted", "TLX weighted"),
-            ("performance_index", "performance index"),
-        ],
+        list(TLX_SCORES),
         list(SURVEY_ITEMS),
     )
     for ax, items, frame in zip(axes, groups, (tlx, tlx, survey), strict=True):

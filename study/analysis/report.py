@@ -27,7 +27,7 @@ from study import __version__
 from study.analysis import stats
 from study.analysis.collect import Study, code_hash, collect, fork_is_safe
 from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
-from study.forms import SURVEY_ITEMS, TLX_ITEMS
+from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_SCORES
 
 #: Dependent variables of the attempt-level analyses: (column, label, unit).
 MEASURES = (
@@ -40,12 +40,7 @@ MEASURES = (
     ("time_s", "T", "s"),
 )
 COMMANDS = (("xh_rms", "xh RMS", "m"), ("yh_rms", "yh RMS", "m"))
-FORM_ITEMS = (
-    *((k, name) for k, name, *_ in TLX_ITEMS),
-    ("raw", "TLX raw"),
-    ("weighted", "TLX weighted"),
-    ("performance_index", "performance index"),
-)
+FORM_ITEMS = (*((k, name) for k, name, *_ in TLX_ITEMS), *TLX_SCORES)
 #: What each figure shows, under it in report.md.
 FIGURE_CAPTIONS = {
     "trajectories": "Trajectories of both robots in the corridor, per subject and condition",

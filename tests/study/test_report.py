@@ -422,13 +422,16 @@ def test_the_forms_figure_names_each_item_as_the_forms_do(demo_study: DemoStudy)
     import matplotlib.pyplot
 
     from study.analysis import figures
-    from study.forms import SURVEY_ITEMS, TLX_ITEMS
+    from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_SCORES
 
     study, _ = _measured_runs(demo_study)
     conds = ["NH/NV", "H/NV", "NH/V", "H/V"]
     fig = figures.fig_tlx(study.tlx, study.survey, conds)
-    top, _, bottom = fig.axes[:3]
+    top, middle, bottom = fig.axes[:3]
     assert [t.get_text() for t in top.get_xticklabels()] == [n for _, n, *_ in TLX_ITEMS]
+    scores = [t.get_text() for t in middle.get_xticklabels()]  # the scores the forms gave
+    assert "performance index" in scores
+    assert scores == [n for _, n in TLX_SCORES if n in scores]
     assert [t.get_text() for t in bottom.get_xticklabels()] == ["Satisfaction", "Helpfulness"]
     matplotlib.pyplot.close(fig)
     report = (demo_study.reports / "report.md").read_text()
