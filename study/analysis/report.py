@@ -121,11 +121,22 @@ def _draw(i: int) -> str | None:
     return None
 
 
+#: Modules outside ``study/analysis`` whose code makes part of the report: the forms' item names
+#: (its tables and the forms figures), the course and its drawing (the trajectories).
+REPORT_MODULES = ("forms.py", "course.py", "replay.py")
+
+
+def _analysis_files() -> list[Path]:
+    here = Path(__file__).parent
+    return [*sorted(here.glob("*.py")), *(here.parent / name for name in REPORT_MODULES)]
+
+
 @functools.cache
 def _analysis_code() -> str:
-    """The hash of this package's analysis code (``study/analysis/*.py``): a report or figure
-    made by other code is made again, released version or not."""
-    return code_hash(sorted(Path(__file__).parent.glob("*.py")))
+    """The hash of the code that makes the report (``study/analysis/*.py`` and
+    :data:`REPORT_MODULES`): a report or figure made by other code is made again, released
+    version or not."""
+    return code_hash(_analysis_files())
 
 
 def _key(*parts: Any) -> str:

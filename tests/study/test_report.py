@@ -889,6 +889,19 @@ def test_no_cache_draws_every_figure_and_new_analysis_code_remakes_the_report(
     assert (upgraded.figures_drawn, upgraded.figures_reused) == (n, 0)
 
 
+def test_the_code_that_makes_the_report_includes_what_it_draws_from_outside_analysis() -> None:
+    # the forms figure's and tables' item names come from study/forms.py, the trajectories'
+    # corridor from study/course.py and study/replay.py: a change there remakes the figures too
+    from study import course, forms, replay
+    from study.analysis import figures, report
+
+    files = report._analysis_files()
+    assert len(files) == len(set(files))
+    for module in (forms, course, replay, report, figures):
+        assert Path(str(module.__file__)) in files
+    assert all(f.exists() for f in files)
+
+
 def test_a_condition_without_a_measured_attempt_is_named_with_its_failures() -> None:
     from study.analysis.report import _unmeasured
 
