@@ -125,7 +125,7 @@ def main() -> None:
         for which in tables:
             load_protocol(runs[which][0])
         rig = load_rig(args.rig) if args.rig else None
-        if rig is not None and (rig.kind != "simulated" or rig.person):
+        if rig is not None and not rig.synthetic_lab:
             raise ValueError(
                 f"--rig {args.rig}: want a simulated rig with synthetic participants, got "
                 f"{rig.kind} with a {rig.participant} participant"

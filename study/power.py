@@ -178,7 +178,7 @@ def make_spec(
     from study.rig import load_rig
 
     the_rig = load_rig(rig)
-    if the_rig.kind != "simulated" or the_rig.person:
+    if not the_rig.synthetic_lab:
         raise PowerError(
             f"rig {the_rig.name}: power simulates synthetic participants on the simulated lab "
             '(kind = "simulated", participant = "synthetic")'

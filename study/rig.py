@@ -104,6 +104,12 @@ class Rig:
         """The person drives with the Omega 3."""
         return self.input == OMEGA
 
+    @property
+    def synthetic_lab(self) -> bool:
+        """The simulated lab driven by synthetic participants: what a synthetic study (power
+        analysis, the fidelity benchmark) runs on."""
+        return self.kind == "simulated" and not self.person
+
 
 def load_rig(ref: str | Path = DEFAULT_RIG) -> Rig:
     """Load a rig by name (``protocols/rigs/<name>.toml``) or path."""

@@ -27,6 +27,11 @@ def test_the_named_rigs_load() -> None:
         "synthetic",
     )
     assert load_rig("sim-ideal").profile == "ideal"
+    # which of them a synthetic study (power analysis, the fidelity benchmark) can run on
+    synthetic = {name: load_rig(name).synthetic_lab for name in ("sim-lab", "sim-ideal")}
+    assert synthetic == {"sim-lab": True, "sim-ideal": True}
+    assert not load_rig("sim-person").synthetic_lab
+    assert not load_rig("lab-hardware").synthetic_lab
 
 
 HARDWARE = """kind = "hardware"
