@@ -301,7 +301,7 @@ def _ranks(studies: list[Study]) -> None:
         f"{len(ranks)} cells ({expected:.1f} expected if the seed's were one more draw of "
         "this model, whatever each cell's spread)"
     )
-    seed = {(c.row, c.condition): c.seed for c in first.cells}
+    seed = {(c.row, c.condition): c.reference for c in first.cells}
     out = [
         f"{row} {cond} (studies {r.low:.3g}-{r.high:.3g}, seed {seed[(row, cond)]:.3g})"
         for (row, cond), r in ranks.items()
@@ -315,7 +315,7 @@ def _spread_ranks(studies: list[Study]) -> None:
     the studies': whether the seed's conditions differ in that row as much as a study's do."""
     ranks = spread_ranks([one.result for one in studies])
     seed = {
-        row: condition_spread([c.seed for c in studies[0].result.cells if c.row == row])
+        row: condition_spread([c.reference for c in studies[0].result.cells if c.row == row])
         for row in ranks
     }
     inside = sum(r.inside for r in ranks.values())

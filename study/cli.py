@@ -326,6 +326,55 @@ def export(
 
 
 @app.command()
+def compare(
+    *,
+    data: DataOption = Path("data"),
+    against: Annotated[
+        str,
+        typer.Option(
+            help="The reference: seed (the seed paper's Tables 1 and 2) or another study's data "
+            "folder (a pilot with people, say; a folder named seed is ./seed)."
+        ),
+    ] = "seed",
+    tolerance: Annotated[
+        float, typer.Option(help="A cell is within when its ratio to the reference's is 1 +- this.")
+    ] = 0.30,
+    out: Annotated[Path | None, typer.Option(help="Also write every compared cell (.csv).")] = None,
+    jobs: Annotated[int, typer.Option(help="Processes for reading logs.", min=1)] = 2,
+) -> None:
+    """Each protocol's table in --data beside the seed's or another study's: every cell's ratio,
+    the cells within +-tolerance, and the orderings (the seed's, or the reference's own)."""
+    from study.analysis.against import CompareError, cells_frame, compare_studies
+
+    if out is not None and out.suffix != ".csv":
+        raise _fail(f"out: must end in .csv, got {out.name!r}")
+    _sessions_in(data)
+    reference = None if against == "seed" else Path(against)
+    if reference is not None:
+        if reference.exists() and not reference.is_dir():
+            raise _fail(f"against: {reference} is a file, not a folder")
+        _sessions_in(reference)
+    try:
+        pairs, notes = compare_studies(data, reference, tolerance, jobs)
+    except CompareError as exc:
+        raise _fail(str(exc)) from None
+    for i, pair in enumerate(pairs):
+        typer.echo(("\n" if i else "") + "\n".join(pair.lines()))
+    for note in notes:
+        typer.echo(f"note: {note}")
+    if out is not None:
+        frame = cells_frame(pairs)
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = out.with_name(f".{out.name}.tmp")
+            frame.to_csv(tmp, index=False)
+            tmp.replace(out)
+        except OSError as exc:
+            raise _fail(f"{exc.filename or out}: {exc.strerror}") from None
+        typer.echo(f"{out}: {len(frame)} cells")
+
+
+@app.command()
 def exclude(
     subject: SubjectArgument = None,
     *,

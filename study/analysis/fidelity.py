@@ -100,17 +100,74 @@ SEED_ORDERINGS: dict[int, tuple[Ordering, ...]] = {
 
 @dataclass(frozen=True)
 class Cell:
+    """One cell of a table beside the reference's (the seed's, or another study's)."""
+
     row: str
     condition: str
     value: float
-    seed: float
+    reference: float
 
     @property
     def ratio(self) -> float:
-        return self.value / self.seed if self.seed else math.nan
+        return self.value / self.reference if self.reference else math.nan
 
     def within(self, tolerance: float) -> bool:
         return math.isfinite(self.ratio) and abs(self.ratio - 1.0) <= tolerance
+
+
+@dataclass(frozen=True)
+class Reference:
+    """What a table is compared with: its values and the orderings a study should show."""
+
+    name: str  #: how the comparison names it in its heading ("seed", "ref")
+    #: row -> one value per condition of :data:`CONDITIONS` (NaN: none)
+    values: Mapping[str, tuple[float, ...]]
+    orderings: tuple[Ordering, ...]
+
+
+def seed_reference(which: int) -> Reference:
+    """The seed's Table ``which`` (1 or 2) and the orderings its text states."""
+    return Reference("seed", SEED_TABLES[which], SEED_ORDERINGS[which])
+
+
+def reference_from(table: Table, failures: Mapping[str, float] | None, source: str) -> Reference:
+    """Another study's table (a pilot with people, say) as the reference. Its orderings are its
+    own: for every row with a single largest and a single smallest condition, the same two in
+    the compared study (the others between them, as the seed's orderings read); and, when one
+    condition has the most failed attempts (``failures``), the same one. ``source`` names the
+    study in each ordering's text."""
+    by_row = {
+        row: dict(zip(table.columns, values, strict=True))
+        for row, values in zip(table.rows, table.values, strict=True)
+    }
+    values = {
+        row: tuple(float(got.get(c, math.nan)) for c in CONDITIONS) for row, got in by_row.items()
+    }
+    orderings = []
+    for row, got in by_row.items():
+        finite = {c: float(v) for c, v in got.items() if c in CONDITIONS and math.isfinite(v)}
+        if len(finite) < 2:
+            continue
+        top, low = max(finite.values()), min(finite.values())
+        tops = [c for c, v in finite.items() if v == top]
+        lows = [c for c, v in finite.items() if v == low]
+        if len(tops) == 1 and len(lows) == 1 and top > low:
+            between = tuple(c for c in finite if c not in (tops[0], lows[0]))
+            orderings.append(
+                Ordering(
+                    row, tops[0], lows[0], between,
+                    f"{source}: {row} largest in {tops[0]}, smallest in {lows[0]}",
+                )
+            )  # fmt: skip
+    if failures:
+        most = max(failures.values())
+        worst = [c for c, v in failures.items() if v == most]
+        if most > 0 and len(worst) == 1:
+            fewest = min(failures, key=lambda c: failures[c])
+            orderings.append(
+                Ordering("failures", worst[0], fewest, (), f"{source}: most failures in {worst[0]}")
+            )
+    return Reference("ref", values, tuple(orderings))
 
 
 @dataclass(frozen=True)
@@ -119,22 +176,24 @@ class Comparison:
     cells: tuple[Cell, ...]
     orderings: tuple[tuple[Ordering, bool | None], ...]  #: None: not checkable (no data)
     tolerance: float
+    against: str = "seed"  #: the reference's name in the heading
 
     @property
     def within(self) -> int:
         return sum(c.within(self.tolerance) for c in self.cells)
 
     def lines(self) -> list[str]:
-        """The comparison as text: each row with value, seed, ratio per condition."""
+        """The comparison as text: each row with value, reference, ratio per condition."""
         conds = list(dict.fromkeys(c.condition for c in self.cells))
         head = f"{'Table ' + str(self.which):22s}" + "".join(f"{c:>28s}" for c in conds)
-        out = [head, f"{'':22s}" + f"{'ours / seed = ratio':>28s}" * len(conds)]
+        words = f"ours / {self.against} = ratio"
+        out = [head, f"{'':22s}" + f"{words:>28s}" * len(conds)]
         rows = list(dict.fromkeys(c.row for c in self.cells))
         for row in rows:
             text = f"{row:22s}"
             for c in (x for x in self.cells if x.row == row):
                 mark = " " if c.within(self.tolerance) else "*"
-                text += f"{_g(c.value):>10s} /{_g(c.seed):>9s} ={c.ratio:6.2f}{mark}"
+                text += f"{_g(c.value):>10s} /{_g(c.reference):>9s} ={c.ratio:6.2f}{mark}"
             out.append(text)
         out.append(
             f"within +-{self.tolerance:.0%}: {self.within} of {len(self.cells)} cells (* outside)"
@@ -156,29 +215,32 @@ def compare(
     which: int,
     failures: Mapping[str, float] | None = None,
     tolerance: float = 0.30,
+    reference: Reference | None = None,
 ) -> Comparison:
-    """``table`` (Table 1 or 2 of a study) beside the seed's; ``failures``: failed attempts
-    per condition (for the failure ordering; None leaves it unchecked)."""
-    seed = SEED_TABLES[which]
+    """``table`` (Table 1 or 2 of a study) beside ``reference`` (None: the seed's Table
+    ``which``, :func:`seed_reference`); ``failures``: failed attempts per condition (for a
+    failure ordering; None leaves it unchecked). A condition the reference has no value for
+    makes no cell."""
+    ref = reference if reference is not None else seed_reference(which)
     cells = []
     for row, values in zip(table.rows, table.values, strict=True):
-        if row not in seed:
+        if row not in ref.values:
             continue
         for cond, v in zip(table.columns, values, strict=True):
-            if cond in CONDITIONS:
-                cells.append(Cell(row, cond, float(v), seed[row][CONDITIONS.index(cond)]))
+            if cond in CONDITIONS and math.isfinite(r := ref.values[row][CONDITIONS.index(cond)]):
+                cells.append(Cell(row, cond, float(v), r))
     by_row = {
         row: dict(zip(table.columns, values, strict=True))
         for row, values in zip(table.rows, table.values, strict=True)
     }
     checks: list[tuple[Ordering, bool | None]] = []
-    for o in SEED_ORDERINGS[which]:
+    for o in ref.orderings:
         got = failures if o.row == "failures" else by_row.get(o.row)
         if got is None or not _complete(got, (o.largest, o.smallest, *o.between)):
             checks.append((o, None))
         else:
             checks.append((o, o.holds(got)))
-    return Comparison(which, tuple(cells), tuple(checks), tolerance)
+    return Comparison(which, tuple(cells), tuple(checks), tolerance, ref.name)
 
 
 def _complete(values: Mapping[str, float], conds: Sequence[str]) -> bool:
@@ -278,7 +340,7 @@ def seed_ranks(draws: Sequence[Comparison]) -> dict[tuple[str, str], SeedRank]:
     seeds: dict[tuple[str, str], float] = {}
     for d in draws:
         for c in d.cells:
-            seeds[(c.row, c.condition)] = c.seed
+            seeds[(c.row, c.condition)] = c.reference
             got = values.setdefault((c.row, c.condition), [])
             if math.isfinite(c.value):
                 got.append(c.value)
@@ -316,7 +378,7 @@ def spread_ranks(draws: Sequence[Comparison]) -> dict[str, SeedRank]:
         return {}
     seeds: dict[str, list[float]] = {}
     for c in draws[0].cells:
-        seeds.setdefault(c.row, []).append(c.seed)
+        seeds.setdefault(c.row, []).append(c.reference)
     out = {}
     for row, seed in seeds.items():
         spreads = [condition_spread([c.value for c in d.cells if c.row == row]) for d in draws]
@@ -386,7 +448,7 @@ def mismatch_shares(
         d, ev, ew = (cells[r] for r in rows)
         out[cond] = MismatchShare(
             ours=mismatch_share(d.value, ev.value, ew.value, eta1, eta2),
-            seed=mismatch_share(d.seed, ev.seed, ew.seed, eta1, eta2),
-            seed_eta2_max=largest_eta2(d.seed, ev.seed, ew.seed, eta1),
+            seed=mismatch_share(d.reference, ev.reference, ew.reference, eta1, eta2),
+            seed_eta2_max=largest_eta2(d.reference, ev.reference, ew.reference, eta1),
         )
     return out

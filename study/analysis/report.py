@@ -26,7 +26,15 @@ import pandas as pd
 from study import __version__
 from study.analysis import stats
 from study.analysis.collect import Study, code_hash, collect, fork_is_safe
-from study.analysis.tables import CONDITIONS, Table, make_table, to_csv, to_latex, to_markdown
+from study.analysis.tables import (
+    CONDITIONS,
+    Table,
+    make_table,
+    table_kind,
+    to_csv,
+    to_latex,
+    to_markdown,
+)
 from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_SCORES
 
 #: Dependent variables of the attempt-level analyses: (column, label, unit).
@@ -210,8 +218,7 @@ def write_report(
         pdir = reports / (protocol or "unnamed")
         measured = pa[pa["measured"]]
         conds = [c for c in CONDITIONS if c in set(pa["condition"])]
-        segments = set(measured["segment"].dropna())
-        which = 1 if segments == {"whole"} else 2
+        which = table_kind(measured)
         subjects = sorted(pa["subject"].unique())
         md += [f"## Protocol `{protocol}`", ""]
         failures = int(pa["failed"].sum())

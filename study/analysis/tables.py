@@ -88,6 +88,12 @@ def _pool(group: pd.DataFrame, metric: str, how: str) -> float:
     return float(np.max(m) if how == "max" else np.mean(m))
 
 
+def table_kind(measured: pd.DataFrame) -> int:
+    """The table a protocol's measured attempts make: 1 when each is measured over its whole run
+    (the performance experiment, Section 4.2), 2 otherwise (the degraded segment, Section 4.3)."""
+    return 1 if set(measured["segment"].dropna()) == {"whole"} else 2
+
+
 def make_table(
     measured: pd.DataFrame,
     which: int,

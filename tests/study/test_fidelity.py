@@ -4,10 +4,11 @@ hand: the seed's own values, scaled copies at the tolerance's edge, and broken o
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from study.analysis.fidelity import (
@@ -24,6 +25,7 @@ from study.analysis.fidelity import (
     median_ratios,
     mismatch_share,
     mismatch_shares,
+    reference_from,
     seed_ranks,
     spread_ranks,
 )
@@ -303,14 +305,15 @@ def test_the_seeds_spread_ranked_among_the_draws() -> None:
 
     def scaled(factors: tuple[float, float, float, float]) -> Comparison:
         k = dict(zip(CONDITIONS, factors, strict=True))
-        return Comparison(1, tuple(Cell(c.row, c.condition, c.seed * k[c.condition], c.seed)
-                                   for c in seed.cells), (), 0.30)  # fmt: skip
+        cells = (Cell(c.row, c.condition, c.reference * k[c.condition], c.reference)
+                 for c in seed.cells)  # fmt: skip
+        return Comparison(1, tuple(cells), (), 0.30)
 
     draws = [scaled((1.0, 1.0, 1.0, 1.0)), scaled((1.0, 1.0, 1.0, 1.0))]
     ranks = spread_ranks(draws)
     assert list(ranks) == list(SEED_TABLE1)
     assert all((r.below, r.above, r.inside) == (1.0, 1.0, True) for r in ranks.values())
-    flat = [Comparison(1, tuple(Cell(c.row, c.condition, 1.0, c.seed) for c in seed.cells),
+    flat = [Comparison(1, tuple(Cell(c.row, c.condition, 1.0, c.reference) for c in seed.cells),
                        (), 0.30)]  # fmt: skip
     wide = [scaled((1.0, 3.0, 0.3, 2.0))]
     for r in spread_ranks(flat + wide).values():
@@ -319,7 +322,7 @@ def test_the_seeds_spread_ranked_among_the_draws() -> None:
         assert (r.below, r.inside) == (2.0, False)
     # a draw missing a condition's value is left out of that row only
     gap = Comparison(1, tuple(Cell(c.row, c.condition, math.nan if c.row == "|eL|RMS (m)" and
-                                   c.condition == "H/V" else c.value, c.seed)
+                                   c.condition == "H/V" else c.value, c.reference)
                               for c in seed.cells), (), 0.30)  # fmt: skip
     got = spread_ranks([gap, scaled((1.0, 1.0, 1.0, 1.0))])
     assert got["|eL|RMS (m)"].draws == 1
@@ -357,3 +360,65 @@ def test_the_fidelity_benchmark_refuses_bad_input_in_one_line(
     assert lines[0].startswith("error: ")
     assert message in lines[0]
     assert run.stdout == ""
+
+
+def _by_hand(which: int, values: Mapping[str, tuple[float, ...]], cols: tuple[str, ...]) -> Table:
+    rows = tuple(label for label, _, _ in (TABLE1_ROWS if which == 1 else TABLE2_ROWS))
+    cells = tuple(values[r] for r in rows)
+    return Table("t", rows, cols, cells, (3,) * len(cols), "N", (6,) * len(rows))
+
+
+@given(st.floats(0.2, 5.0), st.sampled_from([1, 2]))
+def test_a_study_against_a_scaled_copy_of_itself_has_that_ratio_in_every_cell(
+    k: float, which: int
+) -> None:
+    assume(abs(abs(k - 1.0) - 0.30) > 1e-9)  # at the edge, rounding decides
+    reference = reference_from(_table(which), None, "the pilot")
+    c = compare(_table(which, k), which, None, 0.30, reference)
+    assert len(c.cells) == (32 if which == 1 else 48)
+    assert all(cell.ratio == pytest.approx(k, rel=1e-12) for cell in c.cells)
+    assert c.within == (len(c.cells) if abs(k - 1.0) < 0.30 else 0)
+    # scaling keeps every row's order, so every ordering the reference shows holds
+    assert c.orderings
+    assert all(ok for _, ok in c.orderings)
+    assert "ours / ref = ratio" in "\n".join(c.lines())
+
+
+def test_a_references_orderings_are_its_own_largest_and_smallest_condition() -> None:
+    rows = {label: (4.0, 3.0, 2.0, 1.0) for label, _, _ in TABLE2_ROWS}
+    rows["TAVG (s)"] = (1.0, 3.0, 3.0, 2.0)  # the largest tied: no ordering for this row
+    rows["TSTDV (s)"] = (math.nan, 1.0, 5.0, 2.0)  # one condition without a value
+    ref = reference_from(
+        _by_hand(2, rows, CONDITIONS), {"NH/NV": 1, "H/NV": 4, "NH/V": 0, "H/V": 0}, "P"
+    )
+    got = {o.row: o for o in ref.orderings}
+    assert "TAVG (s)" not in got
+    assert (got["|eL|RMS (m)"].largest, got["|eL|RMS (m)"].smallest) == ("NH/NV", "H/V")
+    assert set(got["|eL|RMS (m)"].between) == {"H/NV", "NH/V"}
+    assert (got["TSTDV (s)"].largest, got["TSTDV (s)"].smallest) == ("NH/V", "H/NV")
+    assert got["TSTDV (s)"].between == ("H/V",)
+    assert got["failures"].largest == "H/NV"
+    assert ref.values["TSTDV (s)"][0] != ref.values["TSTDV (s)"][0]  # NaN kept, not zero
+    # a study with the reference's order in every row but one, and other failures
+    ours = dict(rows)
+    ours["|ev|RMS (m/s)"] = (1.0, 3.0, 2.0, 4.0)
+    c = compare(
+        _by_hand(2, ours, CONDITIONS), 2, {"NH/NV": 5, "H/NV": 1, "NH/V": 0, "H/V": 0}, 0.3, ref
+    )
+    verdicts = {o.row: ok for o, ok in c.orderings}
+    assert verdicts["|ev|RMS (m/s)"] is False
+    assert verdicts["failures"] is False
+    assert sum(ok is False for ok in verdicts.values()) == 2
+    # the condition the reference has no value for makes no cell
+    assert not [x for x in c.cells if x.row == "TSTDV (s)" and x.condition == "NH/NV"]
+    assert len(c.cells) == 47
+
+
+def test_no_failures_or_tied_failures_give_no_failure_ordering() -> None:
+    for failures in (
+        None,
+        {c: 0.0 for c in CONDITIONS},
+        {"NH/NV": 2, "H/NV": 2, "NH/V": 0, "H/V": 1},
+    ):
+        ref = reference_from(_table(2), failures, "P")
+        assert all(o.row != "failures" for o in ref.orderings)

@@ -1,0 +1,192 @@
+"""One study's tables beside another study's, or the seed's (``study compare``).
+
+A lab that describes its own participant pool (``[participants] population`` in its protocol,
+docs/participant.md) rehearses its study with it and wants to know how close the rehearsal comes
+to what people did: its pilot, or the seed's Table 1 and 2. :func:`compare_studies` reads both
+studies from their logs and forms alone, as ``study report`` does, makes each protocol's table
+(Table 1 over whole runs, Table 2 over the degraded segment), and puts each beside the
+reference's with :func:`study.analysis.fidelity.compare`: every cell's ratio, the count within
+the tolerance, and the orderings: the seed's stated ones, or a reference study's own (the
+condition largest and smallest in each row, the condition with the most failures).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from study.analysis.collect import collect
+from study.analysis.fidelity import Comparison, compare, reference_from
+from study.analysis.tables import CONDITIONS, Table, make_table, table_kind
+
+
+class CompareError(ValueError):
+    """Two studies that cannot be compared; the message says why in one line."""
+
+
+@dataclass(frozen=True)
+class Side:
+    """One protocol's attempts in one study, as its table."""
+
+    folder: Path
+    protocol: str
+    which: int  #: 1: Table 1 (whole runs), 2: Table 2 (the degraded segment)
+    table: Table
+    failures: dict[str, float]  #: failed attempts per condition
+    subjects: int
+    attempts: int
+    who: str  #: "synthetic participants", "people", or both mixed
+    problems: int  #: the study's files that could not be read (``study report`` lists them)
+
+    def describe(self) -> str:
+        text = (
+            f"{self.folder} (protocol {self.protocol}: {self.subjects} subject"
+            f"{'s' if self.subjects != 1 else ''}, {self.attempts} attempts, {self.who}"
+        )
+        if self.problems:
+            text += f"; {self.problems} unreadable files left out, see study report"
+        return text + ")"
+
+
+@dataclass(frozen=True)
+class Paired:
+    """One protocol of the compared study beside its reference (``theirs`` None: the seed)."""
+
+    ours: Side
+    theirs: Side | None
+    comparison: Comparison
+
+    def lines(self) -> list[str]:
+        against = (
+            f"the seed's Table {self.ours.which}" if self.theirs is None else self.theirs.describe()
+        )
+        out = [f"== {self.ours.describe()} against {against}", *self.comparison.lines()]
+        conds = [c for c in CONDITIONS if c in self.ours.table.columns]
+        fails = ", ".join(f"{c} {self.ours.failures.get(c, 0):.0f}" for c in conds)
+        if self.theirs is None:
+            out.append(f"failures per condition: {fails}")
+        else:
+            ref = ", ".join(
+                f"{c} {self.theirs.failures.get(c, 0):.0f}" for c in self.theirs.table.columns
+            )
+            out.append(f"failures per condition: ours {fails}; ref {ref}")
+        return out
+
+
+def _sides(folder: Path, jobs: int) -> dict[str, Side]:
+    """Every protocol of the study in ``folder``, excluded subjects left out (as the report)."""
+    study = collect(folder, None, jobs=jobs)
+    a = study.attempts
+    out: dict[str, Side] = {}
+    if not len(a):
+        return out
+    for protocol in sorted(str(p) for p in a["protocol"].dropna().unique()):
+        pa = a[(a["protocol"] == protocol) & ~a["excluded"]]
+        measured = pa[pa["measured"]]
+        if not len(measured):
+            continue
+        conds = [c for c in CONDITIONS if c in set(pa["condition"])]
+        which = table_kind(measured)
+        synthetic = pa["synthetic"].eq(True)
+        who = (
+            "synthetic participants"
+            if synthetic.all()
+            else "people"
+            if not synthetic.any()
+            else "synthetic participants and people"
+        )
+        out[protocol] = Side(
+            folder,
+            protocol,
+            which,
+            make_table(measured, which, conds),
+            {c: float(pa[pa["condition"] == c]["failed"].sum()) for c in conds},
+            int(pa["subject"].nunique()),
+            len(pa),
+            who,
+            len(study.problems),
+        )
+    return out
+
+
+def compare_studies(
+    data: Path, against: Path | None, tolerance: float = 0.30, jobs: int = 2
+) -> tuple[list[Paired], list[str]]:
+    """Each protocol of the study in ``data`` beside the same protocol of the study in
+    ``against`` (None: the seed's table of its kind), and notes on what was left out (a
+    protocol only one study has). Two studies with one protocol each, of different names and
+    the same kind of table, are paired (a note says so). :class:`CompareError` when nothing can
+    be compared."""
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise CompareError(f"tolerance: must be a number > 0, got {tolerance}")
+    ours = _sides(data, jobs)
+    if not ours:
+        raise CompareError(f"{data}: no measured attempt to compare")
+    if against is None:
+        pairs = [
+            Paired(side, None, compare(side.table, side.which, side.failures, tolerance))
+            for side in ours.values()
+        ]
+        return pairs, []
+    theirs = _sides(against, jobs)
+    if not theirs:
+        raise CompareError(f"{against}: no measured attempt to compare with")
+    notes: list[str] = []
+    matches = [(p, p) for p in ours if p in theirs]
+    if not matches and len(ours) == len(theirs) == 1:
+        (mine,), (other,) = list(ours), list(theirs)
+        matches = [(mine, other)]
+        notes.append(f"protocol {mine} of {data} paired with {other} of {against}, the only ones")
+    paired_ours, paired_theirs = {m for m, _ in matches}, {o for _, o in matches}
+    notes += [
+        f"protocol {p} of {data}: not in {against}, left out"
+        for p in sorted(ours.keys() - paired_ours)
+    ]
+    notes += [
+        f"protocol {p} of {against}: not in {data}, left out"
+        for p in sorted(theirs.keys() - paired_theirs)
+    ]
+    if not matches:
+        raise CompareError(
+            f"no protocol in both {data} ({', '.join(ours)}) and {against} ({', '.join(theirs)})"
+        )
+    pairs = []
+    for mine, other in matches:
+        a, b = ours[mine], theirs[other]
+        if a.which != b.which:
+            notes.append(
+                f"protocol {mine}: Table {a.which} in {data} but Table {b.which} in {against} "
+                "(whole runs against the degraded segment), left out"
+            )
+            continue
+        ref = reference_from(b.table, b.failures, f"the reference ({against})")
+        pairs.append(Paired(a, b, compare(a.table, a.which, a.failures, tolerance, ref)))
+    if not pairs:
+        raise CompareError(f"{data} and {against}: no protocol with the same kind of table")
+    return pairs, notes
+
+
+def cells_frame(pairs: list[Paired]) -> pd.DataFrame:
+    """Every compared cell, a row each: protocol, table, row, condition, value, reference,
+    ratio, within (the tolerance), against (the seed or the reference's folder)."""
+    rows = []
+    for p in pairs:
+        for c in p.comparison.cells:
+            rows.append(
+                {
+                    "protocol": p.ours.protocol,
+                    "table": p.ours.which,
+                    "row": c.row,
+                    "condition": c.condition,
+                    "value": c.value,
+                    "reference": c.reference,
+                    "ratio": c.ratio,
+                    "within": c.within(p.comparison.tolerance),
+                    "against": "seed" if p.theirs is None else str(p.theirs.folder),
+                }
+            )
+    columns = ["protocol", "table", "row", "condition", "value", "reference", "ratio", "within"]
+    return pd.DataFrame(rows, columns=[*columns, "against"])

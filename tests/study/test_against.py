@@ -1,0 +1,148 @@
+"""``study compare``: a study's tables beside the seed's or another study's, through the real
+command on real logs (the shared demo study, a performance session run here), read back from
+its CSV and checked against the report's own table and the seed's printed values."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from study.analysis.fidelity import SEED_TABLE1, SEED_TABLE2
+from study.analysis.tables import CONDITIONS
+from tests.study.conftest import DemoStudy, run_study
+
+
+def _cells(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _report_table(path: Path) -> dict[tuple[str, str], float]:
+    """A report's table CSV (criteria x conditions; an empty cell where undefined)."""
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    head = rows[0][1:]
+    return {(r[0], c): float(v) for r in rows[1:-1] for c, v in zip(head, r[1:], strict=True) if v}
+
+
+def test_against_the_seed_every_cell_is_the_reports_value_over_the_seeds(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    out = tmp_path / "cells.csv"
+    run = run_study("compare", "--data", str(demo_study.data), "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "against the seed's Table 2" in run.stdout
+    report = _report_table(demo_study.reports / "paper" / "table2.csv")
+    cells = _cells(out)
+    assert {c["protocol"] for c in cells} == {"paper"}
+    assert {c["against"] for c in cells} == {"seed"}
+    assert len(cells) == 48  # every row of Table 2 in every condition, even an undefined one
+    for c in cells:
+        seed = SEED_TABLE2[c["row"]][CONDITIONS.index(c["condition"])]
+        assert float(c["reference"]) == seed
+        value = float(c["value"])
+        if (c["row"], c["condition"]) not in report:
+            assert math.isnan(value)
+            assert c["within"] == "False"
+            continue
+        assert value == report[(c["row"], c["condition"])]
+        assert float(c["ratio"]) == pytest.approx(value / seed, rel=1e-12)
+        assert c["within"] == str(abs(value / seed - 1.0) <= 0.30)
+    within = sum(c["within"] == "True" for c in cells)
+    assert f"within +-30%: {within} of 48 cells" in run.stdout
+    assert "4.3: ||d||AVE-MAX maximum for NH/NV" in run.stdout
+    assert f"{out}: 48 cells" in run.stdout
+    # a wider tolerance counts more
+    wide = run_study("compare", "--data", str(demo_study.data), "--tolerance", "5")
+    assert "within +-500%: 48 of 48 cells" in wide.stdout
+
+
+def test_a_study_against_its_own_copy_matches_in_every_cell_and_ordering(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    other = demo_study.copy(tmp_path)
+    out = tmp_path / "self.csv"
+    run = run_study(
+        "compare", "--data", str(demo_study.data), "--against", str(other), "--out", str(out)
+    )
+    assert run.returncode == 0, run.stderr
+    cells = [c for c in _cells(out) if math.isfinite(float(c["value"]))]
+    assert cells
+    assert all(float(c["ratio"]) == 1.0 for c in cells)
+    assert all(c["within"] == "True" for c in cells)
+    assert {c["against"] for c in cells} == {str(other)}
+    assert "ours / ref = ratio" in run.stdout
+    assert "ordering holds  the reference" in run.stdout
+    assert "ordering FAILS" not in run.stdout
+    assert f"within +-30%: {len(cells)} of {len(cells)} cells" in run.stdout
+
+
+@pytest.fixture(scope="module")
+def performance_study(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One synthetic user's session of the performance protocol (Table 1)."""
+    data = tmp_path_factory.mktemp("performance") / "data"
+    add = run_study(
+        "subjects", "add", "P01", "--data", str(data), "--consent-given", "--consent-form", "v1",
+        "--no-demographics",
+    )  # fmt: skip
+    assert add.returncode == 0, add.stderr
+    run = run_study("run", "--subject", "P01", "--protocol", "performance", "--data", str(data))
+    assert run.returncode == 0, run.stderr
+    return data
+
+
+def test_a_performance_session_against_the_seed_is_table_1(
+    performance_study: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "t1.csv"
+    run = run_study("compare", "--data", str(performance_study), "--out", str(out))
+    assert run.returncode == 0, run.stderr
+    assert "against the seed's Table 1" in run.stdout
+    cells = _cells(out)
+    assert len(cells) == 32
+    assert {c["table"] for c in cells} == {"1"}
+    for c in cells:
+        assert float(c["reference"]) == SEED_TABLE1[c["row"]][CONDITIONS.index(c["condition"])]
+        assert 0.0 < float(c["ratio"]) < 10.0  # one run per condition: every cell defined
+
+
+def test_tables_of_different_kinds_are_not_compared(
+    demo_study: DemoStudy, performance_study: Path
+) -> None:
+    # one protocol each, of different names: paired, then refused for their tables' kinds
+    run = run_study("compare", "--data", str(demo_study.data), "--against", str(performance_study))
+    assert run.returncode == 1
+    assert run.stderr.strip().splitlines() == [
+        f"error: {demo_study.data} and {performance_study}: no protocol with the same kind of table"
+    ]
+
+
+def test_bad_input_is_one_line_and_a_non_zero_exit(demo_study: DemoStudy, tmp_path: Path) -> None:
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("not a study\n")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    data = str(demo_study.data)
+    cases = {
+        ("--against", str(tmp_path / "nowhere")): "no such data folder",
+        ("--against", str(a_file)): "is a file, not a folder",
+        ("--against", str(empty)): "no sessions in this folder",
+        ("--out", str(tmp_path / "cells.txt")): "out: must end in .csv",
+        ("--tolerance", "0"): "tolerance: must be a number > 0",
+        ("--tolerance", "nan"): "tolerance: must be a number > 0",
+        ("--out", str(a_file / "x.csv")): "notes.txt",
+    }
+    for args, words in cases.items():
+        run = run_study("compare", "--data", data, *args)
+        assert run.returncode == 1, (args, run.stdout, run.stderr)
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1, (args, run.stderr)
+        assert lines[0].startswith("error: ")
+        assert words in lines[0], (args, lines)
+    run = run_study("compare", "--data", str(empty))
+    assert run.returncode == 1
+    assert "no sessions in this folder" in run.stderr
+    assert not (tmp_path / "cells.txt").exists()
