@@ -39,6 +39,9 @@ TLX_SCORES: tuple[tuple[str, str], ...] = (
     ("performance_index", "performance index"),
 )
 
+#: The TLX's rows in a report's forms table: its six items (key and display name), then its scores.
+TLX_ROWS: tuple[tuple[str, str], ...] = (*((k, name) for k, name, *_ in TLX_ITEMS), *TLX_SCORES)
+
 #: The closing survey's two items per condition (seed Figure 23, bottom): key and display name.
 SURVEY_ITEMS: tuple[tuple[str, str], ...] = (
     ("satisfaction", "Satisfaction"),

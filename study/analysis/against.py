@@ -7,20 +7,24 @@ studies from their logs and forms alone, as ``study report`` does, makes each pr
 (Table 1 over whole runs, Table 2 over the degraded segment), and puts each beside the
 reference's with :func:`study.analysis.fidelity.compare`: every cell's ratio, the count within
 the tolerance, and the orderings: the seed's stated ones, or a reference study's own (the
-condition largest and smallest in each row, the condition with the most failures).
+condition largest and smallest in each row, the condition with the most failures). Against
+another study the forms are compared too: each NASA-TLX item, score and survey item's mean over
+the protocol's subjects per condition (the seed prints its forms only as figures).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
 
-from study.analysis.collect import collect
+from study.analysis.collect import Study, collect
 from study.analysis.fidelity import Comparison, compare, reference_from
 from study.analysis.tables import CONDITIONS, Table, make_table, table_kind
+from study.forms import SURVEY_ITEMS, TLX_ROWS
 
 
 class CompareError(ValueError):
@@ -40,6 +44,7 @@ class Side:
     attempts: int
     who: str  #: "synthetic participants", "people", or both mixed
     problems: int  #: the study's files that could not be read (``study report`` lists them)
+    forms: Table | None = None  #: the mean answers per condition (:func:`forms_table`)
 
     def describe(self) -> str:
         text = (
@@ -58,6 +63,7 @@ class Paired:
     ours: Side
     theirs: Side | None
     comparison: Comparison
+    forms: Comparison | None = None  #: against another study whose subjects answered forms
 
     def lines(self) -> list[str]:
         against = (
@@ -73,7 +79,36 @@ class Paired:
                 f"{c} {self.theirs.failures.get(c, 0):.0f}" for c in self.theirs.table.columns
             )
             out.append(f"failures per condition: ours {fails}; ref {ref}")
+        if self.forms is not None:
+            out += ["", *self.forms.lines()]
         return out
+
+
+def forms_table(study: Study, subjects: list[str], conds: list[str]) -> Table | None:
+    """The mean answer of ``subjects`` per condition to each NASA-TLX item and score and each
+    survey item (0-100, smaller is better), as the report's forms tables give them; None when
+    none of them answered any."""
+    rows, values = [], []
+    for frame, items in ((study.tlx, TLX_ROWS), (study.survey, SURVEY_ITEMS)):
+        if frame.empty:
+            continue
+        mine = frame[frame["subject"].isin(subjects)]
+        for key, name in items:
+            if key not in mine or mine[key].isna().all():
+                continue
+            by = mine.groupby("condition")[key].apply(lambda v: v.astype(float).mean())
+            rows.append(name)
+            values.append(tuple(float(by.get(c, math.nan)) for c in conds))
+    if not rows:
+        return None
+    answered = study.tlx[study.tlx["subject"].isin(subjects)] if not study.tlx.empty else None
+    n = tuple(
+        0 if answered is None else int(answered[answered["condition"] == c]["subject"].nunique())
+        for c in conds
+    )
+    return Table(
+        "Forms", tuple(rows), tuple(conds), tuple(values), n, "N (subjects)", (1,) * len(rows)
+    )
 
 
 def _sides(folder: Path, jobs: int) -> dict[str, Side]:
@@ -90,6 +125,7 @@ def _sides(folder: Path, jobs: int) -> dict[str, Side]:
             continue
         conds = [c for c in CONDITIONS if c in set(pa["condition"])]
         which = table_kind(measured)
+        subjects = sorted(str(s) for s in pa["subject"].unique())
         synthetic = pa["synthetic"].eq(True)
         who = (
             "synthetic participants"
@@ -108,6 +144,7 @@ def _sides(folder: Path, jobs: int) -> dict[str, Side]:
             len(pa),
             who,
             len(study.problems),
+            forms_table(study, subjects, conds),
         )
     return out
 
@@ -162,31 +199,42 @@ def compare_studies(
                 "(whole runs against the degraded segment), left out"
             )
             continue
-        ref = reference_from(b.table, b.failures, f"the reference ({against})")
-        pairs.append(Paired(a, b, compare(a.table, a.which, a.failures, tolerance, ref)))
+        source = f"the reference ({against})"
+        ref = reference_from(b.table, b.failures, source)
+        forms = None
+        if a.forms is not None and b.forms is not None:
+            forms = compare(
+                a.forms, a.which, None, tolerance, reference_from(b.forms, None, source)
+            )
+            forms = dataclasses.replace(forms, title="Forms (mean)")
+        pairs.append(Paired(a, b, compare(a.table, a.which, a.failures, tolerance, ref), forms))
     if not pairs:
         raise CompareError(f"{data} and {against}: no protocol with the same kind of table")
     return pairs, notes
 
 
 def cells_frame(pairs: list[Paired]) -> pd.DataFrame:
-    """Every compared cell, a row each: protocol, table, row, condition, value, reference,
-    ratio, within (the tolerance), against (the seed or the reference's folder)."""
+    """Every compared cell, a row each: protocol, table (1, 2 or forms), row, condition, value,
+    reference, ratio, within (the tolerance), against (the seed or the reference's folder)."""
     rows = []
     for p in pairs:
-        for c in p.comparison.cells:
-            rows.append(
-                {
-                    "protocol": p.ours.protocol,
-                    "table": p.ours.which,
-                    "row": c.row,
-                    "condition": c.condition,
-                    "value": c.value,
-                    "reference": c.reference,
-                    "ratio": c.ratio,
-                    "within": c.within(p.comparison.tolerance),
-                    "against": "seed" if p.theirs is None else str(p.theirs.folder),
-                }
-            )
+        against = "seed" if p.theirs is None else str(p.theirs.folder)
+        for table, comparison in ((str(p.ours.which), p.comparison), ("forms", p.forms)):
+            if comparison is None:
+                continue
+            for c in comparison.cells:
+                rows.append(
+                    {
+                        "protocol": p.ours.protocol,
+                        "table": table,
+                        "row": c.row,
+                        "condition": c.condition,
+                        "value": c.value,
+                        "reference": c.reference,
+                        "ratio": c.ratio,
+                        "within": c.within(comparison.tolerance),
+                        "against": against,
+                    }
+                )
     columns = ["protocol", "table", "row", "condition", "value", "reference", "ratio", "within"]
     return pd.DataFrame(rows, columns=[*columns, "against"])

@@ -109,7 +109,11 @@ class Cell:
 
     @property
     def ratio(self) -> float:
-        return self.value / self.reference if self.reference else math.nan
+        """Ours over the reference's; 1 when both are 0 (no failures in either, say), NaN when
+        only the reference's is."""
+        if self.reference:
+            return self.value / self.reference
+        return 1.0 if self.value == 0 else math.nan
 
     def within(self, tolerance: float) -> bool:
         return math.isfinite(self.ratio) and abs(self.ratio - 1.0) <= tolerance
@@ -177,6 +181,7 @@ class Comparison:
     orderings: tuple[tuple[Ordering, bool | None], ...]  #: None: not checkable (no data)
     tolerance: float
     against: str = "seed"  #: the reference's name in the heading
+    title: str = ""  #: the heading's first word (empty: "Table 1" or "Table 2")
 
     @property
     def within(self) -> int:
@@ -185,7 +190,8 @@ class Comparison:
     def lines(self) -> list[str]:
         """The comparison as text: each row with value, reference, ratio per condition."""
         conds = list(dict.fromkeys(c.condition for c in self.cells))
-        head = f"{'Table ' + str(self.which):22s}" + "".join(f"{c:>28s}" for c in conds)
+        title = self.title or f"Table {self.which}"
+        head = f"{title:22s}" + "".join(f"{c:>28s}" for c in conds)
         words = f"ours / {self.against} = ratio"
         out = [head, f"{'':22s}" + f"{words:>28s}" * len(conds)]
         rows = list(dict.fromkeys(c.row for c in self.cells))

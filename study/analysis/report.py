@@ -35,7 +35,7 @@ from study.analysis.tables import (
     to_latex,
     to_markdown,
 )
-from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_SCORES
+from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_ROWS
 
 #: Dependent variables of the attempt-level analyses: (column, label, unit).
 MEASURES = (
@@ -48,7 +48,6 @@ MEASURES = (
     ("time_s", "T", "s"),
 )
 COMMANDS = (("xh_rms", "xh RMS", "m"), ("yh_rms", "yh RMS", "m"))
-FORM_ITEMS = (*((k, name) for k, name, *_ in TLX_ITEMS), *TLX_SCORES)
 #: What each figure shows, under it in report.md.
 FIGURE_CAPTIONS = {
     "trajectories": "Trajectories of both robots in the corridor, per subject and condition",
@@ -280,7 +279,7 @@ def write_report(
         if not tlx.empty:
             files.append(_write(pdir / "tlx.csv", tlx.to_csv(index=False)))
             md += ["### NASA-TLX (mean ± SD over subjects; smaller is better)", ""]
-            md.append(_forms_table(tlx, FORM_ITEMS, conds))
+            md.append(_forms_table(tlx, TLX_ROWS, conds))
         if not survey.empty:
             files.append(_write(pdir / "survey.csv", survey.to_csv(index=False)))
             md += ["### Survey (mean ± SD; smaller is better)", ""]
@@ -324,7 +323,7 @@ def write_report(
                                 **c,
                             }
                         )
-        for frame, items in ((tlx, FORM_ITEMS), (survey, SURVEY_ITEMS)):
+        for frame, items in ((tlx, TLX_ROWS), (survey, SURVEY_ITEMS)):
             for col, label in items:
                 if frame.empty or col not in frame or frame[col].isna().all():
                     continue

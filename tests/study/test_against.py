@@ -12,6 +12,7 @@ import pytest
 
 from study.analysis.fidelity import SEED_TABLE1, SEED_TABLE2
 from study.analysis.tables import CONDITIONS
+from study.forms import SURVEY_ITEMS, TLX_ROWS
 from tests.study.conftest import DemoStudy, run_study
 
 
@@ -77,7 +78,23 @@ def test_a_study_against_its_own_copy_matches_in_every_cell_and_ordering(
     assert "ours / ref = ratio" in run.stdout
     assert "ordering holds  the reference" in run.stdout
     assert "ordering FAILS" not in run.stdout
-    assert f"within +-30%: {len(cells)} of {len(cells)} cells" in run.stdout
+    table = [c for c in cells if c["table"] == "2"]
+    assert f"within +-30%: {len(table)} of {len(table)} cells" in run.stdout
+    # the forms: each item's mean over the subjects per condition, as the report's tlx.csv and
+    # survey.csv give each subject's answers
+    forms = {(c["row"], c["condition"]): float(c["value"]) for c in cells if c["table"] == "forms"}
+    answers: dict[tuple[str, str], list[float]] = {}
+    for name, columns in (("tlx.csv", TLX_ROWS), ("survey.csv", SURVEY_ITEMS)):
+        with (demo_study.reports / "paper" / name).open(newline="") as f:
+            for r in csv.DictReader(f):
+                for key, label in columns:
+                    if r.get(key):
+                        answers.setdefault((label, r["condition"]), []).append(float(r[key]))
+    assert set(forms) == set(answers)
+    assert len({row for row, _ in forms}) >= 8  # six items, a score or more, the survey's two
+    for cell, got in forms.items():
+        assert got == pytest.approx(sum(answers[cell]) / len(answers[cell]), rel=1e-12)
+    assert "Forms (mean)" in run.stdout
 
 
 @pytest.fixture(scope="module")

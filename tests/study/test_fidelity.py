@@ -422,3 +422,11 @@ def test_no_failures_or_tied_failures_give_no_failure_ordering() -> None:
     ):
         ref = reference_from(_table(2), failures, "P")
         assert all(o.row != "failures" for o in ref.orderings)
+
+
+def test_a_cell_of_zeros_matches_and_a_zero_reference_has_no_ratio() -> None:
+    assert Cell("r", "H/V", 0.0, 0.0).ratio == 1.0
+    assert Cell("r", "H/V", 0.0, 0.0).within(0.3)
+    assert math.isnan(Cell("r", "H/V", 2.0, 0.0).ratio)
+    assert not Cell("r", "H/V", 2.0, 0.0).within(0.3)
+    assert Cell("r", "H/V", 0.0, 2.0).ratio == 0.0
