@@ -178,6 +178,26 @@ def demo(
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
     _report(data, reports, jobs)
+    _against_the_seed(data, reports, jobs)
+
+
+def _against_the_seed(data: Path, reports: Path, jobs: int) -> None:
+    """A line per protocol: how close its table comes to the seed's (``study compare`` prints
+    every cell), from the summaries the report has just cached."""
+    from study.analysis.against import CompareError, compare_studies
+
+    try:
+        pairs, _ = compare_studies(data, None, 0.30, jobs, reports / ".cache")
+    except CompareError:
+        return
+    for pair in pairs:
+        c = pair.comparison
+        held = sum(ok is True for _, ok in c.orderings)
+        typer.echo(
+            f"{pair.ours.protocol}: against the seed's Table {pair.ours.which}, {c.within} of "
+            f"{len(c.cells)} cells within +-30 %, {held} of {len(c.orderings)} orderings it "
+            f"states hold (every cell: study compare --data {data})"
+        )
 
 
 def _report(data: Path, reports: Path, jobs: int, cache: bool = True, figures: bool = True) -> None:

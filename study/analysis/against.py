@@ -111,9 +111,10 @@ def forms_table(study: Study, subjects: list[str], conds: list[str]) -> Table | 
     )
 
 
-def _sides(folder: Path, jobs: int) -> dict[str, Side]:
-    """Every protocol of the study in ``folder``, excluded subjects left out (as the report)."""
-    study = collect(folder, None, jobs=jobs)
+def _sides(folder: Path, jobs: int, cache: Path | None = None) -> dict[str, Side]:
+    """Every protocol of the study in ``folder``, excluded subjects left out (as the report);
+    the logs' summaries cached in ``cache`` (a report's ``.cache``; None: none)."""
+    study = collect(folder, cache, jobs=jobs)
     a = study.attempts
     out: dict[str, Side] = {}
     if not len(a):
@@ -150,16 +151,20 @@ def _sides(folder: Path, jobs: int) -> dict[str, Side]:
 
 
 def compare_studies(
-    data: Path, against: Path | None, tolerance: float = 0.30, jobs: int = 2
+    data: Path,
+    against: Path | None,
+    tolerance: float = 0.30,
+    jobs: int = 2,
+    cache: Path | None = None,
 ) -> tuple[list[Paired], list[str]]:
     """Each protocol of the study in ``data`` beside the same protocol of the study in
     ``against`` (None: the seed's table of its kind), and notes on what was left out (a
     protocol only one study has). Two studies with one protocol each, of different names and
     the same kind of table, are paired (a note says so). :class:`CompareError` when nothing can
-    be compared."""
+    be compared. ``cache``: the summaries' cache of ``data``'s report, if it has one."""
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise CompareError(f"tolerance: must be a number > 0, got {tolerance}")
-    ours = _sides(data, jobs)
+    ours = _sides(data, jobs, cache)
     if not ours:
         raise CompareError(f"{data}: no measured attempt to compare")
     if against is None:

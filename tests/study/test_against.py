@@ -56,6 +56,11 @@ def test_against_the_seed_every_cell_is_the_reports_value_over_the_seeds(
     assert f"within +-30%: {within} of 48 cells" in run.stdout
     assert "4.3: ||d||AVE-MAX maximum for NH/NV" in run.stdout
     assert f"{out}: 48 cells" in run.stdout
+    # the demo ends with the same count, from the summaries its report cached
+    assert (
+        f"paper: against the seed's Table 2, {within} of 48 cells within +-30 %, 2 of 2 "
+        "orderings it states hold"
+    ) in demo_study.result.stdout
     # a wider tolerance counts more
     wide = run_study("compare", "--data", str(demo_study.data), "--tolerance", "5")
     assert "within +-500%: 48 of 48 cells" in wide.stdout

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import shutil
 from pathlib import Path
 from typing import Any
@@ -480,8 +481,10 @@ def test_metrics_from_the_logs_equal_the_sessions_own(demo_study: DemoStudy) -> 
 
 
 def _seconds(stdout: str) -> float:
-    """The time the report says it took (its last line ends "; 7.4 s")."""
-    return float(stdout.strip().splitlines()[-1].rsplit("; ", 1)[1].removesuffix(" s"))
+    """The time the report says it took (its last line ends "; 7.4 s"; the demo's, which says
+    after it how close the study comes to the seed, has it last but one)."""
+    said = [m for line in stdout.splitlines() if (m := re.search(r"; ([0-9.]+) s$", line))]
+    return float(said[-1].group(1))
 
 
 def test_the_cache_serves_an_unchanged_study_and_notices_a_change(
