@@ -360,6 +360,13 @@ def compare(
         float, typer.Option(help="A cell is within when its ratio to the reference's is 1 +- this.")
     ] = 0.30,
     out: Annotated[Path | None, typer.Option(help="Also write every compared cell (.csv).")] = None,
+    reports: Annotated[
+        Path,
+        typer.Option(
+            help="--data's report folder: its cache of the logs' summaries is used if it has one.",
+            callback=_folder,
+        ),
+    ] = Path("reports"),
     jobs: Annotated[int, typer.Option(help="Processes for reading logs.", min=1)] = 2,
 ) -> None:
     """Each protocol's table in --data beside the seed's or another study's: every cell's ratio,
@@ -375,7 +382,10 @@ def compare(
             raise _fail(f"against: {reference} is a file, not a folder")
         _sessions_in(reference)
     try:
-        pairs, notes = compare_studies(data, reference, tolerance, jobs)
+        cache = reports / ".cache"
+        pairs, notes = compare_studies(
+            data, reference, tolerance, jobs, cache if cache.is_dir() else None
+        )
     except CompareError as exc:
         raise _fail(str(exc)) from None
     for i, pair in enumerate(pairs):

@@ -61,6 +61,14 @@ def test_against_the_seed_every_cell_is_the_reports_value_over_the_seeds(
         f"paper: against the seed's Table 2, {within} of 48 cells within +-30 %, 2 of 2 "
         "orderings it states hold"
     ) in demo_study.result.stdout
+    # from the report's cache of the logs' summaries: the same cells
+    cached = tmp_path / "cached.csv"
+    again = run_study(
+        "compare", "--data", str(demo_study.data), "--reports", str(demo_study.reports),
+        "--out", str(cached),
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert cached.read_text() == out.read_text()
     # a wider tolerance counts more
     wide = run_study("compare", "--data", str(demo_study.data), "--tolerance", "5")
     assert "within +-500%: 48 of 48 cells" in wide.stdout
