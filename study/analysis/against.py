@@ -1,7 +1,7 @@
 """One study's tables beside another study's, or the seed's (``study compare``).
 
 A lab that describes its own participant pool (``[participants] population`` in its protocol,
-docs/participant.md) rehearses its study with it and wants to know how close the rehearsal comes
+docs/simulated-lab.md) rehearses its study with it and wants to know how close the rehearsal comes
 to what people did: its pilot, or the seed's Table 1 and 2. :func:`compare_studies` reads both
 studies from their logs and forms alone, as ``study report`` does, makes each protocol's table
 (Table 1 over whole runs, Table 2 over the degraded segment), and puts each beside the
