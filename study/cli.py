@@ -352,8 +352,9 @@ def compare(
     against: Annotated[
         str,
         typer.Option(
-            help="The reference: seed (the seed paper's Tables 1 and 2) or another study's data "
-            "folder (a pilot with people, say; a folder named seed is ./seed)."
+            help="The reference: seed (the seed paper's Tables 1 and 2), another study's data "
+            "folder (a pilot with people, say; a folder named seed is ./seed), or a table's .csv "
+            "in the report's format (one printed elsewhere)."
         ),
     ] = "seed",
     tolerance: Annotated[
@@ -369,8 +370,9 @@ def compare(
     ] = Path("reports"),
     jobs: Annotated[int, typer.Option(help="Processes for reading logs.", min=1)] = 2,
 ) -> None:
-    """Each protocol's table in --data beside the seed's or another study's: every cell's ratio,
-    the cells within +-tolerance, and the orderings (the seed's, or the reference's own)."""
+    """Each protocol's table in --data beside the seed's, another study's or a printed one:
+    every cell's ratio, the cells within +-tolerance, and the orderings (the seed's, or the
+    reference's own)."""
     from study.analysis.against import CompareError, cells_frame, compare_studies
 
     if out is not None and out.suffix != ".csv":
@@ -378,9 +380,13 @@ def compare(
     _sessions_in(data)
     reference = None if against == "seed" else Path(against)
     if reference is not None:
-        if reference.exists() and not reference.is_dir():
-            raise _fail(f"against: {reference} is a file, not a folder")
-        _sessions_in(reference)
+        if reference.is_file():
+            if reference.suffix != ".csv":
+                raise _fail(f"against: {reference} is a file, not a folder or a table's .csv")
+        elif reference.exists() and not reference.is_dir():
+            raise _fail(f"against: {reference} is neither a folder nor a file")
+        else:
+            _sessions_in(reference)
     try:
         cache = reports / ".cache"
         pairs, notes = compare_studies(

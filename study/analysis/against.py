@@ -9,11 +9,14 @@ reference's with :func:`study.analysis.fidelity.compare`: every cell's ratio, th
 the tolerance, and the orderings: the seed's stated ones, or a reference study's own (the
 condition largest and smallest in each row, the condition with the most failures). Against
 another study the forms are compared too: each NASA-TLX item, score and survey item's mean over
-the protocol's subjects per condition (the seed prints its forms only as figures).
+the protocol's subjects per condition (the seed prints its forms only as figures). A table
+printed elsewhere (another lab's paper) can be the reference too, as a CSV in the report's own
+table format (:func:`read_table_csv`).
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -64,16 +67,27 @@ class Paired:
     theirs: Side | None
     comparison: Comparison
     forms: Comparison | None = None  #: against another study whose subjects answered forms
+    table_file: Path | None = None  #: the reference is this table's CSV (``theirs`` None)
+
+    @property
+    def against(self) -> str:
+        """The reference, as the CSV's ``against`` column names it."""
+        if self.theirs is not None:
+            return str(self.theirs.folder)
+        return "seed" if self.table_file is None else str(self.table_file)
 
     def lines(self) -> list[str]:
-        against = (
-            f"the seed's Table {self.ours.which}" if self.theirs is None else self.theirs.describe()
-        )
+        if self.theirs is not None:
+            against = self.theirs.describe()
+        elif self.table_file is not None:
+            against = f"the table in {self.table_file}"
+        else:
+            against = f"the seed's Table {self.ours.which}"
         out = [f"== {self.ours.describe()} against {against}", *self.comparison.lines()]
         conds = [c for c in CONDITIONS if c in self.ours.table.columns]
         fails = ", ".join(f"{c} {self.ours.failures.get(c, 0):.0f}" for c in conds)
         if self.theirs is None:
-            out.append(f"failures per condition: {fails}")
+            out.append(f"failures per condition: {fails}")  # a printed table has none
         else:
             ref = ", ".join(
                 f"{c} {self.theirs.failures.get(c, 0):.0f}" for c in self.theirs.table.columns
@@ -150,6 +164,46 @@ def _sides(folder: Path, jobs: int, cache: Path | None = None) -> dict[str, Side
     return out
 
 
+def read_table_csv(path: Path) -> Table:
+    """A table in the report's CSV format (``table2.csv``: a header ``criteria`` and the
+    conditions, a row per criterion, an empty cell where undefined; a closing ``N (...)`` row is
+    skipped). :class:`CompareError` names the first bad entry."""
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            rows = [r for r in csv.reader(f) if any(cell.strip() for cell in r)]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise CompareError(f"{path}: cannot read it as a CSV table ({exc})") from None
+    if len(rows) < 2:
+        raise CompareError(f"{path}: want a header (criteria and conditions) and a row or more")
+    conds = tuple(c.strip() for c in rows[0][1:])
+    unknown = [c for c in conds if c not in CONDITIONS]
+    if not conds or unknown or len(set(conds)) != len(conds):
+        raise CompareError(
+            f"{path}: the header's columns after the first must be conditions "
+            f"({', '.join(CONDITIONS)}), each once; got {', '.join(conds) or 'none'}"
+        )
+    labels, values = [], []
+    for i, r in enumerate(rows[1:], start=2):
+        label = r[0].strip()
+        if label.startswith("N ("):
+            continue
+        if len(r) != len(conds) + 1:
+            raise CompareError(f"{path}, line {i}: {len(r) - 1} values for {len(conds)} conditions")
+        try:
+            got = tuple(float(v) if v.strip() else math.nan for v in r[1:])
+        except ValueError:
+            raise CompareError(
+                f"{path}, line {i} ({label}): a value that is not a number"
+            ) from None
+        labels.append(label)
+        values.append(got)
+    if not labels:
+        raise CompareError(f"{path}: no criteria rows")
+    return Table(
+        path.name, tuple(labels), conds, tuple(values), (0,) * len(conds), "N", (6,) * len(labels)
+    )
+
+
 def compare_studies(
     data: Path,
     against: Path | None,
@@ -173,6 +227,8 @@ def compare_studies(
             for side in ours.values()
         ]
         return pairs, []
+    if against.is_file():
+        return _against_table(ours, against, tolerance)
     theirs = _sides(against, jobs)
     if not theirs:
         raise CompareError(f"{against}: no measured attempt to compare with")
@@ -218,12 +274,38 @@ def compare_studies(
     return pairs, notes
 
 
+def _against_table(
+    ours: dict[str, Side], path: Path, tolerance: float
+) -> tuple[list[Paired], list[str]]:
+    """Each protocol beside the table in the CSV at ``path``, on the rows both have; the
+    reference's orderings are its own (:func:`reference_from`)."""
+    printed = read_table_csv(path)
+    ref = reference_from(printed, None, f"the table in {path}")
+    pairs, notes = [], []
+    for name, side in ours.items():
+        shared = set(side.table.rows) & set(printed.rows)
+        if not shared:
+            notes.append(
+                f"protocol {name}: its Table {side.which} has no row of {path} "
+                f"({', '.join(printed.rows[:3])}...), left out"
+            )
+            continue
+        result = compare(side.table, side.which, side.failures, tolerance, ref)
+        pairs.append(Paired(side, None, result, table_file=path))
+    unknown = sorted(set(printed.rows) - {r for s in ours.values() for r in s.table.rows})
+    if unknown:
+        notes.append(f"{path}: rows no table here has, left out: {', '.join(unknown)}")
+    if not pairs:
+        raise CompareError(f"{path}: none of its rows is a row of a table in the study")
+    return pairs, notes
+
+
 def cells_frame(pairs: list[Paired]) -> pd.DataFrame:
     """Every compared cell, a row each: protocol, table (1, 2 or forms), row, condition, value,
     reference, ratio, within (the tolerance), against (the seed or the reference's folder)."""
     rows = []
     for p in pairs:
-        against = "seed" if p.theirs is None else str(p.theirs.folder)
+        against = p.against
         for table, comparison in ((str(p.ours.which), p.comparison), ("forms", p.forms)):
             if comparison is None:
                 continue

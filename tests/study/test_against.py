@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import pytest
@@ -176,3 +177,74 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(demo_study: DemoStudy, tmp_pa
     assert run.returncode == 1
     assert "no sessions in this folder" in run.stderr
     assert not (tmp_path / "cells.txt").exists()
+
+
+def _write_table(path: Path, rows: Mapping[str, tuple[float, ...]], header: list[str]) -> Path:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["criteria", *header])
+        for label, values in rows.items():
+            w.writerow([label, *(repr(v) for v in values)])
+        w.writerow(["N (subjects)", *(7 for _ in header)])
+    return path
+
+
+def test_a_printed_table_as_csv_is_a_reference_like_the_seed(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    # the seed's Table 2 written out in the report's own CSV format gives the seed's cells
+    printed = _write_table(tmp_path / "seed-table2.csv", SEED_TABLE2, list(CONDITIONS))
+    seed_cells, table_cells = tmp_path / "seed.csv", tmp_path / "table.csv"
+    data = str(demo_study.data)
+    run = run_study("compare", "--data", data, "--against", str(printed), "--out", str(table_cells))
+    assert run.returncode == 0, run.stderr
+    assert run_study("compare", "--data", data, "--out", str(seed_cells)).returncode == 0
+    a, b = _cells(table_cells), _cells(seed_cells)
+    assert len(a) == len(b) == 48
+    for x, y in zip(a, b, strict=True):
+        assert (x["row"], x["condition"], x["value"], x["reference"], x["within"]) == (
+            y["row"], y["condition"], y["value"], y["reference"], y["within"]
+        )  # fmt: skip
+    assert {x["against"] for x in a} == {str(printed)}
+    assert f"against the table in {printed}" in run.stdout
+    # its orderings are its own: ||d||AVE-MAX largest in NH/NV and smallest in H/V, as stated
+    assert f"the table in {printed}: ||d||AVE-MAX (m) largest in NH/NV, smallest in H/V" in (
+        run.stdout
+    )
+    # a table of two rows and two conditions: only those cells, the rest named in a note
+    part = {"||d||RMS (m)": (0.05, 0.04), "no such row": (1.0, 2.0)}
+    small = _write_table(tmp_path / "part.csv", part, ["NH/NV", "H/V"])
+    run = run_study("compare", "--data", data, "--against", str(small), "--out", str(table_cells))
+    assert run.returncode == 0, run.stderr
+    assert [(c["row"], c["condition"]) for c in _cells(table_cells)] == [
+        ("||d||RMS (m)", "NH/NV"), ("||d||RMS (m)", "H/V"),
+    ]  # fmt: skip
+    assert "rows no table here has, left out: no such row" in run.stdout
+
+
+def test_a_bad_table_is_named_in_one_line(demo_study: DemoStudy, tmp_path: Path) -> None:
+    good = {"||d||RMS (m)": (0.05, 0.04)}
+    cases = {
+        "conditions.csv": (
+            _write_table(tmp_path / "conditions.csv", good, ["NH/NV", "X/Y"]),
+            "the header's columns after the first must be conditions",
+        ),
+        "text.csv": (tmp_path / "text.csv", "line 2 (||d||RMS (m)): a value that is not a number"),
+        "short.csv": (tmp_path / "short.csv", "line 2: 1 values for 2 conditions"),
+        "empty.csv": (tmp_path / "empty.csv", "want a header"),
+        "table1.csv": (
+            _write_table(tmp_path / "table1.csv", {"||d||MAX (m)": (0.03, 0.02)}, ["NH/NV", "H/V"]),
+            "none of its rows is a row of a table in the study",
+        ),
+        "notes.txt": (tmp_path / "notes.txt", "is a file, not a folder or a table's .csv"),
+    }
+    (tmp_path / "text.csv").write_text("criteria,NH/NV,H/V\n||d||RMS (m),0.05,high\n")
+    (tmp_path / "short.csv").write_text("criteria,NH/NV,H/V\n||d||RMS (m),0.05\n")
+    (tmp_path / "empty.csv").write_text("")
+    (tmp_path / "notes.txt").write_text("criteria,NH/NV\n")
+    for name, (path, words) in cases.items():
+        run = run_study("compare", "--data", str(demo_study.data), "--against", str(path))
+        assert run.returncode == 1, (name, run.stdout)
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1, (name, run.stderr)
+        assert words in lines[0], (name, lines)
