@@ -169,7 +169,7 @@ def read_table_csv(path: Path) -> Table:
     conditions, a row per criterion, an empty cell where undefined; a closing ``N (...)`` row is
     skipped). :class:`CompareError` names the first bad entry."""
     try:
-        with path.open(newline="", encoding="utf-8") as f:
+        with path.open(newline="", encoding="utf-8-sig") as f:  # a spreadsheet's BOM too
             rows = [r for r in csv.reader(f) if any(cell.strip() for cell in r)]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise CompareError(f"{path}: cannot read it as a CSV table ({exc})") from None
@@ -195,6 +195,8 @@ def read_table_csv(path: Path) -> Table:
             raise CompareError(
                 f"{path}, line {i} ({label}): a value that is not a number"
             ) from None
+        if label in labels:
+            raise CompareError(f"{path}, line {i}: {label} a second time")
         labels.append(label)
         values.append(got)
     if not labels:

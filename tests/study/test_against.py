@@ -194,6 +194,7 @@ def test_a_printed_table_as_csv_is_a_reference_like_the_seed(
 ) -> None:
     # the seed's Table 2 written out in the report's own CSV format gives the seed's cells
     printed = _write_table(tmp_path / "seed-table2.csv", SEED_TABLE2, list(CONDITIONS))
+    printed.write_bytes(b"\xef\xbb\xbf" + printed.read_bytes())  # as a spreadsheet saves it
     seed_cells, table_cells = tmp_path / "seed.csv", tmp_path / "table.csv"
     data = str(demo_study.data)
     run = run_study("compare", "--data", data, "--against", str(printed), "--out", str(table_cells))
@@ -232,6 +233,7 @@ def test_a_bad_table_is_named_in_one_line(demo_study: DemoStudy, tmp_path: Path)
         "text.csv": (tmp_path / "text.csv", "line 2 (||d||RMS (m)): a value that is not a number"),
         "short.csv": (tmp_path / "short.csv", "line 2: 1 values for 2 conditions"),
         "empty.csv": (tmp_path / "empty.csv", "want a header"),
+        "twice.csv": (tmp_path / "twice.csv", "line 3: ||d||RMS (m) a second time"),
         "table1.csv": (
             _write_table(tmp_path / "table1.csv", {"||d||MAX (m)": (0.03, 0.02)}, ["NH/NV", "H/V"]),
             "none of its rows is a row of a table in the study",
@@ -241,6 +243,7 @@ def test_a_bad_table_is_named_in_one_line(demo_study: DemoStudy, tmp_path: Path)
     (tmp_path / "text.csv").write_text("criteria,NH/NV,H/V\n||d||RMS (m),0.05,high\n")
     (tmp_path / "short.csv").write_text("criteria,NH/NV,H/V\n||d||RMS (m),0.05\n")
     (tmp_path / "empty.csv").write_text("")
+    (tmp_path / "twice.csv").write_text("criteria,H/V\n||d||RMS (m),0.05\n||d||RMS (m),0.04\n")
     (tmp_path / "notes.txt").write_text("criteria,NH/NV\n")
     for name, (path, words) in cases.items():
         run = run_study("compare", "--data", str(demo_study.data), "--against", str(path))
