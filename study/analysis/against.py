@@ -26,7 +26,14 @@ import pandas as pd
 
 from study.analysis.collect import Study, collect
 from study.analysis.fidelity import Comparison, compare, reference_from
-from study.analysis.tables import CONDITIONS, Table, make_table, table_kind
+from study.analysis.tables import (
+    CONDITIONS,
+    TABLE1_ROWS,
+    TABLE2_ROWS,
+    Table,
+    make_table,
+    table_kind,
+)
 from study.forms import SURVEY_ITEMS, TLX_ROWS
 
 
@@ -213,11 +220,12 @@ def compare_studies(
     jobs: int = 2,
     cache: Path | None = None,
 ) -> tuple[list[Paired], list[str]]:
-    """Each protocol of the study in ``data`` beside the same protocol of the study in
-    ``against`` (None: the seed's table of its kind), and notes on what was left out (a
-    protocol only one study has). Two studies with one protocol each, of different names and
-    the same kind of table, are paired (a note says so). :class:`CompareError` when nothing can
-    be compared. ``cache``: the summaries' cache of ``data``'s report, if it has one."""
+    """Each protocol of the study in ``data`` beside the same protocol of the study in the
+    folder ``against``, or the table in the CSV file ``against`` (:func:`read_table_csv`), or
+    (None) the seed's table of its kind; and notes on what was left out (a protocol only one
+    study has, a table of the other kind). Two studies with one protocol each, of different
+    names and the same kind of table, are paired (a note says so). :class:`CompareError` when
+    nothing can be compared. ``cache``: the summaries' cache of ``data``'s report, if any."""
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise CompareError(f"tolerance: must be a number > 0, got {tolerance}")
     ours = _sides(data, jobs, cache)
@@ -282,10 +290,17 @@ def _against_table(
     """Each protocol beside the table in the CSV at ``path``, on the rows both have; the
     reference's orderings are its own (:func:`reference_from`)."""
     printed = read_table_csv(path)
+    kind = _kind_of_rows(path, printed.rows)
     ref = reference_from(printed, None, f"the table in {path}")
     pairs, notes = [], []
     for name, side in ours.items():
         shared = set(side.table.rows) & set(printed.rows)
+        if kind is not None and kind != side.which:
+            notes.append(
+                f"protocol {name}: Table {side.which}, and {path} has Table {kind}'s rows "
+                "(whole runs against the degraded segment), left out"
+            )
+            continue
         if not shared:
             notes.append(
                 f"protocol {name}: its Table {side.which} has no row of {path} "
@@ -300,6 +315,20 @@ def _against_table(
     if not pairs:
         raise CompareError(f"{path}: none of its rows is a row of a table in the study")
     return pairs, notes
+
+
+def _kind_of_rows(path: Path, rows: tuple[str, ...]) -> int | None:
+    """Which table a printed table's rows belong to: 1 or 2 by a row only that table has (its
+    maxima, or Table 2's AVE-MAX and times), None when every row is in both (the RMS rows)."""
+    only1 = {label for label, _, _ in TABLE1_ROWS} - {label for label, _, _ in TABLE2_ROWS}
+    only2 = {label for label, _, _ in TABLE2_ROWS} - {label for label, _, _ in TABLE1_ROWS}
+    one, two = only1 & set(rows), only2 & set(rows)
+    if one and two:
+        raise CompareError(
+            f"{path}: rows of both tables ({sorted(one)[0]} of Table 1, {sorted(two)[0]} of "
+            "Table 2); give one table"
+        )
+    return 1 if one else 2 if two else None
 
 
 def cells_frame(pairs: list[Paired]) -> pd.DataFrame:

@@ -234,8 +234,24 @@ def test_a_bad_table_is_named_in_one_line(demo_study: DemoStudy, tmp_path: Path)
         "short.csv": (tmp_path / "short.csv", "line 2: 1 values for 2 conditions"),
         "empty.csv": (tmp_path / "empty.csv", "want a header"),
         "twice.csv": (tmp_path / "twice.csv", "line 3: ||d||RMS (m) a second time"),
-        "table1.csv": (
-            _write_table(tmp_path / "table1.csv", {"||d||MAX (m)": (0.03, 0.02)}, ["NH/NV", "H/V"]),
+        "table1.csv": (  # Table 1's rows against a study of Table 2
+            _write_table(
+                tmp_path / "table1.csv",
+                {"||d||RMS (m)": (0.006, 0.004), "||d||MAX (m)": (0.03, 0.02)},
+                ["NH/NV", "H/V"],
+            ),
+            "none of its rows is a row of a table in the study",
+        ),
+        "both.csv": (
+            _write_table(
+                tmp_path / "both.csv",
+                {"||d||MAX (m)": (0.03, 0.02), "TAVG (s)": (70.0, 60.0)},
+                ["NH/NV", "H/V"],
+            ),
+            "rows of both tables (||d||MAX (m) of Table 1, TAVG (s) of Table 2)",
+        ),
+        "unknown.csv": (
+            _write_table(tmp_path / "unknown.csv", {"speed": (0.1, 0.2)}, ["NH/NV", "H/V"]),
             "none of its rows is a row of a table in the study",
         ),
         "notes.txt": (tmp_path / "notes.txt", "is a file, not a folder or a table's .csv"),
