@@ -312,6 +312,8 @@ def _against_table(
     unknown = sorted(set(printed.rows) - {r for s in ours.values() for r in s.table.rows})
     if unknown:
         notes.append(f"{path}: rows no table here has, left out: {', '.join(unknown)}")
+    if not pairs and kind is not None and all(side.which != kind for side in ours.values()):
+        raise CompareError(f"{path}: Table {kind}'s rows, and the study has no Table {kind}")
     if not pairs:
         raise CompareError(f"{path}: none of its rows is a row of a table in the study")
     return pairs, notes

@@ -240,7 +240,7 @@ def test_a_bad_table_is_named_in_one_line(demo_study: DemoStudy, tmp_path: Path)
                 {"||d||RMS (m)": (0.006, 0.004), "||d||MAX (m)": (0.03, 0.02)},
                 ["NH/NV", "H/V"],
             ),
-            "none of its rows is a row of a table in the study",
+            "Table 1's rows, and the study has no Table 1",
         ),
         "both.csv": (
             _write_table(
