@@ -138,6 +138,16 @@ def test_a_performance_session_against_the_seed_is_table_1(
     for c in cells:
         assert float(c["reference"]) == SEED_TABLE1[c["row"]][CONDITIONS.index(c["condition"])]
         assert 0.0 < float(c["ratio"]) < 10.0  # one run per condition: every cell defined
+    # the seed's Table 1 written out as a printed table: the same cells, its kind recognised
+    printed = _write_table(tmp_path / "table1.csv", SEED_TABLE1, list(CONDITIONS))
+    again = tmp_path / "again.csv"
+    run = run_study(
+        "compare", "--data", str(performance_study), "--against", str(printed), "--out", str(again)
+    )
+    assert run.returncode == 0, run.stderr
+    assert [(c["row"], c["condition"], c["ratio"]) for c in _cells(again)] == [
+        (c["row"], c["condition"], c["ratio"]) for c in cells
+    ]
 
 
 def test_tables_of_different_kinds_are_not_compared(
