@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,22 @@ def write_new(path: Path, data: Any) -> None:
             os.fsync(dir_fd)
         finally:
             os.close(dir_fd)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def replace_whole(path: Path, write: Callable[[Path], object], suffix: str = "") -> None:
+    """Write ``path`` by ``write(tmp)`` into a temporary file of this call's own beside it (its
+    name ends with ``suffix``, for writers that add their own: ``.npz``), then rename that into
+    place. A reader sees the old file or the new one, never a part; and two processes writing
+    one path at once (a report and a comparison filling one cache) each rename a whole file of
+    their own, where one shared temporary name let the second rename find nothing."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
 

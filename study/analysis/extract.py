@@ -26,6 +26,7 @@ from controller.metrics import grasp_distance_error, rms, trial_metrics
 from devices.sim.profiles import lab_label, logged_revision
 from study.log import LogError
 from study.logread import read_log
+from study.store import replace_whole
 
 #: Outcomes an attempt's log can end with (the last of these events is the end).
 END_EVENTS = ("success", "collision", "timeout", "abort", "failure")
@@ -90,9 +91,7 @@ class LogSummary:
         arrays: dict[str, Any] = {"head": np.array(json.dumps(head))}
         arrays |= {f"series.{k}": v for k, v in self.series.items()}
         arrays |= {f"track.{k}": v for k, v in self.track.items()}
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **arrays)
-        tmp.replace(path)
+        replace_whole(path, lambda tmp: np.savez(tmp, **arrays), suffix=".npz")
 
     @classmethod
     def from_npz(cls, path: Path) -> LogSummary:

@@ -127,6 +127,10 @@ class Reference:
     #: row -> one value per condition of :data:`CONDITIONS` (NaN: none)
     values: Mapping[str, tuple[float, ...]]
     orderings: tuple[Ordering, ...]
+    #: the orderings are claims its text makes (the seed's: "holds"/"FAILS"), or only what its
+    #: values show (another study's, where a few subjects' noise can order two conditions:
+    #: "same"/"differs")
+    stated: bool = True
 
 
 def seed_reference(which: int) -> Reference:
@@ -171,7 +175,7 @@ def reference_from(table: Table, failures: Mapping[str, float] | None, source: s
             orderings.append(
                 Ordering("failures", worst[0], fewest, (), f"{source}: most failures in {worst[0]}")
             )
-    return Reference("ref", values, tuple(orderings))
+    return Reference("ref", values, tuple(orderings), stated=False)
 
 
 @dataclass(frozen=True)
@@ -182,6 +186,7 @@ class Comparison:
     tolerance: float
     against: str = "seed"  #: the reference's name in the heading
     title: str = ""  #: the heading's first word (empty: "Table 1" or "Table 2")
+    stated: bool = True  #: the orderings are the reference's claims (:attr:`Reference.stated`)
 
     @property
     def within(self) -> int:
@@ -205,7 +210,8 @@ class Comparison:
             f"within +-{self.tolerance:.0%}: {self.within} of {len(self.cells)} cells (* outside)"
         )
         for o, ok in self.orderings:
-            verdict = "n/a" if ok is None else ("holds" if ok else "FAILS")
+            yes, no = ("holds", "FAILS") if self.stated else ("same", "differs")
+            verdict = "n/a" if ok is None else (yes if ok else no)
             out.append(f"ordering {verdict:5s}  {o.source}")
         return out
 
@@ -246,7 +252,7 @@ def compare(
             checks.append((o, None))
         else:
             checks.append((o, o.holds(got)))
-    return Comparison(which, tuple(cells), tuple(checks), tolerance, ref.name)
+    return Comparison(which, tuple(cells), tuple(checks), tolerance, ref.name, stated=ref.stated)
 
 
 def _complete(values: Mapping[str, float], conds: Sequence[str]) -> bool:

@@ -7,6 +7,7 @@ conditions (paired lines), so a within-subject effect is visible as parallel lin
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -26,6 +27,7 @@ from study.analysis.extract import LogSummary
 from study.course import Course
 from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_SCORES
 from study.replay import draw_course
+from study.store import replace_whole
 
 COLOURS = {"NH/NV": "tab:gray", "H/NV": "tab:red", "NH/V": "tab:blue", "H/V": "tab:purple"}
 
@@ -36,12 +38,14 @@ def save(fig: Figure, stem: Path) -> list[Path]:
     out = []
     for ext in ("png", "pdf"):
         path = stem.with_suffix(f".{ext}")
-        tmp = path.with_name(f".{path.name}.tmp")
-        fig.savefig(tmp, format=ext, dpi=110)
-        tmp.replace(path)
+        replace_whole(path, functools.partial(_savefig, fig, ext))
         out.append(path)
     plt.close(fig)
     return out
+
+
+def _savefig(fig: Figure, ext: str, path: Path) -> None:
+    fig.savefig(path, format=ext, dpi=110)
 
 
 def fig_trajectories(

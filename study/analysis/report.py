@@ -36,6 +36,7 @@ from study.analysis.tables import (
     to_markdown,
 )
 from study.forms import SURVEY_ITEMS, TLX_ITEMS, TLX_ROWS
+from study.store import replace_whole
 
 #: Dependent variables of the attempt-level analyses: (column, label, unit).
 MEASURES = (
@@ -78,10 +79,7 @@ class ReportResult:
 
 
 def _write(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
+    replace_whole(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
     return path
 
 

@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+import subprocess
+import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -15,6 +18,14 @@ from study.analysis.fidelity import SEED_TABLE1, SEED_TABLE2
 from study.analysis.tables import CONDITIONS
 from study.forms import SURVEY_ITEMS, TLX_ROWS
 from tests.study.conftest import DemoStudy, run_study
+
+
+def _compare(*args: str) -> subprocess.CompletedProcess[str]:
+    """``study compare`` with ``args``; without a ``--reports`` of the test's, one that does not
+    exist, so that no report cache in the folder the tests run from is read or written."""
+    if "--reports" not in args:
+        args = (*args, "--reports", os.path.join(tempfile.gettempdir(), "no-such-reports-folder"))
+    return run_study("compare", *args)
 
 
 def _cells(path: Path) -> list[dict[str, str]]:
@@ -34,7 +45,7 @@ def test_against_the_seed_every_cell_is_the_reports_value_over_the_seeds(
     demo_study: DemoStudy, tmp_path: Path
 ) -> None:
     out = tmp_path / "cells.csv"
-    run = run_study("compare", "--data", str(demo_study.data), "--out", str(out))
+    run = _compare("--data", str(demo_study.data), "--out", str(out))
     assert run.returncode == 0, run.stderr
     assert "against the seed's Table 2" in run.stdout
     report = _report_table(demo_study.reports / "paper" / "table2.csv")
@@ -64,14 +75,13 @@ def test_against_the_seed_every_cell_is_the_reports_value_over_the_seeds(
     ) in demo_study.result.stdout
     # from the report's cache of the logs' summaries: the same cells
     cached = tmp_path / "cached.csv"
-    again = run_study(
-        "compare", "--data", str(demo_study.data), "--reports", str(demo_study.reports),
-        "--out", str(cached),
-    )  # fmt: skip
+    again = _compare(
+        "--data", str(demo_study.data), "--reports", str(demo_study.reports), "--out", str(cached)
+    )
     assert again.returncode == 0, again.stderr
     assert cached.read_text() == out.read_text()
     # a wider tolerance counts more
-    wide = run_study("compare", "--data", str(demo_study.data), "--tolerance", "5")
+    wide = _compare("--data", str(demo_study.data), "--tolerance", "5")
     assert "within +-500%: 48 of 48 cells" in wide.stdout
 
 
@@ -80,9 +90,7 @@ def test_a_study_against_its_own_copy_matches_in_every_cell_and_ordering(
 ) -> None:
     other = demo_study.copy(tmp_path)
     out = tmp_path / "self.csv"
-    run = run_study(
-        "compare", "--data", str(demo_study.data), "--against", str(other), "--out", str(out)
-    )
+    run = _compare("--data", str(demo_study.data), "--against", str(other), "--out", str(out))
     assert run.returncode == 0, run.stderr
     cells = [c for c in _cells(out) if math.isfinite(float(c["value"]))]
     assert cells
@@ -90,8 +98,10 @@ def test_a_study_against_its_own_copy_matches_in_every_cell_and_ordering(
     assert all(c["within"] == "True" for c in cells)
     assert {c["against"] for c in cells} == {str(other)}
     assert "ours / ref = ratio" in run.stdout
-    assert "ordering holds  the reference" in run.stdout
-    assert "ordering FAILS" not in run.stdout
+    # the reference's orderings are what its values show, not claims: "same", never "differs"
+    assert "ordering same   the reference" in run.stdout
+    assert "differs" not in run.stdout
+    assert "FAILS" not in run.stdout
     table = [c for c in cells if c["table"] == "2"]
     assert f"within +-30%: {len(table)} of {len(table)} cells" in run.stdout
     # the forms: each item's mean over the subjects per condition, as the report's tlx.csv and
@@ -129,7 +139,7 @@ def test_a_performance_session_against_the_seed_is_table_1(
     performance_study: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "t1.csv"
-    run = run_study("compare", "--data", str(performance_study), "--out", str(out))
+    run = _compare("--data", str(performance_study), "--out", str(out))
     assert run.returncode == 0, run.stderr
     assert "against the seed's Table 1" in run.stdout
     cells = _cells(out)
@@ -141,9 +151,7 @@ def test_a_performance_session_against_the_seed_is_table_1(
     # the seed's Table 1 written out as a printed table: the same cells, its kind recognised
     printed = _write_table(tmp_path / "table1.csv", SEED_TABLE1, list(CONDITIONS))
     again = tmp_path / "again.csv"
-    run = run_study(
-        "compare", "--data", str(performance_study), "--against", str(printed), "--out", str(again)
-    )
+    run = _compare("--data", str(performance_study), "--against", str(printed), "--out", str(again))
     assert run.returncode == 0, run.stderr
     assert [(c["row"], c["condition"], c["ratio"]) for c in _cells(again)] == [
         (c["row"], c["condition"], c["ratio"]) for c in cells
@@ -154,7 +162,7 @@ def test_tables_of_different_kinds_are_not_compared(
     demo_study: DemoStudy, performance_study: Path
 ) -> None:
     # one protocol each, of different names: paired, then refused for their tables' kinds
-    run = run_study("compare", "--data", str(demo_study.data), "--against", str(performance_study))
+    run = _compare("--data", str(demo_study.data), "--against", str(performance_study))
     assert run.returncode == 1
     assert run.stderr.strip().splitlines() == [
         f"error: {demo_study.data} and {performance_study}: no protocol with the same kind of table"
@@ -177,13 +185,13 @@ def test_bad_input_is_one_line_and_a_non_zero_exit(demo_study: DemoStudy, tmp_pa
         ("--out", str(a_file / "x.csv")): "notes.txt",
     }
     for args, words in cases.items():
-        run = run_study("compare", "--data", data, *args)
+        run = _compare("--data", data, *args)
         assert run.returncode == 1, (args, run.stdout, run.stderr)
         lines = run.stderr.strip().splitlines()
         assert len(lines) == 1, (args, run.stderr)
         assert lines[0].startswith("error: ")
         assert words in lines[0], (args, lines)
-    run = run_study("compare", "--data", str(empty))
+    run = _compare("--data", str(empty))
     assert run.returncode == 1
     assert "no sessions in this folder" in run.stderr
     assert not (tmp_path / "cells.txt").exists()
@@ -207,9 +215,9 @@ def test_a_printed_table_as_csv_is_a_reference_like_the_seed(
     printed.write_bytes(b"\xef\xbb\xbf" + printed.read_bytes())  # as a spreadsheet saves it
     seed_cells, table_cells = tmp_path / "seed.csv", tmp_path / "table.csv"
     data = str(demo_study.data)
-    run = run_study("compare", "--data", data, "--against", str(printed), "--out", str(table_cells))
+    run = _compare("--data", data, "--against", str(printed), "--out", str(table_cells))
     assert run.returncode == 0, run.stderr
-    assert run_study("compare", "--data", data, "--out", str(seed_cells)).returncode == 0
+    assert _compare("--data", data, "--out", str(seed_cells)).returncode == 0
     a, b = _cells(table_cells), _cells(seed_cells)
     assert len(a) == len(b) == 48
     for x, y in zip(a, b, strict=True):
@@ -225,7 +233,7 @@ def test_a_printed_table_as_csv_is_a_reference_like_the_seed(
     # a table of two rows and two conditions: only those cells, the rest named in a note
     part = {"||d||RMS (m)": (0.05, 0.04), "no such row": (1.0, 2.0)}
     small = _write_table(tmp_path / "part.csv", part, ["NH/NV", "H/V"])
-    run = run_study("compare", "--data", data, "--against", str(small), "--out", str(table_cells))
+    run = _compare("--data", data, "--against", str(small), "--out", str(table_cells))
     assert run.returncode == 0, run.stderr
     assert [(c["row"], c["condition"]) for c in _cells(table_cells)] == [
         ("||d||RMS (m)", "NH/NV"), ("||d||RMS (m)", "H/V"),
@@ -272,7 +280,7 @@ def test_a_bad_table_is_named_in_one_line(demo_study: DemoStudy, tmp_path: Path)
     (tmp_path / "twice.csv").write_text("criteria,H/V\n||d||RMS (m),0.05\n||d||RMS (m),0.04\n")
     (tmp_path / "notes.txt").write_text("criteria,NH/NV\n")
     for name, (path, words) in cases.items():
-        run = run_study("compare", "--data", str(demo_study.data), "--against", str(path))
+        run = _compare("--data", str(demo_study.data), "--against", str(path))
         assert run.returncode == 1, (name, run.stdout)
         lines = run.stderr.strip().splitlines()
         assert len(lines) == 1, (name, run.stderr)

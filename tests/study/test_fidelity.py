@@ -405,6 +405,9 @@ def test_a_references_orderings_are_its_own_largest_and_smallest_condition() -> 
     c = compare(
         _by_hand(2, ours, CONDITIONS), 2, {"NH/NV": 5, "H/NV": 1, "NH/V": 0, "H/V": 0}, 0.3, ref
     )
+    text = "\n".join(c.lines())
+    assert "ordering differs  P: |ev|RMS (m/s) largest in NH/NV, smallest in H/V" in text
+    assert "FAILS" not in text  # a study's own order is no claim
     verdicts = {o.row: ok for o, ok in c.orderings}
     assert verdicts["|ev|RMS (m/s)"] is False
     assert verdicts["failures"] is False
