@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import secrets
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -46,13 +47,14 @@ def replace_whole(path: Path, write: Callable[[Path], object], suffix: str = "")
     one path at once (a report and a comparison filling one cache) each rename a whole file of
     their own, where one shared temporary name let the second rename find nothing."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{suffix}", dir=path.parent)
-    os.close(fd)
+    # a name of this process and call, which the writer creates itself (so the file gets the
+    # umask's mode, as before: mkstemp's would be the owner's alone)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(6)}.tmp{suffix}")
     try:
-        write(Path(tmp))
+        write(tmp)
         os.replace(tmp, path)
     finally:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
 
 
 def read(path: Path) -> Any:

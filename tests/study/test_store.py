@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import functools
 import multiprocessing
+import os
 from pathlib import Path
 from typing import Any
 
@@ -64,3 +65,10 @@ def test_a_write_that_fails_keeps_the_old_file_and_leaves_no_temporary_file(
     with np.load(tmp_path / "a.npz") as z:
         assert z["x"].tolist() == [0, 1, 2]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.npz", "report.md"]
+    # the file has the mode the umask gives a new file, as a plain write would
+    mask = os.umask(0o022)
+    try:
+        replace_whole(tmp_path / "shared.md", lambda tmp: tmp.write_text("for the lab\n"))
+        assert (tmp_path / "shared.md").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(mask)
