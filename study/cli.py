@@ -374,6 +374,7 @@ def compare(
     every cell's ratio, the cells within +-tolerance, and the orderings (the seed's, or the
     reference's own)."""
     from study.analysis.against import CompareError, cells_frame, compare_studies
+    from study.store import replace_whole
 
     if out is not None and out.suffix != ".csv":
         raise _fail(f"out: must end in .csv, got {out.name!r}")
@@ -401,10 +402,7 @@ def compare(
     if out is not None:
         frame = cells_frame(pairs)
         try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = out.with_name(f".{out.name}.tmp")
-            frame.to_csv(tmp, index=False)
-            tmp.replace(out)
+            replace_whole(out, lambda tmp: frame.to_csv(tmp, index=False))
         except OSError as exc:
             raise _fail(f"{exc.filename or out}: {exc.strerror}") from None
         typer.echo(f"{out}: {len(frame)} cells")

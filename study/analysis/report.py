@@ -953,13 +953,10 @@ def export(data: Path, out: Path, reports: Path | None = None, jobs: int = 2) ->
         survey, on=["subject", "condition"], how="left"
     )
     tidy = tidy.sort_values(["protocol", "subject", "condition", "attempt"], kind="stable")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
     if out.suffix == ".parquet":
-        tidy.to_parquet(tmp, index=False)
+        replace_whole(out, lambda tmp: tidy.to_parquet(tmp, index=False))
     else:
-        tidy.to_csv(tmp, index=False)
-    tmp.replace(out)
+        replace_whole(out, lambda tmp: tidy.to_csv(tmp, index=False))
     return len(tidy)
 
 
