@@ -57,7 +57,7 @@ from study.analysis.fidelity import (
     seed_ranks,
     spread_ranks,
 )
-from study.analysis.tables import CONDITIONS, make_table
+from study.analysis.tables import by_protocol, make_table
 from study.demo import run_synthetic_study
 from study.protocol import load_protocol
 from study.rig import Rig, load_rig
@@ -88,10 +88,9 @@ def _study(
     study = collect(data, None, jobs=jobs)
     wall = time.perf_counter() - t0
     a = study.attempts
-    measured = a[a["measured"]]
-    conds = [c for c in CONDITIONS if c in set(a["condition"])]
-    table = make_table(measured, which, conds)
-    failures = {c: float(a[a["condition"] == c]["failed"].sum()) for c in conds}
+    (part,) = by_protocol(a)  # the one protocol the study ran
+    conds, failures = part.conditions, part.failures
+    table = make_table(part.measured, which, conds)
     result = compare(table, which, failures if which == 2 else None)
     ultimate = a.groupby(["subject", "condition"])["measured"].any()
     eta = (protocol.controller.eta1, protocol.controller.eta2)

@@ -9,7 +9,7 @@ import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 import typer.core
@@ -17,6 +17,9 @@ from typer.exceptions import TyperException
 
 from study import __version__
 from study.interrupts import keep_lost_interrupts
+
+if TYPE_CHECKING:
+    from study.analysis.collect import Study
 
 app = typer.Typer(
     name="study",
@@ -177,20 +180,17 @@ def demo(
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, DemoError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
-    _report(data, reports, jobs)
-    _against_the_seed(data, reports, jobs)
+    study = _report(data, reports, jobs)
+    if study is not None:
+        _against_the_seed(study, data)
 
 
-def _against_the_seed(data: Path, reports: Path, jobs: int) -> None:
+def _against_the_seed(study: Study, data: Path) -> None:
     """A line per protocol: how close its table comes to the seed's (``study compare`` prints
-    every cell), from the summaries the report has just cached."""
-    from study.analysis.against import CompareError, compare_studies
+    every cell), from the study the report has just read."""
+    from study.analysis.against import against_the_seed, sides_of
 
-    try:
-        pairs, _ = compare_studies(data, None, 0.30, jobs, reports / ".cache")
-    except CompareError:
-        return
-    for pair in pairs:
+    for pair in against_the_seed(sides_of(study, data)):
         c = pair.comparison
         held = sum(ok is True for _, ok in c.orderings)
         typer.echo(
@@ -200,7 +200,10 @@ def _against_the_seed(data: Path, reports: Path, jobs: int) -> None:
         )
 
 
-def _report(data: Path, reports: Path, jobs: int, cache: bool = True, figures: bool = True) -> None:
+def _report(
+    data: Path, reports: Path, jobs: int, cache: bool = True, figures: bool = True
+) -> Study | None:
+    """Write the report and print its lines; the study it read."""
     from study.analysis.report import write_report
 
     try:
@@ -208,6 +211,7 @@ def _report(data: Path, reports: Path, jobs: int, cache: bool = True, figures: b
     except OSError as exc:
         raise _fail(f"{exc.filename or reports}: {exc.strerror}") from None
     typer.echo("\n".join(result.lines))
+    return result.study
 
 
 _CPUS = os.cpu_count() or 1

@@ -31,8 +31,7 @@ from study.analysis.tables import (
     TABLE1_ROWS,
     TABLE2_ROWS,
     Table,
-    make_table,
-    table_kind,
+    by_protocol,
 )
 from study.forms import SURVEY_ITEMS, TLX_ROWS
 
@@ -132,23 +131,16 @@ def forms_table(study: Study, subjects: list[str], conds: list[str]) -> Table | 
     )
 
 
-def _sides(folder: Path, jobs: int, cache: Path | None = None) -> dict[str, Side]:
-    """Every protocol of the study in ``folder``, excluded subjects left out (as the report);
-    the logs' summaries cached in ``cache`` (a report's ``.cache``; None: none)."""
-    study = collect(folder, cache, jobs=jobs)
-    a = study.attempts
+def sides_of(study: Study, folder: Path) -> dict[str, Side]:
+    """Every protocol of ``study`` (read from ``folder``) with a measured attempt, excluded
+    subjects left out, as the report takes them (:func:`study.analysis.tables.by_protocol`)."""
     out: dict[str, Side] = {}
-    if not len(a):
+    if not len(study.attempts):
         return out
-    for protocol in sorted(str(p) for p in a["protocol"].dropna().unique()):
-        pa = a[(a["protocol"] == protocol) & ~a["excluded"]]
-        measured = pa[pa["measured"]]
-        if not len(measured):
+    for part in by_protocol(study.attempts):
+        if not len(part.measured):
             continue
-        conds = [c for c in CONDITIONS if c in set(pa["condition"])]
-        which = table_kind(measured)
-        subjects = sorted(str(s) for s in pa["subject"].unique())
-        synthetic = pa["synthetic"].eq(True)
+        synthetic = part.attempts["synthetic"].eq(True)
         who = (
             "synthetic participants"
             if synthetic.all()
@@ -156,19 +148,33 @@ def _sides(folder: Path, jobs: int, cache: Path | None = None) -> dict[str, Side
             if not synthetic.any()
             else "synthetic participants and people"
         )
-        out[protocol] = Side(
+        out[part.protocol] = Side(
             folder,
-            protocol,
-            which,
-            make_table(measured, which, conds),
-            {c: float(pa[pa["condition"] == c]["failed"].sum()) for c in conds},
-            int(pa["subject"].nunique()),
-            len(pa),
+            part.protocol,
+            part.which,
+            part.table(),
+            part.failures,
+            len(part.subjects),
+            len(part.attempts),
             who,
             len(study.problems),
-            forms_table(study, subjects, conds),
+            forms_table(study, part.subjects, part.conditions),
         )
     return out
+
+
+def _sides(folder: Path, jobs: int, cache: Path | None = None) -> dict[str, Side]:
+    """:func:`sides_of` the study in ``folder``, read with the logs' summaries cached in
+    ``cache`` (a report's ``.cache``; None: none)."""
+    return sides_of(collect(folder, cache, jobs=jobs), folder)
+
+
+def against_the_seed(sides: dict[str, Side], tolerance: float = 0.30) -> list[Paired]:
+    """Each protocol beside the seed's table of its kind."""
+    return [
+        Paired(side, None, compare(side.table, side.which, side.failures, tolerance))
+        for side in sides.values()
+    ]
 
 
 def read_table_csv(path: Path) -> Table:
@@ -232,11 +238,7 @@ def compare_studies(
     if not ours:
         raise CompareError(f"{data}: no measured attempt to compare")
     if against is None:
-        pairs = [
-            Paired(side, None, compare(side.table, side.which, side.failures, tolerance))
-            for side in ours.values()
-        ]
-        return pairs, []
+        return against_the_seed(ours, tolerance), []
     if against.is_file():
         return _against_table(ours, against, tolerance)
     theirs = _sides(against, jobs)

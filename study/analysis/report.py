@@ -27,10 +27,8 @@ from study import __version__
 from study.analysis import stats
 from study.analysis.collect import Study, code_hash, collect, fork_is_safe
 from study.analysis.tables import (
-    CONDITIONS,
     Table,
-    make_table,
-    table_kind,
+    by_protocol,
     to_csv,
     to_latex,
     to_markdown,
@@ -210,13 +208,12 @@ def write_report(
     files: list[Path] = []
     jobs_list: list[tuple[Path, Callable[[], Any], str]] = []
     console: list[str] = []
-    for protocol in sorted({p for p in a["protocol"].dropna().unique()}):
-        pa = a[(a["protocol"] == protocol) & ~a["excluded"]]
+    for part in by_protocol(a):
+        protocol, pa, measured, conds, which = (
+            part.protocol, part.attempts, part.measured, part.conditions, part.which
+        )  # fmt: skip
         pdir = reports / (protocol or "unnamed")
-        measured = pa[pa["measured"]]
-        conds = [c for c in CONDITIONS if c in set(pa["condition"])]
-        which = table_kind(measured)
-        subjects = sorted(pa["subject"].unique())
+        subjects = part.subjects
         md += [f"## Protocol `{protocol}`", ""]
         failures = int(pa["failed"].sum())
         md.append(
@@ -248,7 +245,7 @@ def write_report(
             f"Table {which}: {'performance experiment' if which == 1 else 'human-subject study'} "
             f"({protocol})"
         )
-        table = make_table(measured, which, conds, title)
+        table = part.table(title)
         stem = pdir / f"table{which}"
         files += [
             _write(stem.with_suffix(".md"), to_markdown(table)),

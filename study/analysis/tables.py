@@ -88,6 +88,41 @@ def _pool(group: pd.DataFrame, metric: str, how: str) -> float:
     return float(np.max(m) if how == "max" else np.mean(m))
 
 
+@dataclass(frozen=True)
+class ProtocolAttempts:
+    """One protocol's attempts in a study, as the report and the comparison take them."""
+
+    protocol: str
+    attempts: pd.DataFrame  #: every attempt of its subjects, excluded subjects left out
+    measured: pd.DataFrame  #: those the table is made of
+    conditions: list[str]  #: the conditions it has, in :data:`CONDITIONS` order
+    which: int  #: 1 or 2 (:func:`table_kind`)
+
+    @property
+    def subjects(self) -> list[str]:
+        return sorted(str(s) for s in self.attempts["subject"].unique())
+
+    @property
+    def failures(self) -> dict[str, float]:
+        """Failed attempts per condition."""
+        a = self.attempts
+        return {c: float(a[a["condition"] == c]["failed"].sum()) for c in self.conditions}
+
+    def table(self, title: str = "") -> Table:
+        return make_table(self.measured, self.which, self.conditions, title)
+
+
+def by_protocol(attempts: pd.DataFrame) -> list[ProtocolAttempts]:
+    """A study's attempts (``collect(...).attempts``) split by protocol, sorted by name."""
+    out = []
+    for protocol in sorted(str(p) for p in attempts["protocol"].dropna().unique()):
+        pa = attempts[(attempts["protocol"] == protocol) & ~attempts["excluded"]]
+        measured = pa[pa["measured"]]
+        conds = [c for c in CONDITIONS if c in set(pa["condition"])]
+        out.append(ProtocolAttempts(protocol, pa, measured, conds, table_kind(measured)))
+    return out
+
+
 def table_kind(measured: pd.DataFrame) -> int:
     """The table a protocol's measured attempts make: 1 when each is measured over its whole run
     (the performance experiment, Section 4.2), 2 otherwise (the degraded segment, Section 4.3)."""
