@@ -1,8 +1,8 @@
 """Where the expert's Table 1 maxima come from: the tails of its errors (prints; asserts nothing).
 
-Run: ``.venv/bin/python benchmarks/tails.py [--draws 12]``. Table 1's MAX rows over its RMS rows
-say how heavy each error's tails are in one attempt: the seed's are 3.3-3.7 for |eL|, 4.0-5.3 for
-|ev| and 2.7-3.5 for |ew|. This draws the performance protocol's synthetic expert as
+Run: ``.venv/bin/python benchmarks/tails.py [--draws 12] [--traction PART]``. Table 1's MAX
+rows over its RMS rows say how heavy each error's tails are in one attempt: the seed's are 3.3-3.7
+for |eL|, 4.0-5.3 for |ev| and 2.7-3.5 for |ew|. This draws the performance protocol's synthetic expert as
 ``benchmarks/expert_spread.py`` does (the protocol's controller, gains and fixed haptic gain, the
 whole run, no practice) and prints per condition and error, as medians over the draws:
 
@@ -18,7 +18,17 @@ whole run, no practice) and prints per condition and error, as medians over the 
   rest) and of the rest of the run, and where in the run (a fraction of it) each draw's is;
 - the weave on the first straight (1-12 s): the RMS of the handle's sideways position in
   0.5-1.2 Hz, where the driver and the robots hunt about the straight line without the visual
-  cue, and robot 1's relative heading's RMS there (the grasp's error grows with it).
+  cue, and robot 1's relative heading's RMS there (the grasp's error grows with it);
+- the grasp error as a product: eL against ``lat sin(a)`` (``lat`` robot 1's offset across the
+  camera robot's heading, the centring error; ``a`` the relative heading), the least-squares
+  coefficient through 0 and the share of eL's variance it explains; the correlation of
+  ``|lat|`` with ``|sin a|``; and the MAX/RMS of that product as it is and with ``sin a``
+  shifted by half the run (the same two processes, their timing made independent).
+
+``--traction robot1|robot2|common|differential`` keeps the lab's traction variation on part of
+the wheels only (the lab's random numbers as they are, the other wheels' variation set to 0, or
+each robot's two wheels given its left wheel's variation, alike or opposite), to see which
+wheels' variation makes the grasp error.
 """
 
 from __future__ import annotations
@@ -90,8 +100,47 @@ def weave(t: np.ndarray, dt: float, xh: np.ndarray, a: np.ndarray) -> tuple[floa
     return float(np.sqrt(2.0 * power[band].sum()) / x.size), float(np.sqrt(np.mean(a[k] ** 2)))
 
 
-def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
-    seed, condition = job
+TRACTION = ("all", "robot1", "robot2", "common", "differential")
+
+
+def _keep_traction(part: str) -> None:
+    """Make the lab's traction variation (``devices.sim.robots.traction``, wheels l1, r1, l2,
+    r2) act on ``part`` of the wheels only (:data:`TRACTION`; this process's trials)."""
+    import devices.sim.robots as robots
+
+    drawn = robots.traction
+
+    def kept(*args: object, **kwargs: object) -> np.ndarray:
+        w = drawn(*args, **kwargs)  # type: ignore[arg-type]
+        if part == "robot1":
+            w[:, 2:] = 0.0
+        elif part == "robot2":
+            w[:, :2] = 0.0
+        elif part == "common":
+            w[:, 1], w[:, 3] = w[:, 0], w[:, 2]
+        elif part == "differential":
+            w[:, 1], w[:, 3] = -w[:, 0], -w[:, 2]
+        return w
+
+    robots.traction = kept
+
+
+def product(el: np.ndarray, lat: np.ndarray, a: np.ndarray) -> list[float]:
+    """eL as ``k lat sin(a)``: ``[eL's RMS, k, R^2, corr(|lat|, |sin a|), MAX/RMS of k lat sin
+    a, the same with sin a shifted by half the run]`` (k by least squares through 0; ``R^2 = 1 - var(eL - k
+    lat sin a) / var(eL)``)."""
+    x = lat * np.sin(a)
+    k = float(x @ el / (x @ x))
+    r2 = 1.0 - float(np.var(el - k * x) / np.var(el))
+    corr = float(np.corrcoef(np.abs(lat), np.abs(np.sin(a)))[0, 1])
+    shifted = lat * np.roll(np.sin(a), a.size // 2)
+    return [float(np.sqrt(np.mean(el**2))), k, r2, corr, peak_ratio(x), peak_ratio(shifted)]
+
+
+def _one(job: tuple[int, str, str]) -> tuple[str, dict[str, list[float]]]:
+    seed, condition, part = job
+    if part != "all":
+        _keep_traction(part)
     protocol = load_protocol("performance")
     setup = expert_setup(protocol, seed, condition)
     s = run_trial(setup).signals
@@ -111,6 +160,11 @@ def _one(job: tuple[int, str]) -> tuple[str, dict[str, list[float]]]:
     }
     a = np.angle(np.exp(1j * (np.asarray(s["phi1"], float) - np.asarray(s["phi2"], float))))
     out["weave"] = list(weave(t, dt, np.asarray(s["xh"], dtype=float), a))
+    dx = np.asarray(s["x1"], dtype=float) - np.asarray(s["x2"], dtype=float)
+    dy = np.asarray(s["y1"], dtype=float) - np.asarray(s["y2"], dtype=float)
+    phi2 = np.asarray(s["phi2"], dtype=float)
+    lat = -np.sin(phi2) * dx + np.cos(phi2) * dy
+    out["product"] = product(np.asarray(series["eL"], dtype=float), lat, a)
     for name, x in series.items():
         x = np.asarray(x, dtype=float)
         out[name] = [
@@ -126,11 +180,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--draws", type=int, default=12)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--traction", choices=TRACTION, default="all")
     args = ap.parse_args()
-    jobs = [(s, c) for s in range(1, args.draws + 1) for c in CONDITIONS]
+    jobs = [(s, c, args.traction) for s in range(1, args.draws + 1) for c in CONDITIONS]
     with get_context("spawn").Pool(args.jobs) as pool:
         results = pool.map(_one, jobs)
-    print(f"performance protocol's expert, {args.draws} draws, medians (the whole run)")
+    kept = "" if args.traction == "all" else f", the traction variation on {args.traction} only"
+    print(f"performance protocol's expert, {args.draws} draws{kept}, medians (the whole run)")
     print("error  condition   MAX/RMS ours  same spectrum, Gaussian  seed's   kurtosis   power")
     print(f"{'':58s}<0.5 0.5-2 2-6 >6 Hz")
     for name in ERRORS:
@@ -159,6 +215,19 @@ def main() -> None:
         w = np.array([r[1]["weave"] for r in results if r[0] == c])
         band_rms, a_rms = np.median(w, axis=0)
         print(f"  {c:6s}  {1000 * band_rms:4.1f} mm   a RMS {a_rms:.2f} rad")
+    print(
+        "the grasp error as a product, eL = k lat sin(a), medians: eL's RMS, k, the share of eL's"
+    )
+    print("variance it explains, corr(|lat|, |sin a|), MAX/RMS of lat sin a, and of it with")
+    print("sin a shifted by half the run (independent timing); eL's own MAX/RMS above")
+    for c in CONDITIONS:
+        rms, k, r2, corr, tail, shifted = np.median(
+            np.array([r[1]["product"] for r in results if r[0] == c]), axis=0
+        )
+        print(
+            f"  {c:6s}  eL RMS {1000 * rms:4.2f} mm  k {k:5.2f}  R^2 {r2:.2f}  corr {corr:+.2f}  MAX/RMS {tail:.2f}, "
+            f"shifted {shifted:.2f}"
+        )
 
 
 if __name__ == "__main__":
