@@ -19,13 +19,15 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
 from study.analysis.collect import Study, collect
 from study.analysis.fidelity import Comparison, compare, reference_from
+from study.analysis.permute import CellTest, answer_samples, cell_tests, summary, table_samples
 from study.analysis.tables import (
     CONDITIONS,
     TABLE1_ROWS,
@@ -54,6 +56,10 @@ class Side:
     who: str  #: "synthetic participants", "people", or both mixed
     problems: int  #: the study's files that could not be read (``study report`` lists them)
     forms: Table | None = None  #: the mean answers per condition (:func:`forms_table`)
+    #: the measured attempts its table is made of (for the tests against another study)
+    measured: pd.DataFrame | None = field(default=None, compare=False, repr=False)
+    #: its subjects' answers in the long form (:func:`forms_answers`)
+    answers: pd.DataFrame | None = field(default=None, compare=False, repr=False)
 
     def describe(self) -> str:
         text = (
@@ -74,6 +80,9 @@ class Paired:
     comparison: Comparison
     forms: Comparison | None = None  #: against another study whose subjects answered forms
     table_file: Path | None = None  #: the reference is this table's CSV (``theirs`` None)
+    #: against another study: each cell's permutation test (:mod:`study.analysis.permute`)
+    tests: tuple[CellTest, ...] | None = None
+    form_tests: tuple[CellTest, ...] | None = None  #: the same for the forms' cells
 
     @property
     def against(self) -> str:
@@ -90,6 +99,8 @@ class Paired:
         else:
             against = f"the seed's Table {self.ours.which}"
         out = [f"== {self.ours.describe()} against {against}", *self.comparison.lines()]
+        if self.tests is not None:
+            out += summary(self.tests, _ratios(self.comparison))
         conds = [c for c in CONDITIONS if c in self.ours.table.columns]
         fails = ", ".join(f"{c} {self.ours.failures.get(c, 0):.0f}" for c in conds)
         if self.theirs is None:
@@ -101,14 +112,23 @@ class Paired:
             out.append(f"failures per condition: ours {fails}; ref {ref}")
         if self.forms is not None:
             out += ["", *self.forms.lines()]
+            if self.form_tests is not None:
+                out += summary(self.form_tests, _ratios(self.forms))
         return out
 
 
-def forms_table(study: Study, subjects: list[str], conds: list[str]) -> Table | None:
-    """The mean answer of ``subjects`` per condition to each NASA-TLX item and score and each
-    survey item (0-100, smaller is better), as the report's forms tables give them; None when
-    none of them answered any."""
-    rows, values = [], []
+def _ratios(comparison: Comparison) -> Callable[[str, str], float]:
+    """Each cell's ratio by (row, condition)."""
+    by = {(c.row, c.condition): c.ratio for c in comparison.cells}
+    return lambda row, condition: by.get((row, condition), math.nan)
+
+
+def forms_answers(study: Study, subjects: list[str]) -> pd.DataFrame:
+    """The answers of ``subjects`` to each NASA-TLX item and score and each survey item (0-100,
+    smaller is better) in the long form: a row per subject, condition and item (columns
+    ``subject``, ``condition``, ``row``: the item as the report names it, ``value``); items
+    nobody answered are left out."""
+    parts = []
     for frame, items in ((study.tlx, TLX_ROWS), (study.survey, SURVEY_ITEMS)):
         if frame.empty:
             continue
@@ -116,19 +136,30 @@ def forms_table(study: Study, subjects: list[str], conds: list[str]) -> Table | 
         for key, name in items:
             if key not in mine or mine[key].isna().all():
                 continue
-            by = mine.groupby("condition")[key].apply(lambda v: v.astype(float).mean())
-            rows.append(name)
-            values.append(tuple(float(by.get(c, math.nan)) for c in conds))
-    if not rows:
+            got = mine[["subject", "condition"]].assign(
+                row=name, value=pd.to_numeric(mine[key], errors="coerce")
+            )
+            parts.append(got.dropna(subset=["value"]))
+    columns = ["subject", "condition", "row", "value"]
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=columns)
+
+
+def forms_table(study: Study, subjects: list[str], conds: list[str]) -> Table | None:
+    """The mean answer of ``subjects`` per condition to each NASA-TLX item and score and each
+    survey item (:func:`forms_answers`), as the report's forms tables give them; None when
+    none of them answered any."""
+    answers = forms_answers(study, subjects)
+    if answers.empty:
         return None
+    rows = tuple(dict.fromkeys(answers["row"]))
+    means = answers.groupby(["row", "condition"])["value"].mean()
+    values = tuple(tuple(float(means.get((r, c), math.nan)) for c in conds) for r in rows)
     answered = study.tlx[study.tlx["subject"].isin(subjects)] if not study.tlx.empty else None
     n = tuple(
         0 if answered is None else int(answered[answered["condition"] == c]["subject"].nunique())
         for c in conds
     )
-    return Table(
-        "Forms", tuple(rows), tuple(conds), tuple(values), n, "N (subjects)", (1,) * len(rows)
-    )
+    return Table("Forms", rows, tuple(conds), values, n, "N (subjects)", (1,) * len(rows))
 
 
 def sides_of(study: Study, folder: Path) -> dict[str, Side]:
@@ -159,6 +190,8 @@ def sides_of(study: Study, folder: Path) -> dict[str, Side]:
             who,
             len(study.problems),
             forms_table(study, part.subjects, part.conditions),
+            part.measured,
+            forms_answers(study, part.subjects),
         )
     return out
 
@@ -274,16 +307,31 @@ def compare_studies(
             continue
         source = f"the reference ({against})"
         ref = reference_from(b.table, b.failures, source)
-        forms = None
+        forms = form_tests = None
         if a.forms is not None and b.forms is not None:
             forms = compare(
                 a.forms, a.which, None, tolerance, reference_from(b.forms, None, source)
             )
             forms = dataclasses.replace(forms, title="Forms (mean)")
-        pairs.append(Paired(a, b, compare(a.table, a.which, a.failures, tolerance, ref), forms))
+            if a.answers is not None and b.answers is not None:
+                form_tests = cell_tests(
+                    answer_samples(a.answers), answer_samples(b.answers), _keys(forms)
+                )
+        table = compare(a.table, a.which, a.failures, tolerance, ref)
+        tests = None
+        if a.measured is not None and b.measured is not None:
+            tests = cell_tests(
+                table_samples(a.measured, a.which), table_samples(b.measured, b.which), _keys(table)
+            )
+        pairs.append(Paired(a, b, table, forms, tests=tests, form_tests=form_tests))
     if not pairs:
         raise CompareError(f"{data} and {against}: no protocol with the same kind of table")
     return pairs, notes
+
+
+def _keys(comparison: Comparison) -> list[tuple[str, str]]:
+    """The compared cells, (row, condition), in their order."""
+    return [(c.row, c.condition) for c in comparison.cells]
 
 
 def _against_table(
@@ -337,14 +385,21 @@ def _kind_of_rows(path: Path, rows: tuple[str, ...]) -> int | None:
 
 def cells_frame(pairs: list[Paired]) -> pd.DataFrame:
     """Every compared cell, a row each: protocol, table (1, 2 or forms), row, condition, value,
-    reference, ratio, within (the tolerance), against (the seed or the reference's folder)."""
+    reference, ratio, within (the tolerance), p and p_holm (its permutation test against another
+    study, :mod:`study.analysis.permute`; empty against the seed or a printed table, or when it
+    cannot be tested), against (the seed, the reference's folder or its table's file)."""
     rows = []
     for p in pairs:
         against = p.against
-        for table, comparison in ((str(p.ours.which), p.comparison), ("forms", p.forms)):
+        for table, comparison, tests in (
+            (str(p.ours.which), p.comparison, p.tests),
+            ("forms", p.forms, p.form_tests),
+        ):
             if comparison is None:
                 continue
+            tested = {(t.row, t.condition): t for t in tests or ()}
             for c in comparison.cells:
+                t = tested.get((c.row, c.condition))
                 rows.append(
                     {
                         "protocol": p.ours.protocol,
@@ -355,8 +410,10 @@ def cells_frame(pairs: list[Paired]) -> pd.DataFrame:
                         "reference": c.reference,
                         "ratio": c.ratio,
                         "within": c.within(comparison.tolerance),
+                        "p": math.nan if t is None else t.p,
+                        "p_holm": math.nan if t is None else t.p_holm,
                         "against": against,
                     }
                 )
     columns = ["protocol", "table", "row", "condition", "value", "reference", "ratio", "within"]
-    return pd.DataFrame(rows, columns=[*columns, "against"])
+    return pd.DataFrame(rows, columns=[*columns, "p", "p_holm", "against"])

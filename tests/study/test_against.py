@@ -63,6 +63,7 @@ def test_against_the_seed_every_cell_is_the_reports_value_over_the_seeds(
             continue
         assert value == report[(c["row"], c["condition"])]
         assert float(c["ratio"]) == pytest.approx(value / seed, rel=1e-12)
+        assert c["p"] == c["p_holm"] == ""  # the seed's subjects are not in its table
         assert c["within"] == str(abs(value / seed - 1.0) <= 0.30)
     within = sum(c["within"] == "True" for c in cells)
     assert f"within +-30%: {within} of 48 cells" in run.stdout
@@ -104,6 +105,12 @@ def test_a_study_against_its_own_copy_matches_in_every_cell_and_ordering(
     assert "FAILS" not in run.stdout
     table = [c for c in cells if c["table"] == "2"]
     assert f"within +-30%: {len(table)} of {len(table)} cells" in run.stdout
+    # each cell's permutation test over the two studies' subjects: the same subjects on both
+    # sides differ by nothing any split of them would not (p = 1); with four subjects a side
+    # no cell could differ after Holm over the table (study.analysis.permute; test_permute.py)
+    assert all(float(c["p"]) == 1.0 == float(c["p_holm"]) for c in cells)
+    assert f"beyond the subjects' spread: 0 of {len(table)} cells" in run.stdout
+    assert "no cell can: the smallest p a cell can reach is 0.029" in run.stdout
     # the forms: each item's mean over the subjects per condition, as the report's tlx.csv and
     # survey.csv give each subject's answers
     forms = {(c["row"], c["condition"]): float(c["value"]) for c in cells if c["table"] == "forms"}
