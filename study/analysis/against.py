@@ -9,7 +9,9 @@ reference's with :func:`study.analysis.fidelity.compare`: every cell's ratio, th
 the tolerance, and the orderings: the seed's stated ones, or a reference study's own (the
 condition largest and smallest in each row, the condition with the most failures). Against
 another study the forms are compared too: each NASA-TLX item, score and survey item's mean over
-the protocol's subjects per condition (the seed prints its forms only as figures). A table
+the protocol's subjects per condition (the seed prints its forms only as figures); and every
+cell, of the table and of the forms, is tested for a difference beyond the two studies' subjects'
+spread (:mod:`study.analysis.permute`: a permutation test, Holm over the table). A table
 printed elsewhere (another lab's paper) can be the reference too, as a CSV in the report's own
 table format (:func:`read_table_csv`).
 """
