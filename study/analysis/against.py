@@ -269,13 +269,18 @@ def compare_studies(
     nothing can be compared. ``cache``: the summaries' cache of ``data``'s report, if any."""
     if not (math.isfinite(tolerance) and tolerance > 0):
         raise CompareError(f"tolerance: must be a number > 0, got {tolerance}")
+    printed: Table | None = None
+    kind: int | None = None
+    if against is not None and against.is_file():  # a bad table is said before any log is read
+        printed = read_table_csv(against)
+        kind = _kind_of_rows(against, printed.rows)
     ours = _sides(data, jobs, cache)
     if not ours:
         raise CompareError(f"{data}: no measured attempt to compare")
     if against is None:
         return against_the_seed(ours, tolerance), []
-    if against.is_file():
-        return _against_table(ours, against, tolerance)
+    if printed is not None:
+        return _against_table(ours, against, printed, kind, tolerance)
     theirs = _sides(against, jobs)
     if not theirs:
         raise CompareError(f"{against}: no measured attempt to compare with")
@@ -337,12 +342,11 @@ def _keys(comparison: Comparison) -> list[tuple[str, str]]:
 
 
 def _against_table(
-    ours: dict[str, Side], path: Path, tolerance: float
+    ours: dict[str, Side], path: Path, printed: Table, kind: int | None, tolerance: float
 ) -> tuple[list[Paired], list[str]]:
-    """Each protocol beside the table in the CSV at ``path``, on the rows both have; the
-    reference's orderings are its own (:func:`reference_from`)."""
-    printed = read_table_csv(path)
-    kind = _kind_of_rows(path, printed.rows)
+    """Each protocol beside ``printed``, the table in the CSV at ``path`` (of Table ``kind``,
+    None: either), on the rows both have; the reference's orderings are its own
+    (:func:`reference_from`)."""
     ref = reference_from(printed, None, f"the table in {path}")
     pairs, notes = [], []
     for name, side in ours.items():

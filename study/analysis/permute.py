@@ -26,10 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
-from scipy.stats import permutation_test
-from statsmodels.stats.multitest import multipletests
 
 from study.analysis.tables import TABLE1_ROWS, TABLE2_ROWS
+
+# scipy.stats and statsmodels are imported where a test is made: a comparison with the seed or a
+# printed table makes none, and their imports take a second
 
 RESAMPLES = 9999  #: random splits of the subjects when there are more distinct ones than this
 ALPHA = 0.05  #: the level a Holm-adjusted p-value is read at
@@ -125,6 +126,7 @@ def cell_test(ours: Sample, theirs: Sample, seed: Sequence[int]) -> float:
         return math.nan
     if ours.how == "rms" and not (np.all(weights > 0) and np.all(np.isfinite(weights))):
         return math.nan
+    from scipy.stats import permutation_test
 
     def difference(x: Array, y: Array, axis: int = -1) -> Array:
         i, j = x.astype(int), y.astype(int)  # indices into the pooled subjects
@@ -170,6 +172,8 @@ def cell_tests(
     tested = [i for i, (_, p, _) in enumerate(raw) if math.isfinite(p)]
     holm = [math.nan] * len(raw)
     if tested:
+        from statsmodels.stats.multitest import multipletests
+
         adjusted = multipletests([raw[i][1] for i in tested], method="holm")[1]
         for i, q in zip(tested, adjusted, strict=True):
             holm[i] = float(q)
