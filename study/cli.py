@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import inspect
+import math
 import os
 import signal
 import sys
@@ -377,11 +378,10 @@ def compare(
     """Each protocol's table in --data beside the seed's, another study's or a printed one:
     every cell's ratio, the cells within +-tolerance, and the orderings (the seed's, or the
     reference's own)."""
-    from study.analysis.against import CompareError, cells_frame, compare_studies
-    from study.store import replace_whole
-
     if out is not None and out.suffix != ".csv":
         raise _fail(f"out: must end in .csv, got {out.name!r}")
+    if not (math.isfinite(tolerance) and tolerance > 0):
+        raise _fail(f"tolerance: must be a number > 0, got {tolerance}")
     _sessions_in(data)
     reference = None if against == "seed" else Path(against)
     if reference is not None:
@@ -392,6 +392,10 @@ def compare(
             raise _fail(f"against: {reference} is neither a folder nor a file")
         else:
             _sessions_in(reference)
+    # the analysis is imported once the arguments are known good (pandas alone takes 0.6 s)
+    from study.analysis.against import CompareError, cells_frame, compare_studies
+    from study.store import replace_whole
+
     try:
         cache = reports / ".cache"
         pairs, notes = compare_studies(
