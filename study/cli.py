@@ -333,11 +333,11 @@ def export(
     reports: ReportsOption = Path("reports"),
 ) -> None:
     """One tidy row per attempt: every metric, outcome and form answer."""
-    from study.analysis.report import export as export_rows
-
     if out.suffix not in (".csv", ".parquet"):
         raise _fail(f"out: must end in .csv or .parquet, got {out.name!r}")
     _sessions_in(data)
+    from study.analysis.report import export as export_rows  # once the arguments are good
+
     try:
         n = export_rows(data, out, reports)
     except OSError as exc:
