@@ -4,11 +4,12 @@
 its forms) beside the other study's and counts those within a tolerance. A pilot of a few people
 differs from a rehearsal by noise as well as by behaviour, so each cell is also tested: under the
 hypothesis that the two studies' subjects come from one population, which study a subject's
-attempt belongs to is arbitrary, and the cell's difference (ours minus the reference's, computed
+attempt belongs to is arbitrary. So the cell's difference (ours minus the reference's, computed
 as the table computes the cell: pooled RMS, mean of the maxima, mean, minimum, maximum or
-standard deviation of the times, mean answer) is no larger than over the subjects shuffled
-between the two studies (Fisher 1935; Good 2005, *Permutation, Parametric and Bootstrap Tests of
-Hypotheses*). The shuffles are every split of the pooled subjects when there are at most
+standard deviation of the times, mean answer) is set against the same difference over the
+subjects shuffled between the two studies, and its p-value is the share of shuffles at least as
+extreme, twice the smaller tail's (Fisher 1935; Good 2005, *Permutation, Parametric and Bootstrap
+Tests of Hypotheses*). The shuffles are every split of the pooled subjects when there are at most
 :data:`RESAMPLES` of them (an exact test), else :data:`RESAMPLES` random ones with a seed fixed
 per cell (``scipy.stats.permutation_test``). The p-values of one table are adjusted together by
 Holm's method (statsmodels).
@@ -20,6 +21,7 @@ study needs two or more in a cell for it to be tested, so a study of one user is
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -163,12 +165,13 @@ def cell_tests(
     """The test of each of ``cells`` (row label, condition) that both studies have, with Holm's
     adjustment over those tested; a cell either lacks is not tested (NaN)."""
     raw = []
-    for k, key in enumerate(cells):
+    for key in cells:
         a, b = ours.get(key), theirs.get(key)
         if a is None or b is None:
             raw.append((key, math.nan, 0))
             continue
-        raw.append((key, cell_test(a, b, (k, 20261225)), splits(a.values.size, b.values.size)))
+        seed = (zlib.crc32(f"{key[0]}|{key[1]}".encode()), 20261225)  # the cell's own, by name
+        raw.append((key, cell_test(a, b, seed), splits(a.values.size, b.values.size)))
     tested = [i for i, (_, p, _) in enumerate(raw) if math.isfinite(p)]
     holm = [math.nan] * len(raw)
     if tested:
