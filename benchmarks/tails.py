@@ -1,10 +1,11 @@
 """Where the expert's Table 1 maxima come from: the tails of its errors (prints; asserts nothing).
 
 Run: ``.venv/bin/python benchmarks/tails.py [--draws 12] [--traction PART]``. Table 1's MAX
-rows over its RMS rows say how heavy each error's tails are in one attempt: the seed's are 3.3-3.7
-for |eL|, 4.0-5.3 for |ev| and 2.7-3.5 for |ew|. This draws the performance protocol's synthetic expert as
-``benchmarks/expert_spread.py`` does (the protocol's controller, gains and fixed haptic gain, the
-whole run, no practice) and prints per condition and error, as medians over the draws:
+rows over its RMS rows say how heavy each error's tails are in one attempt: the seed's are
+3.3-3.7 for |eL|, 4.0-5.3 for |ev| and 2.7-3.5 for |ew|. This draws the performance protocol's
+synthetic expert as ``benchmarks/expert_spread.py`` does (the protocol's controller, gains and
+fixed haptic gain, the whole run, no practice) and prints per condition and error, as medians
+over the draws:
 
 - MAX/RMS, ours and the seed's;
 - the same for a Gaussian process with our error's own power spectrum (the error's Fourier
@@ -127,8 +128,8 @@ def _keep_traction(part: str) -> None:
 
 def product(el: np.ndarray, lat: np.ndarray, a: np.ndarray) -> list[float]:
     """eL as ``k lat sin(a)``: ``[eL's RMS, k, R^2, corr(|lat|, |sin a|), MAX/RMS of k lat sin
-    a, the same with sin a shifted by half the run]`` (k by least squares through 0; ``R^2 = 1 - var(eL - k
-    lat sin a) / var(eL)``)."""
+    a, the same with sin a shifted by half the run]`` (k by least squares through 0;
+    ``R^2 = 1 - var(eL - k lat sin a) / var(eL)``)."""
     x = lat * np.sin(a)
     k = float(x @ el / (x @ x))
     r2 = 1.0 - float(np.var(el - k * x) / np.var(el))
@@ -225,8 +226,8 @@ def main() -> None:
             np.array([r[1]["product"] for r in results if r[0] == c]), axis=0
         )
         print(
-            f"  {c:6s}  eL RMS {1000 * rms:4.2f} mm  k {k:5.2f}  R^2 {r2:.2f}  corr {corr:+.2f}  MAX/RMS {tail:.2f}, "
-            f"shifted {shifted:.2f}"
+            f"  {c:6s}  eL RMS {1000 * rms:4.2f} mm  k {k:5.2f}  R^2 {r2:.2f}  corr {corr:+.2f}  "
+            f"MAX/RMS {tail:.2f}, shifted {shifted:.2f}"
         )
 
 
