@@ -206,13 +206,13 @@ def summary(tests: Sequence[CellTest], ratio: Callable[[str, str], float]) -> li
         f"beyond the subjects' spread: {len(differ)} of {len(tested)} cells (a permutation test "
         f"over the two studies' subjects, Holm over the table, p < {ALPHA:g})"
     )
+    out = [head]
     low = smallest_p(tested)
     if low * len(tested) >= ALPHA:  # Holm's first step compares the smallest with alpha / m
-        head += (
-            f"; with these subjects no cell can: the smallest p a cell can reach is {low:.2g}, "
+        out.append(
+            f"  with these subjects no cell can: the smallest p a cell can reach is {low:.2g}, "
             f"and Holm over {len(tested)} cells asks for {ALPHA / len(tested):.2g}"
         )
-    out = [head]
     for t in differ:
         out.append(
             f"  {t.row} {t.condition}: ours / ref = {ratio(t.row, t.condition):.2f}, "

@@ -186,9 +186,10 @@ def test_too_few_subjects_are_said_to_be_too_few() -> None:
     # four subjects each: 70 splits, the smallest p 2/70, and Holm over 48 cells asks 0.05/48
     tests = [CellTest(f"r{i}", "H/V", 0.5, 1.0, 70) for i in range(48)]
     assert smallest_p(tests) == pytest.approx(2 / 70)
-    head = summary(tests, lambda r, c: 1.0)[0]
-    assert "no cell can: the smallest p a cell can reach is 0.029" in head
-    assert "Holm over 48 cells asks for 0.001" in head
+    head, why = summary(tests, lambda r, c: 1.0)
+    assert head.startswith("beyond the subjects' spread: 0 of 48 cells")
+    assert "no cell can: the smallest p a cell can reach is 0.029" in why
+    assert "Holm over 48 cells asks for 0.001" in why
 
 
 def test_samples_come_from_the_measured_attempts_and_the_answers() -> None:
