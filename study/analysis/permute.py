@@ -12,7 +12,7 @@ extreme, twice the smaller tail's (Fisher 1935; Good 2005, *Permutation, Paramet
 Tests of Hypotheses*). The shuffles are every split of the pooled subjects when there are at most
 :data:`RESAMPLES` of them (an exact test), else :data:`RESAMPLES` random ones with a seed fixed
 per cell (``scipy.stats.permutation_test``). The p-values of one table are adjusted together by
-Holm's method (statsmodels).
+Holm's method (:func:`study.analysis.stats.holm`, as the report's pairwise tests are).
 
 A Table 2 cell has one measured attempt per subject, a Table 1 cell one run per condition; each
 study needs two or more in a cell for it to be tested, so a study of one user is not.
@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 
 from study.analysis.tables import TABLE1_ROWS, TABLE2_ROWS
 
-# scipy.stats and statsmodels are imported where a test is made: a comparison with the seed or a
-# printed table makes none, and their imports take a second
+# scipy.stats is imported where a test is made: a comparison with the seed or a printed table
+# makes none, and its import takes a second
 
 RESAMPLES = 9999  #: random splits of the subjects when there are more distinct ones than this
 ALPHA = 0.05  #: the level a Holm-adjusted p-value is read at
@@ -173,15 +173,14 @@ def cell_tests(
         seed = (zlib.crc32(f"{key[0]}|{key[1]}".encode()), 20261225)  # the cell's own, by name
         raw.append((key, cell_test(a, b, seed), splits(a.values.size, b.values.size)))
     tested = [i for i, (_, p, _) in enumerate(raw) if math.isfinite(p)]
-    holm = [math.nan] * len(raw)
+    by_holm = [math.nan] * len(raw)
     if tested:
-        from statsmodels.stats.multitest import multipletests
+        from study.analysis.stats import holm  # the report's (checked against statsmodels')
 
-        adjusted = multipletests([raw[i][1] for i in tested], method="holm")[1]
-        for i, q in zip(tested, adjusted, strict=True):
-            holm[i] = float(q)
+        for i, q in zip(tested, holm([raw[i][1] for i in tested]), strict=True):
+            by_holm[i] = float(q)
     return tuple(
-        CellTest(row, cond, p, q, n) for ((row, cond), p, n), q in zip(raw, holm, strict=True)
+        CellTest(row, cond, p, q, n) for ((row, cond), p, n), q in zip(raw, by_holm, strict=True)
     )
 
 
