@@ -1,8 +1,9 @@
 """The permutation test of each compared cell (study.analysis.permute), checked against a brute
 force written here: every split of the pooled subjects enumerated with itertools, each split's
 cell computed by the report's own pooling (study.analysis.tables._pool on a DataFrame), and the
-two-sided p-value taken from its definition; Holm's adjustment against a hand-written one; and
-the test's level by simulation (an exact permutation test rejects a true null at most alpha of
+two-sided p-value taken from its definition; Holm's adjustment against a step-down written here
+(the report's holm, which it uses, is checked against statsmodels' in test_stats.py); and the
+test's level by simulation (an exact permutation test rejects a true null at most alpha of
 the time)."""
 
 from __future__ import annotations
