@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import inspect
-import math
 import os
 import signal
 import sys
@@ -380,8 +379,6 @@ def compare(
     reference's own)."""
     if out is not None and out.suffix != ".csv":
         raise _fail(f"out: must end in .csv, got {out.name!r}")
-    if not (math.isfinite(tolerance) and tolerance > 0):
-        raise _fail(f"tolerance: must be a number > 0, got {tolerance}")
     _sessions_in(data)
     reference = None if against == "seed" else Path(against)
     if reference is not None:

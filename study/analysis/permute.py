@@ -29,7 +29,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from study.analysis.tables import TABLE1_ROWS, TABLE2_ROWS
+from study.analysis.tables import TABLE1_ROWS, TABLE2_ROWS, cell_arrays, pool
 
 # scipy.stats is imported where a test is made: a comparison with the seed or a printed table
 # makes none, and its import takes a second
@@ -48,7 +48,7 @@ class Sample:
 
     values: Array
     weights: Array
-    how: str  #: "rms", "avemax", "mean", "max", "min" or "std" (study.analysis.tables)
+    how: str  #: "rms", "avemax", "mean", "max", "min" or "std" (study.analysis.tables.pool)
 
 
 @dataclass(frozen=True)
@@ -67,22 +67,6 @@ class CellTest:
         return math.isfinite(self.p_holm) and self.p_holm < ALPHA
 
 
-def pooled(values: Array, weights: Array, how: str) -> Array:
-    """The cell as the table pools it, over the last axis (``values`` and ``weights`` of one
-    shape; a batch of index draws in the leading axes)."""
-    if how == "rms":
-        return np.asarray(np.sqrt(np.sum(weights * values**2, -1) / np.sum(weights, -1)))
-    if how in ("avemax", "mean"):
-        return np.asarray(np.mean(values, -1))
-    if how == "max":
-        return np.asarray(np.max(values, -1))
-    if how == "min":
-        return np.asarray(np.min(values, -1))
-    if how == "std":
-        return np.asarray(np.std(values, -1, ddof=1))
-    raise ValueError(f"pooling: unknown {how!r}")
-
-
 def table_samples(measured: pd.DataFrame, which: int) -> dict[tuple[str, str], Sample]:
     """Each cell's sample of Table ``which`` from a protocol's measured attempts (one row per
     subject and condition in Table 2, per run in Table 1), keyed (row label, condition)."""
@@ -90,14 +74,7 @@ def table_samples(measured: pd.DataFrame, which: int) -> dict[tuple[str, str], S
     out = {}
     for condition, group in measured.groupby("condition"):
         for label, metric, how in spec:
-            if metric == "T":
-                values, weights = group["time_s"], None
-            else:
-                values = group[f"{metric}_rms" if how == "rms" else f"{metric}_max"]
-                weights = group["n"] if how == "rms" else None
-            v = values.to_numpy(dtype=float)
-            w = np.ones_like(v) if weights is None else weights.to_numpy(dtype=float)
-            out[(label, str(condition))] = Sample(v, w, how)
+            out[(label, str(condition))] = Sample(*cell_arrays(group, metric, how), how)
     return out
 
 
@@ -132,7 +109,7 @@ def cell_test(ours: Sample, theirs: Sample, seed: Sequence[int]) -> float:
 
     def difference(x: Array, y: Array, axis: int = -1) -> Array:
         i, j = x.astype(int), y.astype(int)  # indices into the pooled subjects
-        return pooled(values[i], weights[i], ours.how) - pooled(values[j], weights[j], ours.how)
+        return pool(values[i], weights[i], ours.how) - pool(values[j], weights[j], ours.how)
 
     result = permutation_test(
         (np.arange(n1, dtype=float), np.arange(n1, n1 + n2, dtype=float)),

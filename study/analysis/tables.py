@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 CONDITIONS = ("NH/NV", "H/NV", "NH/V", "H/V")
 
@@ -72,20 +73,44 @@ class Table:
         return self.values[self.rows.index(row)][self.columns.index(column)]
 
 
-def _pool(group: pd.DataFrame, metric: str, how: str) -> float:
-    if group.empty:
-        return math.nan
+def cell_arrays(group: pd.DataFrame, metric: str, how: str) -> tuple[np.ndarray, np.ndarray]:
+    """The values a cell pools over ``group``'s attempts and their weights: the completion times
+    (``metric`` "T"), each attempt's RMS weighted by its samples (``how`` "rms"), or each
+    attempt's maximum; weights 1 but for the RMS."""
     if metric == "T":
-        t = group["time_s"].to_numpy(dtype=float)
-        if how == "std":
-            return float(np.std(t, ddof=1)) if t.size > 1 else math.nan
-        return float(t.mean() if how == "mean" else t.min() if how == "min" else t.max())
+        values, weights = group["time_s"], None
+    elif how == "rms":
+        values, weights = group[f"{metric}_rms"], group["n"]
+    else:
+        values, weights = group[f"{metric}_max"], None
+    v = values.to_numpy(dtype=float)
+    return v, np.ones_like(v) if weights is None else weights.to_numpy(dtype=float)
+
+
+def pool(values: np.ndarray, weights: np.ndarray, how: str) -> NDArray[np.float64]:
+    """A cell from :func:`cell_arrays`, over the last axis (a batch in the leading axes, as the
+    comparison's permutation test draws them): "rms" pooled (sqrt(sum n r^2 / sum n)), "mean"
+    and "avemax" the mean, "max", "min", "std" (n - 1)."""
     if how == "rms":
-        n = group["n"].to_numpy(dtype=float)
-        r = group[f"{metric}_rms"].to_numpy(dtype=float)
-        return float(np.sqrt(np.sum(n * r * r) / np.sum(n))) if np.sum(n) > 0 else math.nan
-    m = group[f"{metric}_max"].to_numpy(dtype=float)
-    return float(np.max(m) if how == "max" else np.mean(m))
+        return np.asarray(
+            np.sqrt(np.sum(weights * values * values, -1) / np.sum(weights, -1)), dtype=np.float64
+        )
+    if how in ("avemax", "mean"):
+        return np.asarray(np.mean(values, -1), dtype=np.float64)
+    if how == "max":
+        return np.asarray(np.max(values, -1), dtype=np.float64)
+    if how == "min":
+        return np.asarray(np.min(values, -1), dtype=np.float64)
+    if how == "std":
+        return np.asarray(np.std(values, -1, ddof=1), dtype=np.float64)
+    raise ValueError(f"pooling: unknown {how!r}")
+
+
+def _pool(group: pd.DataFrame, metric: str, how: str) -> float:
+    values, weights = cell_arrays(group, metric, how)
+    if values.size < (2 if how == "std" else 1) or (how == "rms" and not np.sum(weights) > 0):
+        return math.nan
+    return float(pool(values, weights, how))
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,16 @@
 """The permutation test of each compared cell (study.analysis.permute), checked against a brute
 force written here: every split of the pooled subjects enumerated with itertools, each split's
-cell computed by the report's own pooling (study.analysis.tables._pool on a DataFrame), and the
-two-sided p-value taken from its definition; Holm's adjustment against a step-down written here
-(the report's holm, which it uses, is checked against statsmodels' in test_stats.py); and the
-test's level by simulation (an exact permutation test rejects a true null at most alpha of
-the time)."""
+cell computed from the cells' definitions written out here (the report's own pooling is checked
+against them too), and the two-sided p-value taken from its definition; Holm's adjustment
+against a step-down written here (the report's holm, which it uses, is checked against
+statsmodels' in test_stats.py); and the test's level by simulation (an exact permutation test
+rejects a true null at most alpha of the time)."""
 
 from __future__ import annotations
 
 import itertools
 import math
+import statistics
 
 import numpy as np
 import pandas as pd
@@ -25,28 +26,28 @@ from study.analysis.permute import (
     answer_samples,
     cell_test,
     cell_tests,
-    pooled,
     smallest_p,
     splits,
     summary,
     table_samples,
 )
-from study.analysis.tables import _pool
+from study.analysis.tables import _pool, pool
 
 HOWS = ("rms", "avemax", "mean", "max", "min", "std")
 
 
-def _frame(values: np.ndarray, weights: np.ndarray, how: str) -> pd.DataFrame:
-    """The attempts ``tables._pool`` reads for ``how``: ``time_s`` for the times' rows, else a
-    metric's RMS or maximum and its sample count."""
-    if how in ("mean", "min", "max", "std"):
-        return pd.DataFrame({"time_s": values})
-    return pd.DataFrame({"x_rms": values, "x_max": values, "n": weights})
-
-
 def _cell(values: np.ndarray, weights: np.ndarray, how: str) -> float:
-    metric = "T" if how in ("mean", "min", "max", "std") else "x"
-    return _pool(_frame(values, weights, how), metric, how)
+    """The cell by its definition (study/analysis/tables.py's docstring), written here: the RMS
+    pooled over each value's samples, the mean of the maxima or of the times, their largest,
+    smallest or sample standard deviation."""
+    v, w = [float(x) for x in values], [float(x) for x in weights]
+    if how == "rms":
+        return math.sqrt(sum(wi * vi * vi for vi, wi in zip(v, w, strict=True)) / sum(w))
+    if how in ("avemax", "mean"):
+        return statistics.fmean(v)
+    if how == "std":
+        return statistics.stdev(v)
+    return max(v) if how == "max" else min(v)
 
 
 def _brute_force_p(a: Sample, b: Sample) -> float:
@@ -93,10 +94,13 @@ def test_the_exact_test_is_the_brute_force_over_every_split(
     assert splits(len(ours), len(theirs)) <= 252  # every split enumerated: an exact test
     got = cell_test(a, b, (0,))
     assert got == pytest.approx(_brute_force_p(a, b), abs=1e-12)
-    # the vectorised pooling is the report's cell
-    assert float(pooled(a.values, a.weights, how)) == pytest.approx(
+    # the pooling the test shuffles is the report's cell, and both are the definition
+    assert float(pool(a.values, a.weights, how)) == pytest.approx(
         _cell(a.values, a.weights, how), rel=1e-12
     )
+    metric = "T" if how in ("mean", "min", "max", "std") else "x"
+    frame = pd.DataFrame({"time_s": a.values, "x_rms": a.values, "x_max": a.values, "n": a.weights})
+    assert _pool(frame, metric, how) == pytest.approx(_cell(a.values, a.weights, how), rel=1e-12)
     # two-sided: which study is "ours" does not matter
     assert cell_test(b, a, (0,)) == pytest.approx(got, abs=1e-12)
 
@@ -211,7 +215,7 @@ def test_samples_come_from_the_measured_attempts_and_the_answers() -> None:
     assert rms.how == "rms"
     assert list(rms.values) == [1.0, 2.0]
     assert list(rms.weights) == [100, 300]
-    assert float(pooled(rms.values, rms.weights, "rms")) == pytest.approx(
+    assert float(pool(rms.values, rms.weights, "rms")) == pytest.approx(
         math.sqrt((100 * 1 + 300 * 4) / 400)
     )
     assert list(got[("TSTDV (s)", "NH/NV")].values) == [90.0, 95.0]
