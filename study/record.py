@@ -479,6 +479,11 @@ def verify(path: str | Path) -> Verification:
         a_msgs, b_msgs = log.messages[topic], new.messages.get(topic, [])
         if topic == EVENTS_TOPIC:
             a_msgs = [(t, _current_event(m, setup.degrade)) for t, m in a_msgs]
+        if not log.complete and len(ctl):
+            # cut off: the re-run ends at the last controller step's input, before that
+            # instant's other messages (a cut can fall just after them)
+            last = int(ctl.t_ns[-1])
+            a_msgs = [m for m in a_msgs if m[0] < last]
         if a_msgs != b_msgs[: len(a_msgs)] or (log.complete and len(a_msgs) != len(b_msgs)):
             problems.append(f"{topic}: the messages differ from the re-run's")
     return Verification(

@@ -554,6 +554,67 @@ def test_a_cut_off_log_is_never_identical(tmp_path: Path) -> None:
     assert f"({v.verified_s:.2f} s)" in cli.stdout
 
 
+def _cut_after(src: Path, dst: Path, at_ns: int, lose_ns: int | None = None) -> None:
+    """A copy of ``src`` as a crash would leave it just after every message of the instant
+    ``at_ns`` was written: complete chunks up to there, no end record (and, to see it found,
+    without the /tf message of ``lose_ns``)."""
+    with src.open("rb") as f, dst.open("wb") as g:
+        w = Writer(g)
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        topics: dict[int, str] = {}
+        for rec in StreamReader(f).records:
+            if isinstance(rec, Header):
+                w.start(rec.profile, rec.library)
+            elif isinstance(rec, Schema):
+                schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel):
+                channels[rec.id] = w.register_channel(
+                    rec.topic, rec.message_encoding, schemas[rec.schema_id]
+                )
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, dict(rec.metadata))
+            elif isinstance(rec, Message) and rec.log_time <= at_ns:
+                if rec.log_time == lose_ns and topics[rec.channel_id] == "/tf":
+                    continue
+                w.add_message(
+                    channels[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
+                    rec.sequence,
+                )  # fmt: skip
+        w.finish()
+    raw = dst.read_bytes()
+    # the footer (opcode, length, summary start, summary offset start, CRC) before the magic
+    summary_start = struct.unpack_from("<Q", raw, len(raw) - 8 - 29 + 9)[0]
+    dst.write_bytes(raw[: summary_start - 13])  # less the data end record (13 bytes) too
+
+
+def test_a_log_cut_just_after_an_instants_scene_reproduces_as_far_as_it_goes(
+    logged: tuple[Path, object], tmp_path: Path
+) -> None:
+    """A crash can fall after the messages of a controller step's instant that the re-run
+    (which ends at that step's input) never publishes: those are the cut's, not differences.
+    Found on a session's log cut in half: '/tf: the messages differ from the re-run's'."""
+    path, _ = logged
+    whole = read_log(path)
+    at = whole.messages["/tf"][len(whole.messages["/tf"]) // 2][0]
+    assert at in set(whole.signal("/controller").t_ns.tolist())  # an instant with both
+    cut = tmp_path / "cut.mcap"
+    _cut_after(path, cut, whole.start_ns + at)  # the records hold wall-clock stamps
+    log = read_log(cut)
+    assert not log.complete
+    assert log.messages["/tf"][-1][0] == at == int(log.signal("/controller").t_ns[-1])
+    v = verify(cut)
+    assert v.problems == ("the log is cut off (no end record)",)
+    assert v.max_trajectory_diff == 0.0
+    assert v.verified_s == pytest.approx(at * 1e-9)
+    # what the re-run does publish is still compared: an earlier /tf missing is found
+    earlier = whole.messages["/tf"][len(whole.messages["/tf"]) // 4][0]
+    lost = tmp_path / "lost.mcap"
+    _cut_after(path, lost, whole.start_ns + at, lose_ns=whole.start_ns + earlier)
+    assert verify(lost).problems[1:] == ("/tf: the messages differ from the re-run's",)
+
+
 @realtime
 def test_wall_clock_trial_logs_deadline_statistics_each_second(tmp_path: Path) -> None:
     from study.log import TrialLog
