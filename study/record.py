@@ -242,7 +242,8 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
 
     Everything up to the last complete record is kept; the original is left untouched. A file
     that is damaged, not merely cut off, is refused (:class:`LogError` naming the byte), and so
-    is one that is complete (there is nothing to recover).
+    is one that is complete (there is nothing to recover), and one cut before its first complete
+    chunk (no message to keep).
     """
     src = Path(path)
     dst = Path(out) if out is not None else src.with_name(src.stem + ".recovered.mcap")
@@ -286,6 +287,11 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
         if not started:
             dst.unlink()
             raise LogError(f"{src}: no MCAP header: nothing to recover")
+        if not count:  # a file of schemas and channels alone would pass for a recovered log
+            dst.unlink()
+            raise LogError(
+                f"{src}: cut off before its first complete chunk: no message to recover"
+            )
         w.finish()
     return dst, count
 

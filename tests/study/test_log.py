@@ -245,6 +245,30 @@ def test_recover_refuses_what_is_not_mcap(tmp_path: Path) -> None:
     assert not (tmp_path / "x.recovered.mcap").exists()
 
 
+def test_recover_refuses_a_cut_before_the_first_message(
+    logged: tuple[Path, object], tmp_path: Path
+) -> None:
+    """A crash before the first chunk was flushed leaves the header, schemas and channels:
+    nothing a re-read could use, so nothing is written and the command says so."""
+    path, _ = logged
+    raw = path.read_bytes()
+    cut = tmp_path / "early.mcap"
+    cut.write_bytes(raw[: len(raw) // 50])  # inside the first chunk
+    early = read_log(cut)
+    assert not early.complete
+    assert early.message_count == 0
+    with pytest.raises(LogError, match="before its first complete chunk: no message to recover"):
+        recover(cut)
+    assert not (tmp_path / "early.recovered.mcap").exists()
+    cli = subprocess.run(
+        [sys.executable, "-m", "study", "recover", str(cut)], capture_output=True, text=True
+    )
+    assert cli.returncode == 1
+    assert cli.stderr.strip() == (
+        f"error: {cut}: cut off before its first complete chunk: no message to recover"
+    )
+
+
 _STREAMING = """
 import sys
 from study.cli import _terminate_as_interrupt
