@@ -289,9 +289,7 @@ def recover(path: str | Path, out: str | Path | None = None) -> tuple[Path, int]
             raise LogError(f"{src}: no MCAP header: nothing to recover")
         if not count:  # a file of schemas and channels alone would pass for a recovered log
             dst.unlink()
-            raise LogError(
-                f"{src}: cut off before its first complete chunk: no message to recover"
-            )
+            raise LogError(f"{src}: cut off before its first complete chunk: no message to recover")
         w.finish()
     return dst, count
 
