@@ -161,6 +161,9 @@ def write_report(
         sorted(study.hashes.items()),
         sorted(study.exclusions.items()),
         [(p.path, p.reason) for p in study.problems],
+        # files the manifests do not list or that changed since: a report whose inputs are the
+        # same must still say so (the report's hashes cover its inputs, not every file listed)
+        [(p.path, p.reason) for p in study.manifest],
         study.missing_forms,
         figures,
     )

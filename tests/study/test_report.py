@@ -892,6 +892,42 @@ def test_no_cache_draws_every_figure_and_new_analysis_code_remakes_the_report(
     assert (upgraded.figures_drawn, upgraded.figures_reused) == (n, 0)
 
 
+def test_a_file_changed_since_its_manifest_is_said_even_when_the_inputs_are_the_same(
+    demo_study: DemoStudy, tmp_path: Path
+) -> None:
+    """The report's cache key covers its inputs (logs, forms, exclusions); a file the manifest
+    lists that no table reads (a condition's haptic.json) changed since must still be said, and
+    a cached report from before it must not be passed off as this one (it once was, with the
+    warning of an earlier state or none)."""
+    from study.analysis.report import write_report
+
+    data = demo_study.copy(tmp_path)
+    reports = tmp_path / "reports"
+    shutil.copytree(demo_study.reports, reports)  # its figures cached
+    target = next(data.glob("S01/*/haptic.json"))
+    name = f"{target.parent.parent.name}/{target.parent.name}/haptic.json"
+    warning = f"manifest: {name}: changed or gone since the manifest listed it"
+    original = target.read_bytes()
+    first = write_report(data, reports, jobs=1)
+    assert not any(line.startswith("manifest:") for line in first.lines)
+    again = write_report(data, reports, jobs=1)
+    assert "unchanged since the last report" in again.lines[-1]
+    target.unlink()  # a hard link to the shared study: replaced, never edited
+    target.write_bytes(original.replace(b"}", b', "edited": true}', 1))
+    changed = write_report(data, reports, jobs=1)
+    assert warning in changed.lines
+    assert not any("unchanged since the last report" in line for line in changed.lines)
+    assert f"`{name}`: changed or gone since the manifest listed it" in (
+        reports / "report.md"
+    ).read_text()
+    target.unlink()
+    target.write_bytes(original)  # as listed again: no warning, and not the changed report's
+    restored = write_report(data, reports, jobs=1)
+    assert warning not in restored.lines
+    assert name not in (reports / "report.md").read_text()
+    shutil.rmtree(data)
+
+
 def test_the_code_that_makes_the_report_includes_what_it_draws_from_outside_analysis() -> None:
     # the forms figure's and tables' item names come from study/forms.py, the trajectories'
     # corridor from study/course.py and study/replay.py: a change there remakes the figures too
