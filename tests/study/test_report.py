@@ -917,9 +917,10 @@ def test_a_file_changed_since_its_manifest_is_said_even_when_the_inputs_are_the_
     changed = write_report(data, reports, jobs=1)
     assert warning in changed.lines
     assert not any("unchanged since the last report" in line for line in changed.lines)
-    assert f"`{name}`: changed or gone since the manifest listed it" in (
-        reports / "report.md"
-    ).read_text()
+    assert (
+        f"`{name}`: changed or gone since the manifest listed it"
+        in (reports / "report.md").read_text()
+    )
     target.unlink()
     target.write_bytes(original)  # as listed again: no warning, and not the changed report's
     restored = write_report(data, reports, jobs=1)
