@@ -12,6 +12,7 @@ import os
 import select
 import sys
 import termios
+import textwrap
 import tty
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -52,6 +53,10 @@ PAIRS = tuple(itertools.combinations([k for k, *_ in TLX_ITEMS], 2))  # the 15 c
 
 UP, DOWN, LEFT, RIGHT, ENTER, CTRL_C = "up", "down", "left", "right", "enter", "ctrl-c"
 ESC = "esc"
+#: Not a key: the window changed size since the form was drawn (every form then draws again).
+RESIZE = "resize"
+#: How often a form waiting for a key looks whether its window changed size, s.
+_RESIZE_POLL_S = 0.25
 #: How long the bytes of one escape sequence may straggle behind its Esc (terminals send them
 #: together; a person pressing Esc alone then another key is far slower than this).
 _ESC_WAIT_S = 0.05
@@ -120,6 +125,7 @@ class Terminal:
         self.out = out or sys.stdout
         self._saved: list[Any] | None = None
         self._pending = ""
+        self._drawn: tuple[int, int] | None = None  # the window's size at the last show()
 
     def __enter__(self) -> Terminal:
         if os.isatty(self.fd):
@@ -150,6 +156,10 @@ class Terminal:
         Esc with nothing after it within ``_ESC_WAIT_S`` is a lone :data:`ESC`, and an Esc followed
         by anything else gives :data:`ESC` and keeps that key for the next call, so nothing typed
         after a lone Esc is swallowed."""
+        if not self._pending:  # wait for a key; a window that changes size meanwhile redraws
+            while not select.select([self.fd], [], [], _RESIZE_POLL_S)[0]:
+                if self._drawn is not None and self.size() != self._drawn:
+                    return RESIZE
         ch = self._read1()
         if ch == "":
             raise FormAborted("input closed")
@@ -169,7 +179,33 @@ class Terminal:
                 break
         return _KEYS.get(seq, seq)
 
+    def size(self) -> tuple[int, int] | None:
+        """The output window's (columns, rows); None when the output is not a terminal or the
+        terminal does not know its size."""
+        try:
+            fd = self.out.fileno()
+            if not os.isatty(fd):
+                return None
+            size = os.get_terminal_size(fd)
+        except (AttributeError, OSError, ValueError):  # io.StringIO, a closed file
+            return None
+        if size.columns <= 0 or size.lines <= 0:  # a terminal that does not say (a bare pty)
+            return None
+        return size.columns, size.lines
+
     def show(self, lines: list[str]) -> None:
+        """The screen, whole; in a window too small for it (whose lines would wrap and push the
+        top of the form out of sight) a request to make the window larger instead, until it is."""
+        size = self._drawn = self.size()
+        if size is not None:
+            columns, rows = size
+            wide, high = max(map(len, lines), default=0), len(lines) + 1  # the last line's newline
+            if wide > columns or high > rows:
+                ask = (
+                    f"Please make this window larger: the form needs {wide} x {high} characters "
+                    f"and the window has {columns} x {rows}. Ctrl-C leaves the form."
+                )
+                lines = textwrap.wrap(ask, max(columns, 8))[: max(rows - 1, 1)]
         self.out.write("\x1b[2J\x1b[H" + "\r\n".join(lines) + "\r\n")
         self.out.flush()
 

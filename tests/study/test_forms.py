@@ -9,6 +9,7 @@ import json
 import os
 import pty
 import select
+import struct
 import subprocess
 import sys
 import termios
@@ -27,8 +28,10 @@ UP, DOWN, RIGHT, LEFT, ENTER = "\x1b[A", "\x1b[B", "\x1b[C", "\x1b[D", "\r"
 class Pty:
     """``study ...`` running on a pseudo-terminal, driven key by key."""
 
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, window: tuple[int, int] | None = None) -> None:
         self.master, slave = pty.openpty()
+        if window is not None:  # columns and rows (a bare pty has none: 0 x 0, size unknown)
+            self.window(*window)
 
         def controlling_terminal() -> None:  # so that Ctrl-C on the terminal sends SIGINT
             os.setsid()
@@ -44,6 +47,10 @@ class Pty:
         os.close(slave)
         self.screen = ""
         self.pos = 0  # where expect() looks from
+
+    def window(self, columns: int, rows: int) -> None:
+        """Give the terminal this size, as a person resizing its window does."""
+        fcntl.ioctl(self.master, termios.TIOCSWINSZ, struct.pack("HHHH", rows, columns, 0, 0))
 
     def read(self, until: str, timeout: float = 20.0) -> str:
         end = time.monotonic() + timeout
@@ -198,6 +205,32 @@ def test_fill_review_and_save(data: Path) -> None:
     assert saved["performance_index"] == 40  # 20 x 2 failures, beside the own rating (100)
     assert saved["weights"] is None
     assert saved["synthetic"] is False
+
+
+def test_a_window_too_small_for_the_form_asks_to_be_made_larger(data: Path) -> None:
+    """In a window narrower or lower than the form, its lines would wrap and push its top out of
+    sight: it asks for a larger window instead (in lines that fit), and draws itself as soon as
+    the window is larger, no key pressed; the answers then save as ever."""
+    t = Pty("tlx", "A", "--condition", "NH/NV", "--data", str(data), window=(40, 14))
+    t.read("Ctrl-C leaves the form.")
+    screen = t.screen.rsplit("\x1b[2J\x1b[H", 1)[-1]
+    assert "Mental Demand" not in screen
+    assert "Please make this window larger" in screen
+    assert "the window has 40 x 14" in screen.replace("\r\n", " ")
+    assert max(len(line) for line in screen.split("\r\n")) <= 40
+    t.screen = ""
+    t.window(100, 30)
+    t.read("Mental Demand")
+    assert "make this window larger" not in t.screen
+    _rate(t, [0, 1, 2, 3, 4, 5])  # 50, 55, ... 75
+    t.keys(DOWN)
+    t.keys(ENTER, settle="Save these answers?")
+    os.write(t.master, b"y")
+    code, err = t.finish()
+    assert code == 0, err
+    saved = json.loads((data / "A" / "tlx-NH-NV.json").read_text())
+    assert saved["ratings"] == {"mental": 50, "physical": 55, "temporal": 60,
+                                "performance": 65, "effort": 70, "frustration": 75}  # fmt: skip
 
 
 def test_ctrl_c_saves_nothing(data: Path) -> None:
