@@ -573,7 +573,7 @@ DataOption = Annotated[
     Path, typer.Option("--data", help="Folder of session data.", callback=_folder)
 ]
 ProtocolOption = Annotated[
-    str, typer.Option(help="Protocol: a file, or a name in protocols/ (paper, performance).")
+    str, typer.Option(help="Protocol: a file, or a name in protocols/ (paper, performance, pilot).")
 ]
 ReportsOption = Annotated[
     Path, typer.Option("--reports", help="Folder for the report.", callback=_folder)
@@ -774,10 +774,26 @@ def run(
                 data, subject, proto, on_event=typer.echo, console=console, rig=the_rig, live=view
             )
     except KeyboardInterrupt:
-        raise _stopped(f"error: interrupted; 'study run --subject {subject}' resumes") from None
+        again = _resume_command(subject, protocol, rig, data)
+        raise _stopped(f"error: interrupted; '{again}' resumes") from None
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, ScreenError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"{subject}: session complete")
+
+
+def _resume_command(subject: str, protocol: str, rig: str, data: Path) -> str:
+    """The command that resumes this session: the options it was given, but the defaults (a
+    session resumed on another rig or protocol is refused, so the hint must name them)."""
+    import shlex
+
+    words = ["study", "run", "--subject", subject]
+    if protocol != "paper":
+        words += ["--protocol", protocol]
+    if rig != "sim-lab":
+        words += ["--rig", rig]
+    if data != Path("data"):
+        words += ["--data", str(data)]
+    return shlex.join(words)
 
 
 @app.command()

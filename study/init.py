@@ -39,10 +39,10 @@ study report
 or `study demo` for a whole synthetic study. `study --help` lists every command.
 
 A person at the participant's screen drives the simulated lab with a mouse (`--rig sim-person`),
-which cannot push back, so the H conditions need the haptic force shown another way: make a
-protocol of your own for that (a subject's protocol never changes once it is planned), say
-`protocols/pilot.toml`, a copy of `paper.toml` with `name = "pilot"` and, under `[haptic]`,
-`substitute = "pull"` (the handle is pulled toward the feasible line), then
+which cannot push back, so the H conditions need the haptic force shown another way:
+`protocols/pilot.toml` is `paper.toml` with, under `[haptic]`, `substitute = "pull"` (the command
+is pulled toward the feasible line); edit a copy under another name to change it (a subject's
+protocol never changes once it is planned), then
 
 ```sh
 study subjects add P1 --consent-given --consent-form v1

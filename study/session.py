@@ -125,6 +125,12 @@ def run_session(
     sdir = subject_dir(data, subject)
     # one session per subject at a time (the lock goes with the process, even a killed one)
     lock = SubjectLock(sdir, "study run") if sdir.is_dir() else None
+    try:
+        _same_participant(sdir, subject, rig)
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
     seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
     seat.live = live  # a study.live.LiveView (--live): every attempt's log also feeds it
     seat.keep_logs = keep_logs
@@ -138,6 +144,30 @@ def run_session(
         seat.close()
         if lock is not None:
             lock.release()
+
+
+def _who(synthetic: bool, kind: str) -> str:
+    """Who takes part, and on which lab, in words."""
+    lab = "the real rig" if kind == "hardware" else "the simulated lab"
+    return f"{'a synthetic participant' if synthetic else 'a person'} on {lab}"
+
+
+def _same_participant(sdir: Path, subject: str, rig: Rig) -> None:
+    """A session is one participant's on one lab: a person's session resumed on a rig that
+    seats a synthetic participant would be finished by it (and the reverse, or the simulated
+    lab's on the real rig), one session of two. Its runs' records say who ran them; refused
+    before anything is written."""
+    now = _who(not rig.person, rig.kind)
+    for pattern in ("*/practice-*.json", "*/attempt-*.json"):
+        for path in sorted(sdir.glob(pattern)):
+            record = read(path)
+            then = _who(bool(record.get("synthetic", True)), str(record.get("rig", "simulated")))
+            if then != now:
+                raise RigError(
+                    f"subject {subject}: the session was begun by {then} "
+                    f"({path.relative_to(sdir)}), and rig {rig.name} seats {now}: resume it on "
+                    "the rig it began on (--rig)"
+                )
 
 
 class Seat:

@@ -106,7 +106,7 @@ def test_the_installed_wheel_runs_from_an_empty_folder(installed: Path, tmp_path
         assert plan["protocol"] == protocol
     r = _study(installed, tmp_path, "plan", "A", "--protocol", "nope")
     assert r.returncode == 1
-    assert "nope: no such file, nor a built-in protocol (paper, performance)" in r.stderr
+    assert "nope: no such file, nor a built-in protocol (paper, performance, pilot)" in r.stderr
 
 
 def test_a_study_folder_from_init_is_found_from_inside(installed: Path, tmp_path: Path) -> None:

@@ -149,7 +149,8 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     add_subject(data, "A", consent_given=True, form_version="v1")
     os.environ["SDL_VIDEODRIVER"] = "dummy"
     rig = _rig(tmp_path, [DRIVE])
-    args = ["--subject", "A", "--data", str(data), "--protocol", str(short_protocol(tmp_path))]
+    protocol = str(short_protocol(tmp_path))
+    args = ["--subject", "A", "--data", str(data), "--protocol", protocol]
     t = Pty("run", *args, "--rig", str(rig))
     _answer_until(t, "attempt 1")
     t.expect("||d|| ")  # the attempt is live
@@ -158,12 +159,25 @@ def test_ctrl_c_in_a_persons_attempt_keeps_it_and_the_same_command_resumes(
     code, err = t.finish()
     assert code == 130, err
     assert err.count("\n") == 1  # one line: no traceback from the window's process either
-    assert "resumes" in err
+    # the hint is the whole command: without its rig it would not resume (below)
+    again = f"study run --subject A --protocol {protocol} --rig {rig} --data {data}"
+    assert err.strip() == f"error: interrupted; '{again}' resumes"
     plan = json.loads((data / "A" / "plan.json").read_text())
     first = data / "A" / plan["order"][0].replace("/", "-")
     rec = json.loads((first / "attempt-01.json").read_text())
     assert rec["outcome"] == "aborted"
     assert rec["reason"] == "interrupted"
+    # resumed on the default rig, a synthetic participant would finish the person's session
+    kept = {p: p.read_bytes() for p in (data / "A").rglob("*") if p.is_file()}
+    other = run_study("run", *args)
+    assert other.returncode == 1
+    named = sorted((data / "A").glob("*/practice-*.json"))[0].relative_to(data / "A")
+    assert other.stderr.strip() == (
+        "error: subject A: the session was begun by a person on the simulated lab "
+        f"({named}), and rig sim-lab seats a synthetic participant on the simulated lab: "
+        "resume it on the rig it began on (--rig)"
+    )
+    assert {p: p.read_bytes() for p in (data / "A").rglob("*") if p.is_file()} == kept
     t = Pty("run", *args, "--rig", str(rig))  # the same command resumes: attempt 2, the forms
     _forms_to_the_end(t)
     code, err = t.finish()

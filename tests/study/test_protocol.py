@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import pytest
@@ -164,10 +165,33 @@ def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:
         parse_protocol(PAPER.replace(old, new, 1), PROTOCOLS)
 
 
+def test_the_pilot_is_the_paper_protocol_with_a_substitute_for_the_force() -> None:
+    """The built-in pilot (a person on the simulated lab with a mouse, a gamepad or the keys,
+    none of which pushes back) is paper.toml line for line but for its header, name,
+    description and the substitute: a change to the paper protocol must be made to both."""
+    paper = (PROTOCOLS / "paper.toml").read_text().splitlines()
+    pilot = (PROTOCOLS / "pilot.toml").read_text().splitlines()
+
+    def body(lines: list[str]) -> list[str]:
+        start = next(i for i, line in enumerate(lines) if line.startswith("name = "))
+        return [
+            line for line in lines[start:]
+            if not line.startswith(("name = ", "description = ", "substitute = "))
+        ]  # fmt: skip
+
+    assert body(pilot) == body(paper)
+    a, b = load_protocol("paper"), load_protocol("pilot")
+    assert (a.haptic_substitute, b.haptic_substitute) == (None, "pull")
+    assert b.name == "pilot"
+    own = {"name", "description", "path", "source_text", "sha256", "haptic_substitute"}
+    same = {f.name for f in dataclasses.fields(a)} - own
+    assert {k: getattr(b, k) for k in same} == {k: getattr(a, k) for k in same}
+
+
 def test_missing_protocol_file(tmp_path: Path) -> None:
     with pytest.raises(ProtocolError, match=r"nope.toml: no such file, nor a built-in protocol"):
         load_protocol(tmp_path / "nope.toml")
-    with pytest.raises(ProtocolError, match=r"^nope: .*\(paper, performance\)$"):
+    with pytest.raises(ProtocolError, match=r"^nope: .*\(paper, performance, pilot\)$"):
         load_protocol("nope")
 
 
@@ -190,5 +214,5 @@ def test_a_reference_is_a_path_first_then_a_study_folders_name_then_a_built_in(
     a_file = PAPER.replace('name = "', 'name = "a file ', 1)
     (tmp_path / "paper").write_text(a_file.replace('"courses/s-corridor.toml"', f'"{course}"'))
     assert load_protocol("paper").name.startswith("a file ")  # a path wins over a name
-    assert builtin_names() == ["paper", "performance"]
+    assert builtin_names() == ["paper", "performance", "pilot"]
     assert "sim-lab" in builtin_names("rigs")

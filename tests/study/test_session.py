@@ -100,6 +100,26 @@ def test_resuming_a_finished_session_changes_nothing(session) -> None:  # type: 
     assert _tree(data) == before
 
 
+def test_a_synthetic_session_is_not_resumed_by_a_person_nor_on_the_real_rig(session) -> None:  # type: ignore[no-untyped-def]
+    """Its records say a synthetic participant ran it on the simulated lab: a rig that seats a
+    person, or the real rig, would make one session of two (refused before anything is
+    written; the CLI says it in one line). The rig it ran on is accepted."""
+    from study.rig import RigError, load_rig
+    from study.session import _same_participant
+
+    data, _ = session
+    _same_participant(data / "A", "A", load_rig("sim-lab"))
+    first = sorted((data / "A").glob("*/practice-*.json"))[0].relative_to(data / "A")
+    for rig, seats in (("sim-person", "a person on the simulated lab"),
+                       ("lab-hardware", "a person on the real rig")):  # fmt: skip
+        with pytest.raises(RigError) as caught:
+            _same_participant(data / "A", "A", load_rig(rig))
+        assert str(caught.value) == (
+            f"subject A: the session was begun by a synthetic participant on the simulated lab "
+            f"({first}), and rig {rig} seats {seats}: resume it on the rig it began on (--rig)"
+        )
+
+
 def test_failures_are_redone_until_the_ultimate_failure(tmp_path: Path) -> None:
     proto = dataclasses.replace(load_protocol("paper"), time_limit_s=4.0)  # nobody finishes in 4 s
     data = tmp_path / "data"
@@ -161,7 +181,8 @@ def test_an_interrupted_attempt_is_kept_marked_aborted_and_run_again(tmp_path: P
     child.send_signal(signal.SIGTERM)
     out, err = child.communicate(timeout=60)
     assert child.returncode == 130, (out, err)
-    assert err.strip().splitlines()[-1] == "error: interrupted; 'study run --subject R' resumes"
+    hint = f"error: interrupted; 'study run --subject R --data {data}' resumes"
+    assert err.strip().splitlines()[-1] == hint
     assert err.count("error: interrupted") == 1  # said once, not again by the entry point
     rec = json.loads(first.with_suffix(".json").read_text())
     assert rec["outcome"] == "aborted"
@@ -189,6 +210,7 @@ def test_an_interrupted_practice_run_is_kept_and_practice_resumes(tmp_path: Path
     child.send_signal(signal.SIGTERM)
     _, err = child.communicate(timeout=60)
     assert child.returncode == 130, err
+    assert err.strip() == f"error: interrupted; 'study run --subject P --data {data}' resumes"
     assert not (data / "P" / slug / "practice.json").exists()
     kept = log.read_bytes()
     run_session(data, "P", proto)  # resume
