@@ -186,6 +186,11 @@ def make_plan(
     path = sdir / "plan.json"
     if path.exists():
         plan = load_plan(data, subject)
+        if plan.protocol_sha256 != protocol.sha256 and plan.protocol != protocol.name:
+            raise SubjectError(  # another protocol given, or none (the default, paper)
+                f"plan: {subject} was planned with protocol {plan.protocol}, not "
+                f"{protocol.name}: give it (--protocol {plan.protocol}, the file or the name)"
+            )
         if plan.protocol_sha256 != protocol.sha256:
             raise SubjectError(
                 f"plan: {subject} was planned with protocol {plan.protocol} "

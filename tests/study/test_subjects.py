@@ -161,9 +161,19 @@ def test_latin_square_plans_take_rows_in_turn(tmp_path: Path) -> None:
 def test_a_plan_is_tied_to_its_protocol(tmp_path: Path) -> None:
     data = tmp_path / "data"
     add_subject(data, "A", consent_given=True, form_version="v1")
-    make_plan(data, "A", load_protocol("paper"))
-    with pytest.raises(SubjectError, match="was planned with protocol paper") as err:
+    paper = load_protocol("paper")
+    make_plan(data, "A", paper)
+    with pytest.raises(SubjectError) as err:  # another protocol (or the default one) given
         make_plan(data, "A", load_protocol("performance"))
+    assert str(err.value) == (
+        "plan: A was planned with protocol paper, not performance: give it (--protocol paper, "
+        "the file or the name)"
+    )
+    edited = tmp_path / "paper.toml"  # the same protocol's file, changed since
+    text = paper.source_text.replace("time_limit_s = 100.0", "time_limit_s = 90.0")
+    edited.write_text(text.replace('"courses/', f'"{paper.path.resolve().parent}/courses/'))
+    with pytest.raises(SubjectError, match="was planned with protocol paper") as err:
+        make_plan(data, "A", load_protocol(edited))
     assert "put the file back as it was, or save the change as a new protocol" in str(err.value)
 
 
