@@ -176,7 +176,13 @@ def demo(
         with _terminate_as_interrupt():
             lines = run_synthetic_study(data, proto, subjects, seed, jobs, the_rig)
     except KeyboardInterrupt:
-        raise _stopped("error: interrupted; run 'study demo' again to resume") from None
+        import shlex
+
+        words = ["study", "demo", "--subjects", str(subjects), "--seed", str(seed)]
+        for name, value, default in (("--protocol", protocol, "paper"), ("--rig", rig, "sim-lab"),
+                                     ("--data", str(data), "data")):  # fmt: skip
+            words += [name, value] if value != default else []
+        raise _stopped(f"error: interrupted; '{shlex.join(words)}' resumes") from None
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, DemoError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))

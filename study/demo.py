@@ -218,11 +218,27 @@ def run_synthetic_study(
 ) -> list[str]:
     """Register S01..Snn (synthetic consent), plan and run every session, with a progress bar on
     stderr; returns a summary. Re-running resumes: finished sessions are left as they are."""
-    from study.subjects import add_subject, make_plan, status
+    from study.subjects import add_subject, derived_seeds, load_plan, make_plan, status
     from study.subjects import subjects as registered
 
     ids = [f"S{i + 1:02d}" for i in range(subjects)]
     known = set(registered(data))
+    # a folder holding another seed's study (or subjects planned by hand) is not resumed as this
+    # one: its plans would be kept and the study said to be this seed's
+    for i, sid in enumerate(ids):
+        if sid in known and (data / sid / "plan.json").exists():
+            plan = load_plan(data, sid)
+            if plan.trial_seeds != tuple(derived_seeds(seed * 1000 + i, len(plan.trial_seeds))):
+                then = plan.order_seed
+                made = (
+                    f"made with --seed {then // 1000}"
+                    if then is not None and then % 1000 == i
+                    else "not planned by study demo"
+                )
+                raise DemoError(
+                    f"{data}: {sid}'s plan is not this demo's (--seed {seed}; it was {made}): "
+                    "give another --data for this seed, or its own seed to resume it"
+                )
     for i, sid in enumerate(ids):
         if sid not in known:
             add_subject(data, sid, consent_given=True, form_version="synthetic", synthetic=True)

@@ -508,7 +508,8 @@ def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(tmp_path
         assert child.returncode == 130
         assert "Traceback" not in err
         last = err.strip().splitlines()[-1]
-        assert last == "error: interrupted; run 'study demo' again to resume"
+        resume = f"study demo --subjects 2 --seed 1 --data {data}"
+        assert last == f"error: interrupted; '{resume}' resumes"
         assert err.count("error: interrupted") == 1
         for pid in workers:  # every worker gone (or a zombie nobody waits for)
             status = Path(f"/proc/{pid}/status")
@@ -516,6 +517,15 @@ def test_study_demo_stops_within_2_s_on_sigterm_in_one_line_and_resumes(tmp_path
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert "2 synthetic sessions" in again.stdout
+    # the folder holds seed 1's study: another seed is not passed off as resumed in it
+    before = {p: p.read_bytes() for p in data.rglob("*") if p.is_file()}
+    other = subprocess.run([*cmd, "--seed", "2"], capture_output=True, text=True, timeout=60)
+    assert other.returncode == 1
+    assert other.stderr.strip() == (
+        f"error: {data}: S01's plan is not this demo's (--seed 2; it was made with --seed 1): "
+        "give another --data for this seed, or its own seed to resume it"
+    )
+    assert {p: p.read_bytes() for p in data.rglob("*") if p.is_file()} == before
 
 
 def test_a_rig_that_ends_every_attempt_stops_the_session_and_the_same_command_resumes(

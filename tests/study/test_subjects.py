@@ -171,6 +171,7 @@ def test_a_plan_is_tied_to_its_protocol(tmp_path: Path) -> None:
     )
     edited = tmp_path / "paper.toml"  # the same protocol's file, changed since
     text = paper.source_text.replace("time_limit_s = 100.0", "time_limit_s = 90.0")
+    assert paper.path is not None
     edited.write_text(text.replace('"courses/', f'"{paper.path.resolve().parent}/courses/'))
     with pytest.raises(SubjectError, match="was planned with protocol paper") as err:
         make_plan(data, "A", load_protocol(edited))
