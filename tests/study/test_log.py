@@ -12,6 +12,7 @@ import sys
 import textwrap
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -353,26 +354,20 @@ def test_a_stop_as_the_file_is_created_finishes_it(tmp_path: Path, made: str) ->
         assert data.events()[0][2] == "interrupted before the trial started"
 
 
-def _alter_one_command(
+def _rewrite(
     src: Path,
     dst: Path,
-    alter: bool = True,
-    kind: str | None = None,
-    topic: str = "/controller",
-    meta: dict[str, str] | None = None,
-    after: int = 10**9,
-    drop: tuple[str, ...] = (),
+    message: Callable[[str, Message], bytes | None],
+    metadata: Callable[[dict[str, str]], dict[str, str]] = dict,
 ) -> None:
-    """Copy a log (valid CRCs: the mcap package writes it), changing the first field of one
-    ``topic`` message after ``after`` ns by 1e-6 (and the metadata's kind and ``meta``, without
-    the metadata keys ``drop``)."""
+    """Copy a log record by record (valid CRCs: the mcap package writes it): each message's data
+    as ``message(topic, record)`` gives it (None: left out), each metadata record's as
+    ``metadata`` gives it."""
     with src.open("rb") as f, dst.open("wb") as g:
         w = Writer(g)
         schemas: dict[int, int] = {}
         channels: dict[int, int] = {}
         topics: dict[int, str] = {}
-        done = False
-        changes = meta or {}
         for rec in StreamReader(f).records:
             if isinstance(rec, Header):
                 w.start(rec.profile, rec.library)
@@ -384,28 +379,49 @@ def _alter_one_command(
                 )
                 topics[rec.id] = rec.topic
             elif isinstance(rec, Metadata):
-                meta = dict(rec.metadata)
-                if kind is not None:
-                    meta["kind"] = kind
-                meta.update(changes)
-                for key in drop:
-                    meta.pop(key, None)
-                w.add_metadata(rec.name, meta)
+                w.add_metadata(rec.name, metadata(dict(rec.metadata)))
             elif isinstance(rec, Message):
-                data = rec.data
-                if (
-                    alter
-                    and not done
-                    and topics[rec.channel_id] == topic
-                    and rec.publish_time > after
-                ):
-                    first = "<" + SIGNALS[topic].types[0]  # the first field, as the file has it
-                    size = struct.calcsize(first)
-                    value = struct.unpack_from(first, data, 4)[0]
-                    data = data[:4] + struct.pack(first, value + 1e-6) + data[4 + size :]
-                    done = True
-                w.add_message(channels[rec.channel_id], rec.log_time, data, rec.publish_time)
+                data = message(topics[rec.channel_id], rec)
+                if data is not None:
+                    cid = channels[rec.channel_id]
+                    w.add_message(cid, rec.log_time, data, rec.publish_time, rec.sequence)
         w.finish()
+
+
+def _alter_one_command(
+    src: Path,
+    dst: Path,
+    alter: bool = True,
+    kind: str | None = None,
+    topic: str = "/controller",
+    meta: dict[str, str] | None = None,
+    after: int = 10**9,
+    drop: tuple[str, ...] = (),
+) -> None:
+    """Copy a log, changing the first field of one ``topic`` message after ``after`` ns by 1e-6
+    (and the metadata's kind and ``meta``, without the metadata keys ``drop``)."""
+    done = False
+
+    def message(name: str, rec: Message) -> bytes:
+        nonlocal done
+        data = rec.data
+        if alter and not done and name == topic and rec.publish_time > after:
+            first = "<" + SIGNALS[topic].types[0]  # the first field, as the file has it
+            size = struct.calcsize(first)
+            value = struct.unpack_from(first, data, 4)[0]
+            data = data[:4] + struct.pack(first, value + 1e-6) + data[4 + size :]
+            done = True
+        return data
+
+    def metadata(record: dict[str, str]) -> dict[str, str]:
+        if kind is not None:
+            record["kind"] = kind
+        record.update(meta or {})
+        for key in drop:
+            record.pop(key, None)
+        return record
+
+    _rewrite(src, dst, message, metadata)
     assert done or not alter
 
 
@@ -582,31 +598,12 @@ def _cut_after(src: Path, dst: Path, at_ns: int, lose_ns: int | None = None) -> 
     """A copy of ``src`` as a crash would leave it just after every message of the instant
     ``at_ns`` was written: complete chunks up to there, no end record (and, to see it found,
     without the /tf message of ``lose_ns``)."""
-    with src.open("rb") as f, dst.open("wb") as g:
-        w = Writer(g)
-        schemas: dict[int, int] = {}
-        channels: dict[int, int] = {}
-        topics: dict[int, str] = {}
-        for rec in StreamReader(f).records:
-            if isinstance(rec, Header):
-                w.start(rec.profile, rec.library)
-            elif isinstance(rec, Schema):
-                schemas[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-            elif isinstance(rec, Channel):
-                channels[rec.id] = w.register_channel(
-                    rec.topic, rec.message_encoding, schemas[rec.schema_id]
-                )
-                topics[rec.id] = rec.topic
-            elif isinstance(rec, Metadata):
-                w.add_metadata(rec.name, dict(rec.metadata))
-            elif isinstance(rec, Message) and rec.log_time <= at_ns:
-                if rec.log_time == lose_ns and topics[rec.channel_id] == "/tf":
-                    continue
-                w.add_message(
-                    channels[rec.channel_id], rec.log_time, rec.data, rec.publish_time,
-                    rec.sequence,
-                )  # fmt: skip
-        w.finish()
+
+    def message(name: str, rec: Message) -> bytes | None:
+        late = rec.log_time > at_ns or (rec.log_time == lose_ns and name == "/tf")
+        return None if late else rec.data
+
+    _rewrite(src, dst, message)
     raw = dst.read_bytes()
     # the footer (opcode, length, summary start, summary offset start, CRC) before the magic
     summary_start = struct.unpack_from("<Q", raw, len(raw) - 8 - 29 + 9)[0]

@@ -317,7 +317,8 @@ def test_a_changed_lab_name_keeps_its_revision_and_refuses_what_no_profile_has()
 
 def test_the_study_folders_readme_makes_a_pilot_protocol_a_mouse_can_run(tmp_path: Path) -> None:
     """``study init``'s README sent a person to ``--rig sim-person`` with the paper protocol,
-    which the mouse cannot run (its H conditions need a force); its recipe makes one that can."""
+    which the mouse cannot run (its H conditions need a force); the folder's pilot protocol (the
+    built-in one, copied) can, and the README's command names it."""
     from study.init import init_study
     from study.rig import check_rig_protocol
 
@@ -329,12 +330,7 @@ def test_the_study_folders_readme_makes_a_pilot_protocol_a_mouse_can_run(tmp_pat
     paper = folder / "protocols" / "paper.toml"
     with pytest.raises(RigError, match="need a haptic force"):
         check_rig_protocol(mouse, load_protocol(str(paper)))
-    # the recipe, as the README words it: name = "pilot", and substitute = "pull" under [haptic]
-    assert 'a copy of `paper.toml` with `name = "pilot"`' in readme
     assert '`substitute = "pull"`' in readme
-    text = paper.read_text().replace('name = "paper"', 'name = "pilot"', 1)
-    text = text.replace("[haptic]\n", '[haptic]\nsubstitute = "pull"\n', 1)
-    (folder / "protocols" / "pilot.toml").write_text(text)
-    pilot = load_protocol(str(folder / "protocols" / "pilot.toml"))
+    pilot = load_protocol(str(folder / "protocols" / "pilot.toml"))  # the folder's own copy
     assert pilot.name == "pilot"
     check_rig_protocol(mouse, pilot)  # the mouse can run it
