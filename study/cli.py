@@ -176,13 +176,9 @@ def demo(
         with _terminate_as_interrupt():
             lines = run_synthetic_study(data, proto, subjects, seed, jobs, the_rig)
     except KeyboardInterrupt:
-        import shlex
-
-        words = ["study", "demo", "--subjects", str(subjects), "--seed", str(seed)]
-        for name, value, default in (("--protocol", protocol, "paper"), ("--rig", rig, "sim-lab"),
-                                     ("--data", str(data), "data")):  # fmt: skip
-            words += [name, value] if value != default else []
-        raise _stopped(f"error: interrupted; '{shlex.join(words)}' resumes") from None
+        again = _resume_command(["demo", "--subjects", str(subjects), "--seed", str(seed)],
+                                protocol, rig, data)  # fmt: skip
+        raise _stopped(f"error: interrupted; '{again}' resumes") from None
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, DemoError) as exc:
         raise _fail(str(exc)) from None
     typer.echo("\n".join(lines))
@@ -780,26 +776,23 @@ def run(
                 data, subject, proto, on_event=typer.echo, console=console, rig=the_rig, live=view
             )
     except KeyboardInterrupt:
-        again = _resume_command(subject, protocol, rig, data)
+        again = _resume_command(["run", "--subject", subject], protocol, rig, data)
         raise _stopped(f"error: interrupted; '{again}' resumes") from None
     except (ProtocolError, SubjectError, StoreError, LogError, RigError, ScreenError) as exc:
         raise _fail(str(exc)) from None
     typer.echo(f"{subject}: session complete")
 
 
-def _resume_command(subject: str, protocol: str, rig: str, data: Path) -> str:
-    """The command that resumes this session: the options it was given, but the defaults (a
-    session resumed on another rig or protocol is refused, so the hint must name them)."""
+def _resume_command(words: list[str], protocol: str, rig: str, data: Path) -> str:
+    """The command that resumes an interrupted one: ``study`` ``words`` and the options it was
+    given but the defaults (resumed on another rig, protocol or seed it is refused, so the hint
+    must name them)."""
     import shlex
 
-    words = ["study", "run", "--subject", subject]
-    if protocol != "paper":
-        words += ["--protocol", protocol]
-    if rig != "sim-lab":
-        words += ["--rig", rig]
-    if data != Path("data"):
-        words += ["--data", str(data)]
-    return shlex.join(words)
+    for name, value, default in (("--protocol", protocol, "paper"), ("--rig", rig, "sim-lab"),
+                                 ("--data", str(data), "data")):  # fmt: skip
+        words = [*words, name, value] if value != default else words
+    return shlex.join(["study", *words])
 
 
 @app.command()
