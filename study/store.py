@@ -148,6 +148,28 @@ def unlisted(folder: Path, known: dict[str, str] | None = None) -> tuple[list[st
 LOCK_NAME = ".session.lock"
 
 
+def session_holder(folder: Path) -> str | None:
+    """Who holds a subject's folder for a session (``SubjectLock``: ``"study run, pid 12 on lab
+    since 10:02:03"``), or None when no session runs there; taking nothing, changing nothing."""
+    import fcntl
+
+    try:
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        try:
+            holder = (folder / LOCK_NAME).read_text(encoding="utf-8", errors="replace").strip()
+        except OSError:
+            holder = ""
+        return holder or "a session, starting"
+    finally:
+        os.close(fd)  # a shared lock taken goes with it
+    return None
+
+
 class LockedError(StoreError):
     """Another process holds the subject's lock."""
 

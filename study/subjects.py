@@ -298,12 +298,16 @@ def status(data: Path, subject: str | None = None) -> list[str]:
 
 
 def _manifest_note(sdir: Path) -> str:
-    """What the status says of files the manifest does not list, or whose bytes changed."""
-    from study.store import unlisted
+    """What the status says of files the manifest does not list, or whose bytes changed. While a
+    session runs, the file it is writing is not listed yet: no alarm for it, the session said."""
+    from study.store import session_holder, unlisted
 
     missing, changed = unlisted(sdir)
     note = ""
-    if missing:
+    running = session_holder(sdir)
+    if running is not None:
+        note += f"; session running ({running}): files it has not listed yet are not checked"
+    elif missing:
         note += f"; NOT IN THE MANIFEST: {', '.join(missing)}"
     if changed:
         note += f"; CHANGED OR GONE SINCE RECORDED: {', '.join(changed)}"

@@ -30,7 +30,7 @@ from study.analysis.extract import METRICS, LogSummary, summarize_log
 from study.forms import TLX_ITEMS
 from study.log import LogError
 from study.protocol import attempt_failed
-from study.store import StoreError, read, sha256_file, unlisted
+from study.store import StoreError, read, session_holder, sha256_file, unlisted
 
 ATTEMPT_FILE = re.compile(r"attempt-(\d+)\.json")
 #: The modules a log's summary comes from (study.analysis.extract and what it uses to read and
@@ -444,6 +444,11 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         prefix = f"{sid}/"
         known = {k[len(prefix) :]: v for k, v in hashes.items() if k.startswith(prefix)}
         missing_files, changed = unlisted(data / sid, known)
+        running = session_holder(data / sid)
+        if running is not None:  # the file it is writing is not listed yet: no alarm for it
+            missing_files = []
+            manifest.append(Problem(sid, f"a session is running ({running}): the files it has "
+                                         "not listed yet are not checked"))  # fmt: skip
         manifest += [Problem(prefix + f, "not in the subject's manifest") for f in missing_files]
         manifest += [
             Problem(prefix + f, "changed or gone since the manifest listed it") for f in changed

@@ -185,3 +185,33 @@ def test_records_are_never_overwritten(tmp_path: Path) -> None:
         write_new(path, {"a": 2})
     assert json.loads(path.read_text()) == {"a": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]  # no temp files left behind
+
+
+def test_a_running_sessions_unlisted_file_is_no_alarm_and_is_one_after(tmp_path: Path) -> None:
+    """While a session runs it writes its attempt's log before it lists it: the status and the
+    report say a session is running (who, from its lock) instead of 'not in the manifest', and
+    once it ends the same unlisted file is flagged again."""
+    from study.analysis.collect import collect
+    from study.store import SubjectLock
+    from study.subjects import status
+
+    data = tmp_path / "data"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    make_plan(data, "A", load_protocol("paper"), seed=2)
+    (data / "A" / "H-V").mkdir()
+    (data / "A" / "H-V" / "attempt-01.mcap").write_bytes(b"being written")
+    lock = SubjectLock(data / "A", "study run")  # as the session holds it (another open file)
+    try:
+        line = status(data, "A")[0]
+        assert "; session running (study run, pid " in line
+        assert "files it has not listed yet are not checked" in line
+        assert "NOT IN THE MANIFEST" not in line
+        study = collect(data)
+        assert [p.path for p in study.manifest] == ["A"]
+        assert study.manifest[0].reason.startswith("a session is running (study run, pid ")
+    finally:
+        lock.release()
+    assert status(data, "A")[0].endswith("; NOT IN THE MANIFEST: H-V/attempt-01.mcap")
+    assert [(p.path, p.reason) for p in collect(data).manifest] == [
+        ("A/H-V/attempt-01.mcap", "not in the subject's manifest")
+    ]
