@@ -75,8 +75,10 @@ def check_rig(rig: Rig) -> list[Finding]:
                     picture_size=screen.picture_size if screen is not None else (640, 480),
                     omega_sdk=rig.omega_sdk if rig.omega else None,
                 )
-            except HardwareError as exc:
-                return [*found, Finding(_which(str(exc)), False, str(exc))]
+            except HardwareError:
+                # not all of them open: each alone, so that every one that fails is named
+                size = screen.picture_size if screen is not None else (640, 480)
+                return [*found, *_open_each(rig, size)]
             try:
                 found += check_devices(devices, screen=screen)
             finally:
@@ -89,12 +91,26 @@ def check_rig(rig: Rig) -> list[Finding]:
     return found
 
 
-def _which(message: str) -> str:
-    """The device a driver's error names (its messages start with it)."""
-    for start, device in (("robot", "robots"), ("vicon", "mocap"), ("camera", "camera")):
-        if message.startswith(start):
-            return device
-    return "master"
+def _open_each(rig: Rig, picture_size: tuple[int, int]) -> list[Finding]:
+    """A finding per device of the real rig, each opened alone and closed again at once (when
+    they do not all open, none is exercised)."""
+    import contextlib
+
+    from study.hardware import OPEN_ERRORS, device_openers
+
+    assert rig.hardware is not None
+    found = []
+    omega_sdk = rig.omega_sdk if rig.omega else None
+    for name, open_device in device_openers(rig.hardware, picture_size, omega_sdk):
+        try:
+            device = open_device()
+        except OPEN_ERRORS as exc:
+            found.append(Finding(name, False, str(exc)))
+            continue
+        with contextlib.suppress(Exception):
+            device.close()
+        found.append(Finding(name, True, "opens (not exercised: another device does not)"))
+    return found
 
 
 def _screen(rig: Rig) -> ParticipantScreen:

@@ -17,7 +17,7 @@ import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from devices.interfaces import MasterDevice, Operator, PoseFrame
 from devices.omega import MasterError, OmegaMaster
@@ -137,6 +137,36 @@ class TrackedMocap:
         return None
 
 
+#: What a device's driver raises when it cannot open.
+OPEN_ERRORS = (LinkError, ViconError, CameraError, MasterError)
+
+
+def device_openers(
+    spec: HardwareSpec, picture_size: tuple[int, int], omega_sdk: str | None
+) -> list[tuple[str, Callable[[], Any]]]:
+    """Each device of the real rig by the name the check gives it, with how to open it: robot 1's
+    and robot 2's links, VICON, the camera, the Omega 3 (if the rig has one). Each opened object
+    has ``close``."""
+    r, m, c = spec.robots, spec.mocap, spec.camera
+
+    def link(port: str) -> Callable[[], RobotLink]:
+        return lambda: RobotLink(port, r.geometry, baud=r.baud, ack_timeout_s=r.ack_timeout_s,
+                                 max_in_flight=r.max_in_flight)  # fmt: skip
+
+    def camera() -> Webcam:
+        return Webcam(c.source, size=picture_size, rate_hz=c.rate_hz,
+                      jpeg_quality=c.jpeg_quality, loop=c.loop)  # fmt: skip
+
+    openers: list[tuple[str, Callable[[], Any]]] = [
+        *((f"robot {i + 1}", link(port)) for i, port in enumerate(r.ports)),
+        ("mocap", lambda: ViconTracker(m.objects, host=m.host, port=m.port, rate_hz=m.rate_hz)),
+        ("camera", camera),
+    ]
+    if omega_sdk is not None:
+        openers.append(("master", lambda: OmegaMaster(omega_sdk)))
+    return openers
+
+
 class Devices:
     """The real rig's devices for a session (open on construction; :meth:`close` them)."""
 
@@ -149,38 +179,18 @@ class Devices:
     ) -> None:
         self.spec = spec
         self._closers: list[Callable[[], None]] = []
-        r, m, c = spec.robots, spec.mocap, spec.camera
+        opened: dict[str, Any] = {}
         try:
-            links = []
-            for port in r.ports:
-                link = RobotLink(
-                    port,
-                    r.geometry,
-                    baud=r.baud,
-                    ack_timeout_s=r.ack_timeout_s,
-                    max_in_flight=r.max_in_flight,
-                )
-                self._closers.append(link.close)
-                links.append(link)
-            self.robots = SerialRobots(links[0], links[1])
-            tracker = ViconTracker(m.objects, host=m.host, port=m.port, rate_hz=m.rate_hz)
-            self._closers.append(tracker.close)
-            self.mocap = TrackedMocap(tracker, m.lost_after_s)
-            self.camera = Webcam(
-                c.source,
-                size=picture_size,
-                rate_hz=c.rate_hz,
-                jpeg_quality=c.jpeg_quality,
-                loop=c.loop,
-            )
-            self._closers.append(self.camera.close)
-            self.omega: OmegaMaster | None = None
-            if omega_sdk is not None:
-                self.omega = OmegaMaster(omega_sdk)
-                self._closers.append(self.omega.close)
-        except (LinkError, ViconError, CameraError, MasterError) as exc:
+            for name, open_device in device_openers(spec, picture_size, omega_sdk):
+                opened[name] = open_device()
+                self._closers.append(opened[name].close)
+        except OPEN_ERRORS as exc:
             self.close()
             raise HardwareError(str(exc)) from None
+        self.robots = SerialRobots(opened["robot 1"], opened["robot 2"])
+        self.mocap = TrackedMocap(opened["mocap"], spec.mocap.lost_after_s)
+        self.camera: Webcam = opened["camera"]
+        self.omega: OmegaMaster | None = opened.get("master")
 
     def close(self) -> None:
         """Stop the robots and release every device (the last opened first)."""

@@ -334,3 +334,43 @@ def test_the_study_folders_readme_makes_a_pilot_protocol_a_mouse_can_run(tmp_pat
     pilot = load_protocol(str(folder / "protocols" / "pilot.toml"))  # the folder's own copy
     assert pilot.name == "pilot"
     check_rig_protocol(mouse, pilot)  # the mouse can run it
+
+
+def test_study_check_names_every_real_device_that_does_not_open(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The real rig's devices open one after another; when one does not, the check opens each
+    alone so that the experimenter sees every one that fails (here both robots' ports and the
+    camera), not only the first, in one line per device, and nothing is left open."""
+    import re
+    import socket
+
+    from study.protocol import PROTOCOLS
+
+    text = (PROTOCOLS / "rigs" / "lab-hardware.toml").read_text()
+    text = text.replace('ports = ["/dev/ttyUSB0", "/dev/ttyUSB1"]',
+                        f'ports = ["{tmp_path}/robot1", "{tmp_path}/robot2"]')  # fmt: skip
+    text = text.replace('input = "omega"', 'input = "mouse"')
+    text = re.sub(r"\[master\]\n[^\n]*\n", "", text)
+    text = re.sub(r"^source = 0 ", f'source = "{tmp_path}/none.avi" ', text, flags=re.M)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # a free port for VICON's stream
+        s.bind(("", 0))
+        port = s.getsockname()[1]
+    text = text.replace("port = 51001", f"port = {port}")
+    rig = tmp_path / "bench.toml"
+    rig.write_text(text)
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # the participant's window, nobody sees
+    r = run_study("check", "--rig", str(rig))
+    assert r.returncode == 1
+    lines = r.stdout.splitlines()
+    assert [line[:12] for line in lines] == [
+        "ok   screen ", "FAIL robot 1", "FAIL robot 2", "ok   mocap  ", "FAIL camera "
+    ]  # fmt: skip
+    assert lines[1].endswith(f"robot port {tmp_path}/robot1: cannot open ([Errno 2] could not "
+                             f"open port {tmp_path}/robot1: [Errno 2] No such file or directory: "
+                             f"'{tmp_path}/robot1')")  # fmt: skip
+    assert lines[3] == "ok   mocap   opens (not exercised: another device does not)"
+    assert lines[4] == f"FAIL camera  camera {tmp_path}/none.avi: no such device or video file"
+    assert r.stderr.strip().startswith(f"error: rig bench: robot 1: robot port {tmp_path}/robot1")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:  # VICON's port was let go
+        s.bind(("", port))
