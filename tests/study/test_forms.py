@@ -15,6 +15,7 @@ import sys
 import termios
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -173,6 +174,17 @@ def _rate(t: Pty, steps: list[int]) -> None:
             t.keys(DOWN)
 
 
+def _save(t: Pty, path: Path) -> dict[str, Any]:
+    """From the last item: to Review, Enter, "y"; the command ends well; the saved answers."""
+    t.keys(DOWN)
+    t.keys(ENTER, settle="Save these answers?")
+    os.write(t.master, b"y")
+    code, err = t.finish()
+    assert code == 0, err
+    saved: dict[str, Any] = json.loads(path.read_text())
+    return saved
+
+
 def test_fill_review_and_save(data: Path) -> None:
     t = Pty("tlx", "A", "--condition", "h/v", "--failures", "2", "--data", str(data))
     t.read("NASA-TLX")
@@ -187,12 +199,7 @@ def test_fill_review_and_save(data: Path) -> None:
     assert "raw score 52.5" in t.screen
     t.keys("n", settle="Review and save")  # back to change one
     t.keys(UP, LEFT)  # frustration 60 -> 55
-    t.keys(DOWN)
-    t.keys(ENTER, settle="Save these answers?")
-    os.write(t.master, b"y")
-    code, err = t.finish()
-    assert code == 0, err
-    saved = json.loads((data / "A" / "tlx-H-V.json").read_text())
+    saved = _save(t, data / "A" / "tlx-H-V.json")
     assert saved["ratings"] == {
         "mental": 70,
         "physical": 0,
@@ -223,12 +230,7 @@ def test_a_window_too_small_for_the_form_asks_to_be_made_larger(data: Path) -> N
     t.read("Mental Demand")
     assert "make this window larger" not in t.screen
     _rate(t, [0, 1, 2, 3, 4, 5])  # 50, 55, ... 75
-    t.keys(DOWN)
-    t.keys(ENTER, settle="Save these answers?")
-    os.write(t.master, b"y")
-    code, err = t.finish()
-    assert code == 0, err
-    saved = json.loads((data / "A" / "tlx-NH-NV.json").read_text())
+    saved = _save(t, data / "A" / "tlx-NH-NV.json")
     assert saved["ratings"] == {"mental": 50, "physical": 55, "temporal": 60,
                                 "performance": 65, "effort": 70, "frustration": 75}  # fmt: skip
 
