@@ -150,7 +150,8 @@ LOCK_NAME = ".session.lock"
 
 def session_holder(folder: Path) -> str | None:
     """Who holds a subject's folder for a session (``SubjectLock``: ``"study run, pid 12 on lab
-    since 10:02:03"``), or None when no session runs there; taking nothing, changing nothing."""
+    since 10:02:03"``), or None when no session runs there. It writes nothing; it holds a shared
+    lock for an instant, so a session starting in that instant is refused as if one ran."""
     import fcntl
 
     try:
