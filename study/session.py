@@ -19,7 +19,7 @@ comes just before its attempts.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -158,16 +158,21 @@ def _same_participant(sdir: Path, subject: str, rig: Rig) -> None:
     lab's on the real rig), one session of two. Its runs' records say who ran them; refused
     before anything is written."""
     now = _who(not rig.person, rig.kind)
+    for path, record in _run_records(sdir):
+        then = _who(bool(record.get("synthetic", True)), str(record.get("rig", "simulated")))
+        if then != now:
+            raise RigError(
+                f"subject {subject}: the session was begun by {then} "
+                f"({path.relative_to(sdir)}), and rig {rig.name} seats {now}: resume it on "
+                "the rig it began on (--rig)"
+            )
+
+
+def _run_records(sdir: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """Every run's record of a subject's session, practice runs first, each in name order."""
     for pattern in ("*/practice-*.json", "*/attempt-*.json"):
         for path in sorted(sdir.glob(pattern)):
-            record = read(path)
-            then = _who(bool(record.get("synthetic", True)), str(record.get("rig", "simulated")))
-            if then != now:
-                raise RigError(
-                    f"subject {subject}: the session was begun by {then} "
-                    f"({path.relative_to(sdir)}), and rig {rig.name} seats {now}: resume it on "
-                    "the rig it began on (--rig)"
-                )
+            yield path, read(path)
 
 
 class Seat:
@@ -458,14 +463,13 @@ def _practised(
     if params is None:
         return None
     runs = hits = slow = 0
-    for pattern in ("*/practice-*.json", "*/attempt-*.json"):
-        for path in sdir.glob(pattern):
-            outcome = read(path).get("outcome")
-            runs += outcome != "aborted"
-            if path.parent == cdir:
-                hits += outcome == "collision"
-                # a practice run ends at its time (a timeout of its own): only attempts count
-                slow += outcome == "timeout" and pattern == "*/attempt-*.json"
+    for path, record in _run_records(sdir):
+        outcome = record.get("outcome")
+        runs += outcome != "aborted"
+        if path.parent == cdir:
+            hits += outcome == "collision"
+            # a practice run ends at its time (a timeout of its own): only attempts count
+            slow += outcome == "timeout" and path.name.startswith("attempt-")
     return protocol.population.learning.practised(params, runs, hits, slow)
 
 

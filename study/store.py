@@ -161,14 +161,18 @@ def session_holder(folder: Path) -> str | None:
     try:
         fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
     except BlockingIOError:
-        try:
-            holder = (folder / LOCK_NAME).read_text(encoding="utf-8", errors="replace").strip()
-        except OSError:
-            holder = ""
-        return holder or "a session, starting"
+        return _holder(folder) or "a session, starting"
     finally:
         os.close(fd)  # a shared lock taken goes with it
     return None
+
+
+def _holder(folder: Path) -> str:
+    """What the session holding ``folder`` says of itself in ``LOCK_NAME`` ("" before it has)."""
+    try:
+        return (folder / LOCK_NAME).read_text(encoding="utf-8", errors="replace").strip()
+    except OSError:
+        return ""
 
 
 class LockedError(StoreError):
@@ -195,12 +199,9 @@ class SubjectLock:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(self._fd)
-            try:
-                holder = self.info.read_text(encoding="utf-8", errors="replace").strip()
-            except OSError:
-                holder = ""
+            holder = _holder(folder) or "starting"
             raise LockedError(
-                f"{folder.name}: another session holds this subject ({holder or 'starting'}); "
+                f"{folder.name}: another session holds this subject ({holder}); "
                 "wait for it to end or stop it"
             ) from None
         since = time.strftime("%H:%M:%S")
