@@ -10,14 +10,57 @@ from controller.decomposition import quotient_distribution, shape_jacobian, shap
 from controller.gains import SymmetricGain
 from controller.kinematics import Vector
 
+#: Default length ``h_s`` of the stiffened potential, m (protocols/paper.toml sets it with
+#: ``[grasp] stiffening_length_m``; docs/controller.md, Eq 14).
+STIFFENING_LENGTH = 0.05
 
-def grasp_potential(h1: float, h2: float, K: SymmetricGain) -> float:
-    r"""Potential :math:`\varphi_h(h) = \tfrac12 h^T K h` in the units of ``K`` times m^2.
 
-    Positive definite (zero if and only if ``h = 0``) because ``K`` is.
+def stiffening_scale(K: SymmetricGain, length: float) -> float:
+    """``psi_s = kbar h_s^2 / 2`` with ``kbar`` the mean of ``K``'s eigenvalues: for ``K = k I``
+    the stiffening's ``psi / psi_s`` is ``|h|^2 / h_s^2``."""
+    return 0.25 * (K.k11 + K.k22) * length * length
+
+
+def grasp_potential(
+    h1: float,
+    h2: float,
+    K: SymmetricGain,
+    stiffening: float = 0.0,
+    length: float = STIFFENING_LENGTH,
+) -> float:
+    r"""Potential :math:`\varphi_h(h) = f(\psi)`, :math:`\psi = \tfrac12 h^T K h`, in the units of
+    ``K`` times m^2.
+
+    With ``stiffening`` :math:`\beta = 0` (the default) :math:`f(\psi) = \psi`: the quadratic
+    potential. Otherwise :math:`f(\psi) = (1 + \beta)\psi - \beta\psi_s
+    \ln(1 + \psi/\psi_s)`, whose slope :math:`f'(\psi) = 1 + \beta\psi/(\psi + \psi_s)`
+    (:func:`grasp_stiffness`) is 1 at ``h = 0`` and rises towards :math:`1 + \beta` far from it:
+    quadratic near ``h = 0``, as eq 14 asks, and stiffer beyond ``length`` (:math:`\psi_s =
+    \bar k\,h_s^2/2`, :math:`\bar k` the mean eigenvalue of ``K``). Positive definite (zero if
+    and only if ``h = 0``) because ``K`` is and ``f`` is increasing with ``f(0) = 0``.
     """
     g1, g2 = K.apply(h1, h2)
-    return 0.5 * (h1 * g1 + h2 * g2)
+    psi = 0.5 * (h1 * g1 + h2 * g2)
+    if stiffening == 0.0:
+        return psi
+    scale = stiffening_scale(K, length)
+    return (1.0 + stiffening) * psi - stiffening * scale * math.log1p(psi / scale)
+
+
+def grasp_stiffness(
+    h1: float,
+    h2: float,
+    K: SymmetricGain,
+    stiffening: float = 0.0,
+    length: float = STIFFENING_LENGTH,
+) -> float:
+    r"""Slope :math:`f'(\psi) = 1 + \beta\psi/(\psi + \psi_s)` of :func:`grasp_potential`, so
+    that its gradient is :math:`f'(\psi) K h`: 1 with ``stiffening`` 0, and within
+    :math:`[1, 1 + \beta)` otherwise."""
+    if stiffening == 0.0:
+        return 1.0
+    psi = 0.5 * (h1 * (K.k11 * h1 + K.k12 * h2) + h2 * (K.k12 * h1 + K.k22 * h2))
+    return 1.0 + stiffening * psi / (psi + stiffening_scale(K, length))
 
 
 def grasping_control_trig(
@@ -32,12 +75,15 @@ def grasping_control_trig(
     K: SymmetricGain,
     L: float,
     centring: float = 1.0,
+    stiffening: float = 0.0,
+    length: float = STIFFENING_LENGTH,
 ) -> tuple[float, float]:
     r"""Quotient command :math:`u_C` of eq 14 from ``h`` and precomputed sines and cosines.
 
     Notes
     -----
-    With :math:`g = K h = (\partial\varphi_h/\partial h)^T`,
+    With :math:`g = f'(\psi) K h = (\partial\varphi_h/\partial h)^T` (:func:`grasp_potential`;
+    :math:`f' = 1`, ``g = K h``, with ``stiffening`` 0),
 
     .. math:: u_C = -D_c^T(q)\,\Big[\frac{\partial h}{\partial q}\Big]^T g
 
@@ -61,9 +107,14 @@ def grasping_control_trig(
     K : potential gain, SPD
     L : squeezing distance, m
     centring : weight gamma > 0 of the second quotient component (1: as printed)
+    stiffening, length : beta >= 0 and h_s > 0 m of the stiffened potential (0: quadratic)
     """
     g1 = K.k11 * h1 + K.k12 * h2  # K.apply(h1, h2), written out for the compiled loop
     g2 = K.k12 * h1 + K.k22 * h2
+    if stiffening != 0.0:
+        slope = grasp_stiffness(h1, h2, K, stiffening, length)
+        g1 *= slope
+        g2 *= slope
     along2 = c2 * g1 + s2 * g2
     cross2 = s2 * g1 - c2 * g2
     LL = L * L
@@ -74,7 +125,12 @@ def grasping_control_trig(
 
 
 def grasping_control(
-    q: Vector | tuple[float, ...], K: SymmetricGain, L: float, centring: float = 1.0
+    q: Vector | tuple[float, ...],
+    K: SymmetricGain,
+    L: float,
+    centring: float = 1.0,
+    stiffening: float = 0.0,
+    length: float = STIFFENING_LENGTH,
 ) -> tuple[float, float]:
     """Quotient command ``uC`` of eq 14 at ``q`` (see :func:`grasping_control_trig`)."""
     h1, h2 = shape_map(q, L)
@@ -92,13 +148,23 @@ def grasping_control(
         K,
         L,
         centring,
+        stiffening,
+        length,
     )
 
 
-def grasping_control_matrix(q: Vector, K: SymmetricGain, L: float, centring: float = 1.0) -> Vector:
+def grasping_control_matrix(
+    q: Vector,
+    K: SymmetricGain,
+    L: float,
+    centring: float = 1.0,
+    stiffening: float = 0.0,
+    length: float = STIFFENING_LENGTH,
+) -> Vector:
     """Eq 14 evaluated literally with numpy matrices (reference for tests and benchmarks), its
-    second component weighted by ``centring`` (see :func:`grasping_control_trig`)."""
+    second component weighted by ``centring`` and its potential stiffened by ``stiffening``
+    (see :func:`grasping_control_trig`)."""
     h = np.array(shape_map(q, L))
-    grad = K.matrix() @ h
+    grad = grasp_stiffness(h[0], h[1], K, stiffening, length) * (K.matrix() @ h)
     weight = np.diag([1.0, centring])
     return np.asarray(-weight @ quotient_distribution(q, L).T @ shape_jacobian(q, L).T @ grad)

@@ -85,7 +85,14 @@ def reference_step(
             u1L_next = 0.0
 
     uL = np.array([u1L, u2L])
-    uC = grasping_control_matrix(q, config.grasp_gain, L, config.centring_gain)  # eq 14
+    uC = grasping_control_matrix(
+        q,
+        config.grasp_gain,
+        L,
+        config.centring_gain,
+        config.grasp_stiffening,
+        config.grasp_stiffening_length,
+    )  # eq 14
     u = decode_matrix(q, L) @ np.concatenate([uL, uC])  # eq 13
 
     # Feasible set mapped into the device space: image of (vd, wd) = (cos a, sin a / L).

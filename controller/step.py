@@ -18,7 +18,7 @@ from controller.decomposition import decode
 from controller.errors import ControllerConfigError
 from controller.feedback import feasible_component, feasible_direction, haptic_cue, mismatch
 from controller.gains import SymmetricGain
-from controller.grasping import grasping_control_trig
+from controller.grasping import STIFFENING_LENGTH, grasping_control_trig
 from controller.tracking import tracking_control, tracking_errors
 
 
@@ -42,6 +42,9 @@ class ControllerConfig:
     centring_gain : weight gamma of eq 14's second quotient component, the camera's centring
         (1: eq 14 as printed; see docs/controller.md): with the robots on one heading the
         camera centres at ``gamma k L^4`` per second while the distance closes at ``4 k``
+    grasp_stiffening, grasp_stiffening_length : beta >= 0 and h_s (m) of eq 14's potential
+        ``f(h^T K h / 2)``, whose slope ``1 + beta psi / (psi + psi_s)`` is 1 at ``h = 0`` (0: the
+        quadratic potential; controller.grasping.grasp_potential, docs/controller.md)
     dt : controller period, s (seed Section 4.1: about 500 Hz)
     force_limit : largest force the master device gives, N (Omega 3: 12 N continuous)
     bootstrap_eps : |u1L| below this (m/s) counts as ``u1L = 0`` for the bootstrapping of
@@ -68,6 +71,8 @@ class ControllerConfig:
     command_scale: float = 1.0
     rate_filter: float = 0.0
     centring_gain: float = 1.0
+    grasp_stiffening: float = 0.0
+    grasp_stiffening_length: float = STIFFENING_LENGTH
 
     def __post_init__(self) -> None:
         _positive("command_scale", self.command_scale, "command metres per handle metre")
@@ -78,6 +83,11 @@ class ControllerConfig:
         _positive("force_limit", self.force_limit, "N")
         _positive("bootstrap_eps", self.bootstrap_eps, "m/s")
         _positive("centring_gain", self.centring_gain, "(a weight)")
+        _positive("grasp_stiffening_length", self.grasp_stiffening_length, "m")
+        if not (math.isfinite(self.grasp_stiffening) and self.grasp_stiffening >= 0.0):
+            raise ControllerConfigError(
+                f"grasp_stiffening: must be a finite number >= 0, got {self.grasp_stiffening}"
+            )
         if not (self.max_turn_rate > 0.0):
             raise ControllerConfigError(
                 f"max_turn_rate: must be > 0 rad/s, got {self.max_turn_rate}"
@@ -194,7 +204,8 @@ def controller_step(
     return step_core(
         q, phi2_rate, xh, yh, gains.lam, gains.feedforward, gains.kh, config.L, config.dt,
         config.bootstrap_eps, config.eta1, config.eta2, config.grasp_gain, config.force_limit,
-        config.max_turn_rate, config.rate_filter, config.centring_gain, state,
+        config.max_turn_rate, config.rate_filter, config.centring_gain, config.grasp_stiffening,
+        config.grasp_stiffening_length, state,
     )  # fmt: skip
 
 
@@ -216,6 +227,8 @@ def step_core(
     max_turn_rate: float,
     rate_filter: float,
     centring_gain: float,
+    stiffening: float,
+    stiffening_length: float,
     state: ControllerState,
 ) -> ControllerOutput:
     """:func:`controller_step` with the gains and the configuration as plain values: scalar
@@ -271,7 +284,9 @@ def step_core(
 
     h1 = q[0] - q[3] - L * c2
     h2 = q[1] - q[4] - L * s2
-    uC1, uC2 = grasping_control_trig(h1, h2, c1, s1, c2, s2, ca, sa, grasp_gain, L, centring_gain)
+    uC1, uC2 = grasping_control_trig(
+        h1, h2, c1, s1, c2, s2, ca, sa, grasp_gain, L, centring_gain, stiffening, stiffening_length
+    )
     u = decode(u1L, u2L, uC1, uC2, ca, sa, L)
 
     fx, fy = feasible_direction(ca, sa, eta1, eta2, L)

@@ -317,10 +317,18 @@ def parse_protocol(text: str, base: Path | None = None, source: str = "protocol"
         )
     grasp = data.get("grasp", {})
     if not isinstance(grasp, dict):
-        raise ProtocolError("grasp: must be a table (centring_gain)")
-    _known(grasp, "grasp", {"centring_gain"})
+        raise ProtocolError(
+            "grasp: must be a table (centring_gain, stiffening, stiffening_length_m)"
+        )
+    _known(grasp, "grasp", {"centring_gain", "stiffening", "stiffening_length_m"})
     if "centring_gain" in grasp:
         given["centring_gain"] = _num(grasp, "centring_gain", "grasp", above=0.0, maximum=100.0)
+    if "stiffening" in grasp:
+        given["grasp_stiffening"] = _num(grasp, "stiffening", "grasp", minimum=0.0, maximum=100.0)
+    if "stiffening_length_m" in grasp:
+        given["grasp_stiffening_length"] = _num(
+            grasp, "stiffening_length_m", "grasp", above=0.0, maximum=1.0, unit="m"
+        )
     controller = dataclasses.replace(CALIBRATED, **given)
 
     trial = _table(data, "trial")

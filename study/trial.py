@@ -71,9 +71,13 @@ def parse_condition(text: str) -> tuple[bool, bool]:
 
 #: The controller's settings the synthetic participants are calibrated for (docs/calibration.md):
 #: eq 15's command space 2.5 x the handle, 1.6 (m/s)/m and 1.2 (rad/s)/m of command, the command's
-#: rates low-passed over 50 ms for the feedforward. The paper protocol states them; a protocol
-#: without ``[command]`` gets them.
-CALIBRATED = ControllerConfig(eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=0.05)
+#: rates low-passed over 50 ms for the feedforward; eq 14's potential stiffened (beta 2, h_s 5 cm:
+#: controller.grasping.grasp_potential). The paper protocol states them; a protocol without
+#: ``[command]`` or ``[grasp]`` gets them.
+CALIBRATED = ControllerConfig(
+    eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=0.05, grasp_stiffening=2.0,
+    grasp_stiffening_length=0.05,
+)  # fmt: skip
 
 
 @dataclass(frozen=True)

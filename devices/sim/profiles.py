@@ -97,7 +97,7 @@ _OMEGA3 = MasterProfile(
 
 #: Relative std of each wheel's slow traction variation in the lab profile: Table 1's |eL|RMS of
 #: 2.2 mm with one expert and the high gain is the lab's own (docs/calibration.md).
-TRACTION_STD = 0.06
+TRACTION_STD = 0.065
 
 LAB = LabProfile(
     name="lab",
@@ -163,13 +163,15 @@ PROFILES = {"ideal": IDEAL, "lab": LAB}
 
 #: What each profile's name meant in earlier revisions, for re-running the logs they recorded
 #: (a log's metadata says ``profile_revision``; one without it is revision 1). Revision 2 bounded
-#: the lab's traction variation (uniform, std TRACTION_STD; revision 1: normal, std 0.06).
-PROFILE_REVISION = 2
+#: the lab's traction variation (uniform, std 0.06; revision 1: normal, std 0.06); revision 3
+#: raised its std to TRACTION_STD, 6.5 %, with eq 14's stiffened potential (docs/calibration.md).
+PROFILE_REVISION = 3
 EARLIER_PROFILES = {
     ("lab", 1): dataclasses.replace(
         LAB,
         robot=dataclasses.replace(LAB.robot, traction_std=0.06, traction_shape="normal"),
     ),
+    ("lab", 2): dataclasses.replace(LAB, robot=dataclasses.replace(LAB.robot, traction_std=0.06)),
 }
 
 

@@ -105,12 +105,13 @@ TWO_PI = 2.0 * math.pi
 def controller_step_compiled(
     q: Any, phi2_rate: float, xh: float, yh: float, lam: Any, feedforward: bool, kh: float,
     L: float, dt: float, eps: float, eta1: float, eta2: float, grasp: Any, force_limit: float,
-    max_turn_rate: float, rate_filter: float, centring: float, state: Any,
+    max_turn_rate: float, rate_filter: float, centring: float, stiffening: float,
+    stiffening_length: float, state: Any,
 ) -> Any:  # fmt: skip
     """:func:`controller.step.step_core`, compiled (what the loop runs; for the tests)."""
     return step_core(
         q, phi2_rate, xh, yh, lam, feedforward, kh, L, dt, eps, eta1, eta2, grasp, force_limit,
-        max_turn_rate, rate_filter, centring, state,
+        max_turn_rate, rate_filter, centring, stiffening, stiffening_length, state,
     )  # fmt: skip
 
 
@@ -441,6 +442,7 @@ def run_compiled(  # the whole loop in one function, as the Python one
         ctrl[7],
         ctrl[8],
     )
+    stiffening, stiffening_length = ctrl[9], ctrl[10]
     # plant
     q = q0.copy()
     wheels = np.zeros(4)
@@ -828,7 +830,8 @@ def run_compiled(  # the whole loop in one function, as the Python one
                         lam, ff = gain_schedule((now - line2_ns) * 1e-9, high, low, window)
                     out = step_core(
                         qm, rate2, xh_c, yh_c, lam, ff, kh, L, dt, eps, eta1, eta2, grasp,
-                        force_limit, max_turn, rate_filter, centring, state,
+                        force_limit, max_turn, rate_filter, centring, stiffening,
+                        stiffening_length, state,
                     )  # fmt: skip
                     state = out.state
                     _send(now, out.u, pend, p_tail, radio_ns, w_r, w_half, w_lim, pwm_step)
@@ -1010,7 +1013,8 @@ def compiled_trial(setup: TrialSetup, log: BulkLog | None = None) -> TrialResult
     pp = np.array([getattr(person.p, n) for n in _NAMES], dtype=np.float64)
     ctrl = np.array(
         [cfg.L, cfg.dt, cfg.bootstrap_eps, cfg.eta1, cfg.eta2, cfg.force_limit,
-         cfg.max_turn_rate, cfg.rate_filter, cfg.centring_gain]
+         cfg.max_turn_rate, cfg.rate_filter, cfg.centring_gain, cfg.grasp_stiffening,
+         cfg.grasp_stiffening_length]
     )  # fmt: skip
     pieces = np.array(
         [[p.s0, p.length, p.x0, p.y0, p.heading0, p.turn, p.radius, p.cx, p.cy]

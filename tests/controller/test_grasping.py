@@ -10,13 +10,21 @@ from hypothesis import strategies as st
 
 from controller.decomposition import decode, shape_jacobian, shape_map
 from controller.gains import SymmetricGain
-from controller.grasping import grasp_potential, grasping_control, grasping_control_matrix
+from controller.grasping import (
+    grasp_potential,
+    grasp_stiffness,
+    grasping_control,
+    grasping_control_matrix,
+)
 from controller.kinematics import product_velocity
 from tests.strategies import angles, configurations, lengths, positions, spd_gains, speeds
 
 small = st.floats(-0.05, 0.05, allow_nan=False)
 #: eq 14's weight on the second quotient component (1: as printed)
 centrings = st.one_of(st.just(1.0), st.floats(0.2, 5.0))
+#: the stiffened potential's beta (0: quadratic, as printed) and its length h_s, m
+stiffenings = st.one_of(st.just(0.0), st.floats(0.01, 5.0))
+stiff_lengths = st.floats(0.005, 0.2)
 
 
 @given(spd_gains(), speeds, speeds)
@@ -29,31 +37,93 @@ def test_potential_is_positive_definite(K: SymmetricGain, h1: float, h2: float) 
     assert grasp_potential(0.0, 0.0, K) == 0.0
 
 
-@given(configurations, spd_gains(), lengths, centrings)
+@given(spd_gains(), small, small, stiffenings, stiff_lengths)
+def test_stiffened_potential_is_quadratic_near_zero_and_between_one_and_1_plus_beta_times_it(
+    K: SymmetricGain, h1: float, h2: float, beta: float, hs: float
+) -> None:
+    """f(psi) with f' = 1 + beta psi / (psi + psi_s): psi <= f(psi) <= (1 + beta) psi, so
+    positive definite; f'(0) = 1 (quadratic near h = 0, as eq 14 asks); the slope within [1,
+    1 + beta], rising with |h| along a ray."""
+    psi = grasp_potential(h1, h2, K)
+    value = grasp_potential(h1, h2, K, beta, hs)
+    assert psi * (1 - 1e-12) <= value <= (1 + beta) * psi * (1 + 1e-12) + 1e-300
+    slopes = [grasp_stiffness(t * h1, t * h2, K, beta, hs) for t in (0.0, 0.25, 0.5, 1.0, 2.0)]
+    assert slopes[0] == 1.0
+    assert all(1.0 <= x <= 1.0 + beta for x in slopes)
+    assert slopes == sorted(slopes)
+    # quadratic near zero: at |h| a thousandth of h_s, f(psi) / psi - 1 is about beta psi /
+    # (2 psi_s), at most beta (lambda_max / kbar) 1e-6 / 2
+    size = math.hypot(h1, h2)
+    assume(size > 1e-9)
+    t = 1e-3 * hs / size
+    quadratic = grasp_potential(t * h1, t * h2, K)
+    near = grasp_potential(t * h1, t * h2, K, beta, hs)
+    assert 0.0 <= near / quadratic - 1.0 <= beta * 1e-6 + 1e-9
+
+
+@given(spd_gains(), small, small, st.floats(0.01, 5.0), stiff_lengths)
+def test_stiffened_potential_gradient_is_its_slope_times_K_h(
+    K: SymmetricGain, h1: float, h2: float, beta: float, hs: float
+) -> None:
+    """The gradient eq 14 uses, f'(psi) K h, is the potential's (central differences in h), so
+    the closed loop keeps d phi_h / dt = -|uC|^2 (below)."""
+    step = 1e-7
+
+    def phi(x1: float, x2: float) -> float:
+        return grasp_potential(x1, x2, K, beta, hs)
+
+    numeric = [
+        (phi(h1 + step, h2) - phi(h1 - step, h2)) / (2 * step),
+        (phi(h1, h2 + step) - phi(h1, h2 - step)) / (2 * step),
+    ]
+    g = grasp_stiffness(h1, h2, K, beta, hs) * (K.matrix() @ np.array([h1, h2]))
+    scale = max(K.k11, K.k22) * (1 + beta)
+    np.testing.assert_allclose(numeric, g, rtol=1e-5, atol=1e-7 * scale)
+
+
+def test_stiffened_slope_at_the_length_is_1_plus_half_beta_for_an_isotropic_gain() -> None:
+    """For K = k I, psi / psi_s = |h|^2 / h_s^2: at |h| = h_s the slope is 1 + beta / 2, at
+    |h| = 3 h_s 1 + 0.9 beta (worked by hand)."""
+    K = SymmetricGain(10.0, 0.0, 10.0)
+    assert math.isclose(grasp_stiffness(0.03, 0.04, K, 2.0, 0.05), 2.0, rel_tol=1e-12)
+    assert math.isclose(grasp_stiffness(0.0, 0.15, K, 2.0, 0.05), 2.8, rel_tol=1e-12)
+    assert grasp_stiffness(0.0, 0.15, K, 0.0, 0.05) == 1.0
+
+
+@given(configurations, spd_gains(), lengths, centrings, stiffenings, stiff_lengths)
 def test_closed_form_matches_eq_14_as_written(
-    q: tuple[float, ...], K: SymmetricGain, L: float, gamma: float
+    q: tuple[float, ...], K: SymmetricGain, L: float, gamma: float, beta: float, hs: float
 ) -> None:
     np.testing.assert_allclose(
-        grasping_control(q, K, L, gamma),
-        grasping_control_matrix(np.array(q), K, L, gamma),
+        grasping_control(q, K, L, gamma, beta, hs),
+        grasping_control_matrix(np.array(q), K, L, gamma, beta, hs),
         rtol=1e-12,
         atol=1e-12,
     )
 
 
-@given(configurations, spd_gains(), lengths, speeds, speeds, centrings)
+@given(configurations, spd_gains(), lengths, speeds, speeds, centrings, stiffenings, stiff_lengths)
 def test_potential_decreases_at_rate_uC_squared_whatever_uL(
-    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float, gamma: float
+    q: tuple[float, ...],
+    K: SymmetricGain,
+    L: float,
+    uL1: float,
+    uL2: float,
+    gamma: float,
+    beta: float,
+    hs: float,
 ) -> None:
     """d phi_h / dt = -(uC1^2 + uC2^2 / gamma) whatever the locked command: |uC|^2 as printed
-    (gamma = 1), and negative definite in uC for every weight gamma > 0."""
+    (gamma = 1), and negative definite in uC for every weight gamma > 0, the quadratic
+    potential's or the stiffened one's (beta > 0)."""
     qa = np.array(q)
-    uC = grasping_control(q, K, L, gamma)
+    uC = grasping_control(q, K, L, gamma, beta, hs)
     a = q[2] - q[5]
     u = decode(uL1, uL2, uC[0], uC[1], math.cos(a), math.sin(a), L)
     qdot = product_velocity(qa, np.array(u))
     # Chain rule with the analytic gradient ...
-    grad = K.matrix() @ np.array(shape_map(q, L))
+    h = shape_map(q, L)
+    grad = grasp_stiffness(*h, K, beta, hs) * (K.matrix() @ np.array(h))
     rate = float(grad @ shape_jacobian(qa, L) @ qdot)
     expected = -(uC[0] ** 2 + uC[1] ** 2 / gamma)
     assert math.isclose(rate, expected, rel_tol=1e-9, abs_tol=1e-9)
@@ -62,7 +132,7 @@ def test_potential_decreases_at_rate_uC_squared_whatever_uL(
     eps = 1e-6 / max(1.0, float(np.linalg.norm(qdot)))
 
     def phi(x: np.ndarray) -> float:
-        return grasp_potential(*shape_map(x, L), K)
+        return grasp_potential(*shape_map(x, L), K, beta, hs)
 
     numeric = (phi(qa + eps * qdot) - phi(qa - eps * qdot)) / (2 * eps)
     assert math.isclose(numeric, expected, rel_tol=1e-5, abs_tol=1e-5)
@@ -75,9 +145,9 @@ def test_no_grasp_error_no_grasp_command(q: tuple[float, ...], K: SymmetricGain,
     assert np.allclose(grasping_control(on_shape, K, L), 0.0, atol=1e-9)
 
 
-@given(configurations, spd_gains(1.0, 20.0), lengths, speeds, speeds)
+@given(configurations, spd_gains(1.0, 20.0), lengths, speeds, speeds, stiffenings)
 def test_potential_decrease_along_a_continuous_trajectory(
-    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float
+    q: tuple[float, ...], K: SymmetricGain, L: float, uL1: float, uL2: float, beta: float
 ) -> None:
     """phi_h(t) - phi_h(0) = -int |uC|^2 dt along qdot = D_A decode(uL, uC(q)), integrated
     finely with RK4 (continuous time, no zero-order hold), for a constant locked command."""
@@ -87,18 +157,18 @@ def test_potential_decrease_along_a_continuous_trajectory(
     )
 
     def rates(s: np.ndarray) -> tuple[np.ndarray, float]:
-        uC = grasping_control(s, K, L)
+        uC = grasping_control(s, K, L, 1.0, beta, 0.01)
         a = s[2] - s[5]
         u = decode(uL1, uL2, uC[0], uC[1], math.cos(a), math.sin(a), L)
         return product_velocity(s, np.array(u)), uC[0] ** 2 + uC[1] ** 2
 
     def phi(s: np.ndarray) -> float:
-        return grasp_potential(*shape_map(s, L), K)
+        return grasp_potential(*shape_map(s, L), K, beta, 0.01)
 
     s = start
-    h = 2e-4
+    h = 2e-4 / (1 + beta)  # the stiffened loop is up to 1 + beta times faster
     integral = 0.0
-    for _ in range(1000):  # 0.2 s
+    for _ in range(1000):  # 0.2 s (as printed)
         k1, p1 = rates(s)
         k2, p2_ = rates(s + 0.5 * h * k1)
         k3, p3 = rates(s + 0.5 * h * k2)

@@ -21,6 +21,11 @@ from study.trial import TrialSetup, participant_params, run_trial
 
 
 def _run(condition: str, seconds: float = 30.0, **params: float):  # type: ignore[no-untyped-def]
+    return _run_seeded(condition, seconds, 3, params)
+
+
+def _run_seeded(condition: str, seconds: float, seed: int, params: dict[str, float]):  # type: ignore[no-untyped-def]
+    """One trial of participant 2's base style with ``params`` changed, at trial seed ``seed``."""
     base = dataclasses.replace(
         participant_params(3, 2), lapse_rate=0.0, caution=0.0, cue_threshold=0.0,
         force_threshold=0.0, restraint=0.0, hand_drift=0.0, difficulty_tolerance=0.0,
@@ -28,7 +33,7 @@ def _run(condition: str, seconds: float = 30.0, **params: float):  # type: ignor
     p = dataclasses.replace(base, **params)
     paper = load_protocol("paper")  # its command space and gains, where the styles matter
     return run_trial(
-        TrialSetup(condition=condition, seed=3, participant=2, participant_params=p,
+        TrialSetup(condition=condition, seed=seed, participant=2, participant_params=p,
                    time_limit=seconds, controller=paper.controller, high_gain=paper.high_gain,
                    low_gain=paper.low_gain)
     )  # fmt: skip
@@ -189,16 +194,19 @@ def test_a_driver_who_predicts_steers_better_only_where_its_model_is_right() -> 
     # predict_ahead: it steers on the angles it predicts, less the turning it expects its command
     # to make. A short prediction is good anticipation in every condition; a long one rests on
     # its model, which only a cue makes right: without one it expects the robots to turn as far
-    # as it commands and they turn less, so it under-steers, then over-corrects
+    # as it commands and they turn less, so it under-steers, then over-corrects. The mean of four
+    # trial seeds: one run's ||d||RMS varies with the lab's draw by a tenth or more
     d = {
-        (c, t): _run(c, seconds=40.0, predict_ahead=t).metrics.d_rms
+        (c, t): np.mean(
+            [_run_seeded(c, 40.0, k, {"predict_ahead": t}).metrics.d_rms for k in (3, 4, 5, 6)]
+        )
         for c in ("NH/NV", "NH/V")
         for t in (0.0, 0.3, 0.6)
     }
     for c in ("NH/NV", "NH/V"):
-        assert d[(c, 0.3)] < 0.85 * d[(c, 0.0)], c  # 0.61x and 0.76x at these seeds
-    assert d[("NH/NV", 0.6)] > 2.0 * d[("NH/V", 0.6)]  # 3.6x: the blind loop rings
-    assert d[("NH/V", 0.6)] < 1.2 * d[("NH/V", 0.0)]  # 1.03x: the cued one does not
+        assert d[(c, 0.3)] < 0.85 * d[(c, 0.0)], c  # 0.59x and 0.74x at these seeds
+    assert d[("NH/NV", 0.6)] > 2.0 * d[("NH/V", 0.6)]  # 3.1x: the blind loop rings
+    assert d[("NH/V", 0.6)] < 1.3 * d[("NH/V", 0.0)]  # 1.14x: the cued one does not
     assert ParticipantParams.predict_ahead == 0.0  # the default keeps the driver of before
 
 

@@ -61,6 +61,7 @@ def test_the_compiled_hypot_matches_on_a_million_pairs_across_magnitudes() -> No
     st.floats(0.0, 200.0),
     st.sampled_from([0.0, 0.05]),
     st.sampled_from([1.0, 2.0]),
+    st.sampled_from([0.0, 2.0]),
     states,
 )
 def test_the_compiled_controller_step_is_the_python_one(
@@ -73,16 +74,18 @@ def test_the_compiled_controller_step_is_the_python_one(
     kh: float,
     lag: float,
     centring: float,
+    stiffening: float,
     state: ControllerState,
 ) -> None:
     cfg = ControllerConfig(
-        eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=lag, centring_gain=centring
-    )
+        eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=lag, centring_gain=centring,
+        grasp_stiffening=stiffening, grasp_stiffening_length=0.03,
+    )  # fmt: skip
     want = controller_step(q, rate2, xh, yh, TrackingGains(lam, ff, kh), cfg, state)
     got = jit_step(
         q, rate2, xh, yh, lam, ff, kh, cfg.L, cfg.dt, cfg.bootstrap_eps, cfg.eta1, cfg.eta2,
         cfg.grasp_gain, cfg.force_limit, cfg.max_turn_rate, cfg.rate_filter, cfg.centring_gain,
-        state,
+        cfg.grasp_stiffening, cfg.grasp_stiffening_length, state,
     )  # fmt: skip
     assert bits(tuple(got)) == bits(tuple(want))
     assert int(got.mode) == int(want.mode)

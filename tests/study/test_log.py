@@ -510,6 +510,33 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     assert not verify(claimed).ok
 
 
+def test_a_log_of_revision_2_re_runs_on_the_traction_it_had(tmp_path: Path) -> None:
+    """Revision 3 raised the lab's traction variation (6 % to 6.5 %): a log of revision 2 says so
+    in its metadata, re-runs on revision 2's lab and verifies; claiming the current revision, it
+    does not."""
+    from devices.sim.profiles import PROFILE_REVISION, PROFILES, logged_revision, profile_named
+
+    def logged_revision_of(log: Path) -> int:
+        return logged_revision(read_log(log).metadata["trial"])
+
+    then, now = profile_named("lab@2"), PROFILES["lab"]
+    assert then is not None
+    assert PROFILE_REVISION == 3
+    assert (then.robot.traction_std, now.robot.traction_std) == (0.06, 0.065)
+    assert then.robot.traction_shape == now.robot.traction_shape == "uniform"
+    path = tmp_path / "then.mcap"
+    record_trial(TrialSetup(condition="H/V", seed=5, profile="lab@2", time_limit=3.0), path)
+    assert read_log(path).metadata["trial"]["profile_revision"] == "2"
+    old = tmp_path / "old.mcap"  # as the software of revision 2 wrote it: "lab", revision 2
+    _alter_one_command(path, old, alter=False, meta={"profile": "lab"})
+    assert (read_log(old).metadata["trial"]["profile"], logged_revision_of(old)) == ("lab", 2)
+    assert verify(old).ok
+    claimed = tmp_path / "claimed.mcap"
+    current = {"profile": "lab", "profile_revision": str(PROFILE_REVISION)}
+    _alter_one_command(path, claimed, alter=False, meta=current)
+    assert not verify(claimed).ok
+
+
 @pytest.mark.parametrize(
     ("key", "pools"),
     [

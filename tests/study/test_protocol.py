@@ -85,6 +85,15 @@ def test_a_protocol_sets_the_command_space() -> None:
     assert paper.centring_gain == 1.0
     weighted = bare.replace("[trial]", "[grasp]\ncentring_gain = 1.5\n\n[trial]", 1)
     assert parse_protocol(weighted, PROTOCOLS).controller.centring_gain == 1.5
+    # [grasp]: eq 14's stiffened potential (the calibrated beta 2 and 5 cm without it; 0 gives the
+    # quadratic one, as printed)
+    assert (paper.grasp_stiffening, paper.grasp_stiffening_length) == (2.0, 0.05)
+    assert "[grasp]" in PAPER
+    assert "[grasp]" not in bare
+    quadratic = bare.replace("[trial]", "[grasp]\nstiffening = 0\n\n[trial]", 1)
+    assert parse_protocol(quadratic, PROTOCOLS).controller.grasp_stiffening == 0.0
+    longer = bare.replace("[trial]", "[grasp]\nstiffening_length_m = 0.08\n\n[trial]", 1)
+    assert parse_protocol(longer, PROTOCOLS).controller.grasp_stiffening_length == 0.08
     with pytest.raises(ProtocolError, match="grasp: must be a table"):
         parse_protocol("grasp = 3\n" + bare, PROTOCOLS)
 
@@ -155,8 +164,12 @@ def test_a_protocol_sets_the_command_space() -> None:
         ("scale = 2.5", "scale = -2", r"command.scale: must be > 0 command metres"),
         ("rate_filter_s = 0.05", "rate_filter_s = -1", r"command.rate_filter_s: must be >= 0 s"),
         ("rate_filter_s = 0.05", "rate_filter_s = 5", r"command.rate_filter_s: must be <= 1 s"),
-        ("[trial]", "[grasp]\ncentring_gain = 0\n\n[trial]", r"grasp.centring_gain: must be > 0"),
-        ("[trial]", "[grasp]\ncentring = 2\n\n[trial]", r"grasp.centring: unknown key"),
+        ("stiffening =", "centring_gain = 0\nstiffening =", r"grasp.centring_gain: must be > 0"),
+        ("stiffening =", "centring = 2\nstiffening =", r"grasp.centring: unknown key"),
+        ("stiffening = 2.0", "stiffening = -1", r"grasp.stiffening: must be >= 0, got -1"),
+        ("stiffening = 2.0", "stiffening = true", r"grasp.stiffening: must be a number"),
+        ("stiffening_length_m = 0.05", "stiffening_length_m = 0", r"_length_m: must be > 0 m"),
+        ("stiffening_length_m = 0.05", "stiffening_length_m = 2", r"_length_m: must be <= 1 m"),
     ],
 )
 def test_bad_protocols_name_the_entry(old: str, new: str, message: str) -> None:

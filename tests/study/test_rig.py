@@ -220,7 +220,7 @@ def test_a_rig_changes_the_simulated_lab_and_its_logs_re_run_on_the_changed_lab(
     """A simulated rig's ``[lab.robot]`` (and ``[lab.mocap]``, ``[lab.master]``) change the
     profile figure by figure. Each log names the changed lab, so it re-runs on it and verifies,
     a study calls it by its changes, and the same log claiming the plain lab does not verify."""
-    from devices.sim.profiles import LAB, PROFILES, lab_label, profile_named
+    from devices.sim.profiles import LAB, PROFILE_REVISION, PROFILES, lab_label, profile_named
     from study.analysis.extract import summarize_log
     from study.record import verify
     from tests.study.test_log import _alter_one_command
@@ -246,9 +246,9 @@ def test_a_rig_changes_the_simulated_lab_and_its_logs_re_run_on_the_changed_lab(
     meta = read_log(log, ["/events"]).metadata["trial"]
     assert meta["profile"] == rig.profile
     assert verify(log).ok
-    label = "lab revision 2 with mocap.rate_hz=120, robot.speed_error_std=0.16, "
+    label = f"lab revision {PROFILE_REVISION} with mocap.rate_hz=120, robot.speed_error_std=0.16, "
     assert summarize_log(log).meta["lab"] == label + "robot.traction_std=0.0"
-    assert lab_label(rig.profile, 2) == label + "robot.traction_std=0.0"
+    assert lab_label(rig.profile, PROFILE_REVISION) == label + "robot.traction_std=0.0"
     plain = tmp_path / "plain.mcap"  # the same log claiming the lab as built in
     _alter_one_command(log, plain, alter=False, meta={"profile": "lab"})
     assert not verify(plain).ok
@@ -300,6 +300,10 @@ def test_a_changed_lab_name_keeps_its_revision_and_refuses_what_no_profile_has()
     # revision 1's lab, described as a change of today's: the same profile, figure for figure
     as_then = changed_name("lab", {"robot": {"traction_shape": "normal", "traction_std": 0.06}})
     assert profile_named(as_then) == EARLIER_PROFILES[("lab", 1)]
+    # revision 2's lab: today's with the traction's std at 6 %
+    assert profile_named(changed_name("lab", {"robot": {"traction_std": 0.06}})) == profile_named(
+        "lab@2"
+    )
     for x in (0.1 + 0.2, 1e16, 3e-7):  # every digit comes back, and no "+" of an exponent
         big = profile_named(changed_name("lab", {"robot": {"wheel_speed_limit": x}}))
         assert big is not None
