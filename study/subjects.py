@@ -13,7 +13,7 @@ import numpy as np
 
 from study import __version__
 from study.orders import latin_square_order, random_order
-from study.protocol import Protocol, attempt_failed
+from study.protocol import PROTOCOLS, Protocol, attempt_failed
 from study.store import StoreError, read, write_new
 
 ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,31}")
@@ -167,6 +167,16 @@ def consent_record(data: Path, subject: str) -> dict[str, Any]:
     return dict(rec)
 
 
+def _built_in(protocol: Protocol) -> bool:
+    """Whether ``protocol`` was read from the software's own files (not a study folder's copy)."""
+    if protocol.path is None:
+        return False
+    try:
+        return protocol.path.resolve().is_relative_to(PROTOCOLS.resolve())
+    except OSError:
+        return False
+
+
 def make_plan(
     data: Path,
     subject: str,
@@ -190,6 +200,14 @@ def make_plan(
             raise SubjectError(  # another protocol given, or none (the default, paper)
                 f"plan: {subject} was planned with protocol {plan.protocol}, not "
                 f"{protocol.name}: give it (--protocol {plan.protocol}, the file or the name)"
+            )
+        if plan.protocol_sha256 != protocol.sha256 and _built_in(protocol):
+            raise SubjectError(  # the file is the software's: another version planned it
+                f"plan: {subject} was planned with protocol {plan.protocol} "
+                f"({plan.protocol_sha256[:12]}) as another version of this software had it, "
+                f"not as this one has it ({protocol.sha256[:12]}): a subject's protocol does "
+                "not change; finish the subject with that version, or plan new subjects in "
+                "another data folder (--data)"
             )
         if plan.protocol_sha256 != protocol.sha256:
             raise SubjectError(

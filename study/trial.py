@@ -12,7 +12,7 @@ import gc
 import math
 from array import array
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, cast
 
 import numpy as np
@@ -71,13 +71,17 @@ def parse_condition(text: str) -> tuple[bool, bool]:
 
 #: The controller's settings the synthetic participants are calibrated for (docs/calibration.md):
 #: eq 15's command space 2.5 x the handle, 1.6 (m/s)/m and 1.2 (rad/s)/m of command, the command's
-#: rates low-passed over 50 ms for the feedforward; eq 14's potential stiffened (beta 2, h_s 5 cm:
-#: controller.grasping.grasp_potential). The paper protocol states them; a protocol without
-#: ``[command]`` or ``[grasp]`` gets them.
-CALIBRATED = ControllerConfig(
-    eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=0.05, grasp_stiffening=2.0,
-    grasp_stiffening_length=0.05,
-)  # fmt: skip
+#: rates low-passed over 50 ms for the feedforward. The paper protocol states them; a protocol
+#: without ``[command]`` gets them. Eq 14's potential is the protocol's own choice: without
+#: ``[grasp]`` it is quadratic, as printed (and as it was for protocol files written before the
+#: built-in ones stiffened it; see BUILT_IN).
+CALIBRATED = ControllerConfig(eta1=1.6, eta2=1.2, command_scale=2.5, rate_filter=0.05)
+#: The built-in protocols' controller (paper, pilot; performance has its own command space): the
+#: calibrated one with eq 14's potential stiffened (``[grasp] stiffening = 2``,
+#: ``stiffening_length_m = 0.05``; controller.grasping.grasp_potential), which the simulated
+#: lab's traction is calibrated with (docs/calibration.md). What a trial set up without a
+#: controller runs (``study sim``, the benchmarks).
+BUILT_IN = replace(CALIBRATED, grasp_stiffening=2.0, grasp_stiffening_length=0.05)
 
 
 @dataclass(frozen=True)
@@ -93,7 +97,7 @@ class TrialSetup:
     participant: int = 1
     profile: str = "lab"
     course: Course = field(default_factory=default_course)
-    controller: ControllerConfig = field(default_factory=lambda: CALIBRATED)
+    controller: ControllerConfig = field(default_factory=lambda: BUILT_IN)
     high_gain: SymmetricGain = SymmetricGain(4.5, 0.0, 4.5)
     low_gain: SymmetricGain = SymmetricGain(1.5, 0.0, 1.5)
     degrade: bool = True

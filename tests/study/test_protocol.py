@@ -68,9 +68,15 @@ def test_a_protocol_sets_the_command_space() -> None:
     assert paper.rate_filter == 0.05
     bare = re.sub(r"\[command\].*?\n\n(?=\[trial\])", "", PAPER, flags=re.S)
     assert "[command]" not in bare
-    from study.trial import CALIBRATED
+    from study.trial import BUILT_IN, CALIBRATED, TrialSetup
 
-    assert parse_protocol(bare, PROTOCOLS).controller == CALIBRATED == paper
+    # without [command] and [grasp]: the calibrated command space, eq 14's quadratic potential
+    assert parse_protocol(bare, PROTOCOLS).controller == CALIBRATED
+    assert CALIBRATED.grasp_stiffening == 0.0
+    assert paper == BUILT_IN
+    assert dataclasses.replace(BUILT_IN, grasp_stiffening=0.0) == CALIBRATED
+    assert TrialSetup(condition="H/V").controller == paper  # what study sim runs
+    assert load_protocol("pilot").controller == paper
     assert ControllerConfig() != CALIBRATED  # the controller's own defaults are its own
     text = bare.replace("[trial]", "[command]\neta1 = 3.5\neta2 = 2.5\n\n[trial]", 1)
     p = parse_protocol(text, PROTOCOLS)
@@ -85,9 +91,11 @@ def test_a_protocol_sets_the_command_space() -> None:
     assert paper.centring_gain == 1.0
     weighted = bare.replace("[trial]", "[grasp]\ncentring_gain = 1.5\n\n[trial]", 1)
     assert parse_protocol(weighted, PROTOCOLS).controller.centring_gain == 1.5
-    # [grasp]: eq 14's stiffened potential (the calibrated beta 2 and 5 cm without it; 0 gives the
-    # quadratic one, as printed)
+    # [grasp]: eq 14's stiffened potential (the built-in protocols' beta 2 and 5 cm; without the
+    # keys, or with stiffening 0, the quadratic one, as printed)
     assert (paper.grasp_stiffening, paper.grasp_stiffening_length) == (2.0, 0.05)
+    performance = load_protocol("performance").controller
+    assert (performance.grasp_stiffening, performance.grasp_stiffening_length) == (2.0, 0.05)
     assert "[grasp]" in PAPER
     assert "[grasp]" not in bare
     quadratic = bare.replace("[trial]", "[grasp]\nstiffening = 0\n\n[trial]", 1)

@@ -176,6 +176,18 @@ def test_a_plan_is_tied_to_its_protocol(tmp_path: Path) -> None:
     with pytest.raises(SubjectError, match="was planned with protocol paper") as err:
         make_plan(data, "A", load_protocol(edited))
     assert "put the file back as it was, or save the change as a new protocol" in str(err.value)
+    # a subject planned with another version's built-in protocol (as this software had paper.toml
+    # before an update, here the edited file), resumed with this version's: not the user's edit
+    add_subject(data, "B", consent_given=True, form_version="v1")
+    make_plan(data, "B", load_protocol(edited))
+    with pytest.raises(SubjectError) as err:
+        make_plan(data, "B", paper)
+    assert str(err.value) == (
+        f"plan: B was planned with protocol paper ({load_protocol(edited).sha256[:12]}) as "
+        f"another version of this software had it, not as this one has it "
+        f"({paper.sha256[:12]}): a subject's protocol does not change; finish the subject with "
+        "that version, or plan new subjects in another data folder (--data)"
+    )
 
 
 def test_records_are_never_overwritten(tmp_path: Path) -> None:
