@@ -21,6 +21,12 @@ def stiffening_scale(K: SymmetricGain, length: float) -> float:
     return 0.25 * (K.k11 + K.k22) * length * length
 
 
+def quadratic_potential(h1: float, h2: float, K: SymmetricGain) -> float:
+    """``psi = h^T K h / 2``: eq 14's quadratic potential, and what the stiffened one is a
+    function of (written out, for the compiled loop)."""
+    return 0.5 * (h1 * (K.k11 * h1 + K.k12 * h2) + h2 * (K.k12 * h1 + K.k22 * h2))
+
+
 def grasp_potential(
     h1: float,
     h2: float,
@@ -39,8 +45,7 @@ def grasp_potential(
     \bar k\,h_s^2/2`, :math:`\bar k` the mean eigenvalue of ``K``). Positive definite (zero if
     and only if ``h = 0``) because ``K`` is and ``f`` is increasing with ``f(0) = 0``.
     """
-    g1, g2 = K.apply(h1, h2)
-    psi = 0.5 * (h1 * g1 + h2 * g2)
+    psi = quadratic_potential(h1, h2, K)
     if stiffening == 0.0:
         return psi
     scale = stiffening_scale(K, length)
@@ -59,7 +64,7 @@ def grasp_stiffness(
     :math:`[1, 1 + \beta)` otherwise."""
     if stiffening == 0.0:
         return 1.0
-    psi = 0.5 * (h1 * (K.k11 * h1 + K.k12 * h2) + h2 * (K.k12 * h1 + K.k22 * h2))
+    psi = quadratic_potential(h1, h2, K)
     return 1.0 + stiffening * psi / (psi + stiffening_scale(K, length))
 
 

@@ -20,6 +20,7 @@ shared(
     feedback.haptic_cue,
     tracking.tracking_errors,
     tracking.tracking_control,
+    grasping.quadratic_potential,
     grasping.stiffening_scale,
     grasping.grasp_stiffness,
     grasping.grasping_control_trig,
