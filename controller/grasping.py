@@ -64,7 +64,11 @@ def grasp_stiffness(
     :math:`[1, 1 + \beta)` otherwise."""
     if stiffening == 0.0:
         return 1.0
-    psi = quadratic_potential(h1, h2, K)
+    return stiffness_at(quadratic_potential(h1, h2, K), K, stiffening, length)
+
+
+def stiffness_at(psi: float, K: SymmetricGain, stiffening: float, length: float) -> float:
+    """:func:`grasp_stiffness` from ``psi = h^T K h / 2`` (for a caller that has ``K h``)."""
     return 1.0 + stiffening * psi / (psi + stiffening_scale(K, length))
 
 
@@ -116,8 +120,8 @@ def grasping_control_trig(
     """
     g1 = K.k11 * h1 + K.k12 * h2  # K.apply(h1, h2), written out for the compiled loop
     g2 = K.k12 * h1 + K.k22 * h2
-    if stiffening != 0.0:
-        slope = grasp_stiffness(h1, h2, K, stiffening, length)
+    if stiffening != 0.0:  # grasp_stiffness, from the K h at hand
+        slope = stiffness_at(0.5 * (h1 * g1 + h2 * g2), K, stiffening, length)
         g1 *= slope
         g2 *= slope
     along2 = c2 * g1 + s2 * g2

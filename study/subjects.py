@@ -196,24 +196,23 @@ def make_plan(
     path = sdir / "plan.json"
     if path.exists():
         plan = load_plan(data, subject)
-        if plan.protocol_sha256 != protocol.sha256 and plan.protocol != protocol.name:
-            raise SubjectError(  # another protocol given, or none (the default, paper)
-                f"plan: {subject} was planned with protocol {plan.protocol}, not "
-                f"{protocol.name}: give it (--protocol {plan.protocol}, the file or the name)"
-            )
-        if plan.protocol_sha256 != protocol.sha256 and _built_in(protocol):
-            raise SubjectError(  # the file is the software's: another version planned it
-                f"plan: {subject} was planned with protocol {plan.protocol} "
-                f"({plan.protocol_sha256[:12]}) as another version of this software had it, "
-                f"not as this one has it ({protocol.sha256[:12]}): a subject's protocol does "
-                "not change; finish the subject with that version, or plan new subjects in "
-                "another data folder (--data)"
-            )
         if plan.protocol_sha256 != protocol.sha256:
+            if plan.protocol != protocol.name:  # another protocol given, or none (paper)
+                raise SubjectError(
+                    f"plan: {subject} was planned with protocol {plan.protocol}, not "
+                    f"{protocol.name}: give it (--protocol {plan.protocol}, the file or the name)"
+                )
+            planned = f"plan: {subject} was planned with protocol {plan.protocol}"
+            if _built_in(protocol):  # the file is the software's: another version planned it
+                raise SubjectError(
+                    f"{planned} ({plan.protocol_sha256[:12]}) as another version of this software "
+                    f"had it, not as this one has it ({protocol.sha256[:12]}): a subject's "
+                    "protocol does not change; finish the subject with that version, or plan new "
+                    "subjects in another data folder (--data)"
+                )
             raise SubjectError(
-                f"plan: {subject} was planned with protocol {plan.protocol} "
-                f"({plan.protocol_sha256[:12]}), not this one ({protocol.sha256[:12]}): a "
-                "subject's protocol does not change; put the file back as it was, or save the "
+                f"{planned} ({plan.protocol_sha256[:12]}), not this one ({protocol.sha256[:12]}): "
+                "a subject's protocol does not change; put the file back as it was, or save the "
                 "change as a new protocol (another file and name) for new subjects"
             )
         return plan

@@ -22,6 +22,7 @@ shared(
     tracking.tracking_control,
     grasping.quadratic_potential,
     grasping.stiffening_scale,
+    grasping.stiffness_at,
     grasping.grasp_stiffness,
     grasping.grasping_control_trig,
     decomposition.decode,
