@@ -28,6 +28,15 @@ from typing import Protocol as Protocol_
 import numpy as np
 
 from devices.sim.participant import ParticipantParams
+from devices.sim.profiles import (
+    PROFILE_REVISION,
+    lab_label,
+    logged_revision,
+    profile_named,
+    revised_name,
+    revision_of,
+    unrevised_name,
+)
 from study.experience import from_record, respondent_bias, synthetic_survey, synthetic_tlx
 from study.forms import (
     FormAborted,
@@ -125,13 +134,16 @@ def run_session(
     sdir = subject_dir(data, subject)
     # one session per subject at a time (the lock goes with the process, even a killed one)
     lock = SubjectLock(sdir, "study run") if sdir.is_dir() else None
+    say = on_event or (lambda _msg: None)
     try:
         _same_participant(sdir, subject, rig)
+        profile = _same_lab(sdir, subject, rig, say)
     except BaseException:
         if lock is not None:
             lock.release()
         raise
-    seat = Seat(rig, protocol, console, on_event or (lambda _msg: None))
+    seat = Seat(rig, protocol, console, say)
+    seat.profile = profile
     seat.live = live  # a study.live.LiveView (--live): every attempt's log also feeds it
     seat.keep_logs = keep_logs
     try:
@@ -168,6 +180,66 @@ def _same_participant(sdir: Path, subject: str, rig: Rig) -> None:
             )
 
 
+def _same_lab(sdir: Path, subject: str, rig: Rig, say: Callable[[str], None]) -> str:
+    """The simulated lab a subject's runs go on (a profile name, devices.sim.profiles): the
+    rig's, or the revision of it the session began on, so that one subject's runs are all on
+    one lab (a session begun by an earlier version of the software finishes on its lab as that
+    version had it, and says so). A session begun on another lab (another profile, or a rig's
+    other changes to it), or on a revision this version cannot simulate, is refused before
+    anything is written. Each run's record names its lab; an earlier version's record does not,
+    and its log's metadata does. The real rig's runs have no profile."""
+    if rig.kind != "simulated":
+        return rig.profile
+    labs: dict[tuple[str, int], Path] = {}
+    for path, record in _run_records(sdir):
+        lab = _record_lab(path, record)
+        if lab is not None:
+            labs.setdefault(lab, path)
+    now = lab_label(rig.profile, PROFILE_REVISION)
+    for (name, revision), path in labs.items():
+        if unrevised_name(name) != rig.profile:
+            raise RigError(
+                f"subject {subject}: the session was begun on the simulated lab as "
+                f"{lab_label(name, revision)} ({path.relative_to(sdir)}), and rig {rig.name} "
+                f"runs {now}: resume it on the rig it began on (--rig)"
+            )
+    if not labs:
+        return rig.profile
+    (name, revision), path = max(labs.items(), key=lambda item: item[0][1])  # the latest
+    profile = revised_name(rig.profile, revision)
+    if revision > PROFILE_REVISION or profile_named(profile) is None:
+        raise RigError(
+            f"subject {subject}: the session was begun on the simulated lab as "
+            f"{lab_label(name, revision)} ({path.relative_to(sdir)}), which this version of "
+            "the software cannot simulate: finish it with the version that began it"
+        )
+    if revision != PROFILE_REVISION:
+        say(
+            f"subject {subject}: resumed on {lab_label(profile, revision)}, the lab it began "
+            f"on (this version's is revision {PROFILE_REVISION})"
+        )
+    return profile
+
+
+def _record_lab(path: Path, record: dict[str, Any]) -> tuple[str, int] | None:
+    """The simulated lab a run's record names (its profile name and revision), else its log's
+    (an earlier version's record), or None: a run on the real rig, or without a readable log."""
+    if record.get("rig", "simulated") != "simulated":
+        return None
+    if "lab" in record:
+        return str(record["lab"]), int(record["lab_revision"])
+    log = record.get("log")
+    if not log or not (path.parent / str(log)).is_file():
+        return None
+    try:
+        meta = read_log(path.parent / str(log), channels=()).metadata.get("trial", {})
+    except LogError:
+        return None
+    if meta.get("kind") != "simulation" or "profile" not in meta:
+        return None
+    return meta["profile"], logged_revision(meta)
+
+
 def _run_records(sdir: Path) -> Iterator[tuple[Path, dict[str, Any]]]:
     """Every run's record of a subject's session, practice runs first, each in name order."""
     for pattern in ("*/practice-*.json", "*/attempt-*.json"):
@@ -190,6 +262,9 @@ class Seat:
     ) -> None:
         self.rig, self.console, self.say = rig, console, say
         self.synthetic = not rig.person
+        #: the simulated lab's profile the trials run on: the rig's, or the revision of it the
+        #: session began on (_same_lab); "hardware" on the real rig
+        self.profile = rig.profile
         self.params: ParticipantParams | None = None  #: the synthetic participant, once planned
         self.screen: Any = None
         self.devices: Any = None  #: the real rig's devices, once open
@@ -212,8 +287,13 @@ class Seat:
 
     def describe(self) -> dict[str, Any]:
         """What the records say of the participant, the rig and the force display."""
+        lab = (
+            {"lab": self.profile, "lab_revision": revision_of(self.profile)}
+            if self.rig.kind == "simulated"
+            else {}
+        )
         if self.synthetic:
-            return {"synthetic": True}
+            return {"synthetic": True, **lab}
         display = "omega" if self.rig.omega else self.substitute or "none"
         return {
             "synthetic": False,
@@ -221,6 +301,7 @@ class Seat:
             "input": self.rig.input,
             "haptic_display": display,
             "rig": self.rig.kind,
+            **lab,
         }
 
     def lab(self, setup: TrialSetup, title: str) -> Any:
@@ -317,7 +398,7 @@ def _conditions(
 ) -> SessionProgress:
     """The practice, attempts and forms of every condition in the planned order, then the
     survey; whatever already exists on disk is not done again."""
-    say, console, params, profile = seat.say, seat.console, seat.params, seat.rig.profile
+    say, console, params, profile = seat.say, seat.console, seat.params, seat.profile
     sdir = subject_dir(data, subject)
     done: list[dict[str, Any]] = []
     identity = {"subject": subject, "protocol": protocol.name, "protocol_sha256": protocol.sha256}
@@ -720,7 +801,7 @@ def _practice(
     done = cdir / "practice.json"
     if done.exists():
         return
-    console, say, params, profile = seat.console, seat.say, seat.params, seat.rig.profile
+    console, say, params, profile = seat.console, seat.say, seat.params, seat.profile
     cond = protocol.condition(name)
     runs = _practice_records(cdir)
     ended_by = "synthetic participant, after its practice time"

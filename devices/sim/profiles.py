@@ -293,6 +293,13 @@ def revised_name(name: str, revision: int) -> str:
     return (f"{base}@{revision}" if (base, revision) in EARLIER_PROFILES else base) + plus + items
 
 
+def unrevised_name(name: str) -> str:
+    """``name`` without its ``@REVISION`` (``lab@2+robot.mass=1.0``: ``lab+robot.mass=1.0``):
+    which profile, with which changes, whatever the revision."""
+    base, plus, items = name.partition("+")
+    return base.partition("@")[0] + plus + items
+
+
 def lab_label(name: str, revision: int) -> str:
     """What a study calls the lab a log ran on: the profile's name (``NAME@1`` is ``NAME``) and
     the revision, such as ``lab revision 2``, and a rig's changes to it, such as ``lab

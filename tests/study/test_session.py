@@ -562,3 +562,105 @@ def test_a_rig_that_ends_every_attempt_stops_the_session_and_the_same_command_re
     with pytest.raises(RigError, match="3 attempts in a row"):
         run_session(data, "A", load_protocol("paper"))  # the rerun resumes: three more tries
     assert len(list((data / "A" / first).glob("attempt-*.json"))) == 7
+
+
+class _StopError(Exception):
+    """Ends a session in the middle (as a crash would), once its first attempt is recorded."""
+
+
+def _begun(data: Path, subject: str, profile: str | None = None) -> None:
+    """A session of ``subject`` stopped after its first attempt's record: on ``profile`` (the
+    lab as an earlier version of the software ran it) or the rig's."""
+    import study.session as session_module
+
+    add_subject(data, subject, consent_given=True, form_version="v1")
+    make_plan(data, subject, load_protocol("paper"), seed=3)
+
+    def stop(msg: str) -> None:
+        if ": attempt 1: " in msg:
+            raise _StopError
+
+    real = session_module._same_lab
+    if profile is not None:
+        session_module._same_lab = lambda *_args: profile
+    try:
+        with pytest.raises(_StopError):
+            run_session(data, subject, load_protocol("paper"), on_event=stop)
+    finally:
+        session_module._same_lab = real
+
+
+def test_a_session_begun_on_an_earlier_lab_finishes_on_it(tmp_path: Path) -> None:
+    """A subject begun on the lab as an earlier revision had it (here revision 2, its traction
+    6 % where this version's is 6.5 %) runs its remaining trials on that revision, not on this
+    version's, and says so: one subject, one lab. Each run's record names its lab."""
+    from devices.sim.profiles import PROFILE_REVISION
+
+    data = tmp_path / "data"
+    _begun(data, "E", profile="lab@2")
+    before = {p.name for p in (data / "E").glob("*/*.mcap")}
+    said: list[str] = []
+    run_session(data, "E", load_protocol("paper"), on_event=said.append)
+    assert said[0] == (
+        f"subject E: resumed on lab revision 2, the lab it began on (this version's is "
+        f"revision {PROFILE_REVISION})"
+    )
+    runs = sorted((data / "E").glob("*/attempt-*.json")) + sorted(
+        (data / "E").glob("*/practice-*.json")
+    )
+    assert len(runs) > len(before)  # the session went on
+    for rec_path in runs:
+        rec = json.loads(rec_path.read_text())
+        assert (rec["lab"], rec["lab_revision"]) == ("lab@2", 2), rec_path
+        meta = read_log(rec_path.with_name(rec["log"]), channels=()).metadata["trial"]
+        assert (meta["profile"], meta["profile_revision"]) == ("lab@2", "2"), rec_path
+
+
+def test_a_session_is_not_resumed_on_another_simulated_lab(tmp_path: Path) -> None:
+    """A session begun on the rig's lab and resumed on a rig that changes the lab (or on the
+    ideal one) would be one subject on two labs: refused in one line before anything is
+    written, from the CLI with exit 1. An earlier version's records, which do not name their
+    lab, are read by their logs' metadata; a lab this version cannot simulate is refused."""
+    from study.rig import RigError, load_rig
+    from study.session import _same_lab
+
+    data = tmp_path / "data"
+    _begun(data, "S")
+    rig = tmp_path / "dry.toml"
+    rig.write_text(
+        'kind = "simulated"\nprofile = "lab"\nparticipant = "synthetic"\n'
+        "[lab.robot]\ntraction_std = 0.0\n"
+    )
+    first = sorted((data / "S").glob("*/practice-*.json"))[0].relative_to(data / "S")
+    before = _tree(data)
+    result = run_study("run", "--subject", "S", "--data", str(data), "--rig", str(rig))
+    assert result.returncode == 1, result
+    assert result.stderr.strip() == (
+        f"error: subject S: the session was begun on the simulated lab as lab revision 3 "
+        f"({first}), and rig dry runs lab revision 3 with robot.traction_std=0.0: resume it on "
+        "the rig it began on (--rig)"
+    )
+    result = run_study("run", "--subject", "S", "--data", str(data), "--rig", "sim-ideal")
+    assert result.returncode == 1, result
+    assert "and rig sim-ideal runs ideal revision 3: resume it on" in result.stderr
+    assert _tree(data) == before  # nothing written
+    assert _same_lab(data / "S", "S", load_rig("sim-lab"), print) == "lab"
+    # An earlier version's records, without "lab": their logs say which.
+    for rec_path in (data / "S").glob("*/*-*.json"):
+        rec = json.loads(rec_path.read_text())
+        del rec["lab"], rec["lab_revision"]
+        rec_path.write_text(json.dumps(rec))
+    with pytest.raises(RigError, match="and rig dry runs lab revision 3 with"):
+        _same_lab(data / "S", "S", load_rig(rig), print)
+    assert _same_lab(data / "S", "S", load_rig("sim-lab"), print) == "lab"
+    # A revision this version does not know (a later version's).
+    rec_path = data / "S" / first
+    rec = {**json.loads(rec_path.read_text()), "lab": "lab", "lab_revision": 9}
+    rec_path.write_text(json.dumps(rec))
+    with pytest.raises(RigError) as caught:
+        _same_lab(data / "S", "S", load_rig("sim-lab"), print)
+    assert str(caught.value) == (
+        f"subject S: the session was begun on the simulated lab as lab revision 9 ({first}), "
+        "which this version of the software cannot simulate: finish it with the version that "
+        "began it"
+    )
