@@ -34,6 +34,13 @@ def simulate(
         raise TrialError(f"profile: must be one of {', '.join(PROFILES)}, got {profile!r}")
     from study.record import record_trial
 
+    if out is not None:  # its folders made, as compare's and export's are
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise TrialError(f"{out}: {out.parent} is a file, not a folder") from None
+        except OSError as exc:
+            raise TrialError(f"{out}: cannot create its folder ({exc.strerror})") from None
     if live is not None:
         options = {"wall_clock": True}
         if out is not None:

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from study import __version__
+from study.logread import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -92,6 +93,24 @@ def test_sim_prints_outcome_and_table_1_metrics() -> None:
     assert "||d|| MAX (m)" in out
     assert "after line 2" in out
     assert "(gain degradation starts)" in out
+
+
+def test_sim_makes_the_folders_of_its_out_file(tmp_path: Path) -> None:
+    """--out in a folder that does not exist yet: made, as compare's and export's are; one under
+    a file cannot be, and says so in one line (exit 1)."""
+    out = tmp_path / "new" / "deeper" / "t.mcap"
+    result = study("sim", "--seed", "2", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert read_log(out).complete
+    (tmp_path / "file").write_text("x")
+    bad = tmp_path / "file" / "t.mcap"
+    result = study("sim", "--seed", "2", "--out", str(bad))
+    assert result.returncode == 1
+    assert result.stderr.strip() == f"error: {bad}: {bad.parent} is a file, not a folder"
+    deeper = tmp_path / "file" / "x" / "t.mcap"
+    result = study("sim", "--seed", "2", "--out", str(deeper))
+    assert result.returncode == 1
+    assert result.stderr.strip() == f"error: {deeper}: cannot create its folder (Not a directory)"
 
 
 def test_sim_text_says_when_a_trial_does_not_degrade() -> None:
