@@ -13,6 +13,7 @@ import functools
 import hashlib
 import json
 import math
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,6 +24,7 @@ from typing import Any
 
 import pandas as pd
 
+from devices.sim.profiles import PROFILE_REVISION
 from study import __version__
 from study.analysis import stats
 from study.analysis.collect import Study, code_hash, collect, fork_is_safe
@@ -575,6 +577,14 @@ def _grasp_note(measured: pd.DataFrame) -> str:
             f" The attempts ran on the simulated lab as the rig changed it: {counts.index[0]}"
             " (docs/protocols.md, the rig)."
         )
+    if len(counts) == 1:
+        found = re.search(r" revision (\d+)", counts.index[0])
+        if found is not None and int(found.group(1)) != PROFILE_REVISION:
+            text += (
+                f" They ran on revision {found.group(1)} of the simulated lab, an earlier one "
+                f"than this version's ({PROFILE_REVISION}; docs/simulated-lab.md, Profile "
+                "revisions): a study run now would not draw the same lab."
+            )
     true_run = measured.get("eL_true_max_run", pd.Series(dtype=float)).dropna()
     if true_run.empty:
         return text + " These logs hold no ground truth."

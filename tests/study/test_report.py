@@ -111,6 +111,17 @@ def test_the_grasp_note_says_when_the_attempts_ran_on_different_labs() -> None:
     own = note(["lab revision 2 with robot.traction_std=0.04"] * 8)  # a rig's [lab.robot]
     assert "ran on the simulated lab as the rig changed it: lab revision 2 with robot." in own
     assert "largest true |eL| of a measured attempt is 9.0 mm" in mixed
+    # All on one earlier revision (a session begun before an upgrade finishes on it): said.
+    from devices.sim.profiles import PROFILE_REVISION
+
+    old = note(["lab revision 1"] * 8)
+    assert (
+        f"They ran on revision 1 of the simulated lab, an earlier one than this version's "
+        f"({PROFILE_REVISION};" in old
+    )
+    assert "an earlier one than" not in note([f"lab revision {PROFILE_REVISION}"] * 8)
+    assert "an earlier one than" not in mixed  # said by the count of each lab instead
+    assert "an earlier one than" not in note([""] * 8)
 
 
 def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> None:
