@@ -213,7 +213,7 @@ def _same_lab(sdir: Path, subject: str, rig: Rig, say: Callable[[str], None]) ->
             f"{lab_label(name, revision)} ({path.relative_to(sdir)}), which this version of "
             "the software cannot simulate: finish it with the version that began it"
         )
-    if revision != PROFILE_REVISION:
+    if profile != rig.profile:  # that lab has changed since (an unchanged one runs as it is)
         say(
             f"subject {subject}: resumed on {lab_label(profile, revision)}, the lab it began "
             f"on (this version's is revision {PROFILE_REVISION})"
@@ -226,8 +226,10 @@ def _record_lab(path: Path, record: dict[str, Any]) -> tuple[str, int] | None:
     (an earlier version's record), or None: a run on the real rig, or without a readable log."""
     if record.get("rig", "simulated") != "simulated":
         return None
-    if "lab" in record:
+    try:
         return str(record["lab"]), int(record["lab_revision"])
+    except (KeyError, TypeError, ValueError):
+        pass  # an earlier version's record (or one edited by hand): its log says
     log = record.get("log")
     if not log or not (path.parent / str(log)).is_file():
         return None

@@ -616,11 +616,35 @@ def test_a_session_begun_on_an_earlier_lab_finishes_on_it(tmp_path: Path) -> Non
         assert (meta["profile"], meta["profile_revision"]) == ("lab@2", "2"), rec_path
 
 
+def test_a_lab_unchanged_since_the_session_began_runs_as_it_is(tmp_path: Path) -> None:
+    """The ideal lab has not changed with the revisions: a session begun on it at revision 2
+    goes on on it without a word."""
+    from devices.sim.profiles import PROFILE_REVISION
+    from study.rig import load_rig
+    from study.session import _same_lab
+
+    sdir = tmp_path / "data" / "I"
+    (sdir / "NH-NV").mkdir(parents=True)
+    record = {"condition": "NH/NV", "run": 1, "synthetic": True, "lab": "ideal", "lab_revision": 2}
+    (sdir / "NH-NV" / "practice-01.json").write_text(json.dumps(record))
+    said: list[str] = []
+    assert _same_lab(sdir, "I", load_rig("sim-ideal"), said.append) == "ideal"
+    assert said == []
+    record = {**record, "lab": "lab@2"}  # the lab has: said, and run as it was
+    (sdir / "NH-NV" / "practice-01.json").write_text(json.dumps(record))
+    assert _same_lab(sdir, "I", load_rig("sim-lab"), said.append) == "lab@2"
+    assert said == [
+        "subject I: resumed on lab revision 2, the lab it began on (this version's is revision "
+        f"{PROFILE_REVISION})"
+    ]
+
+
 def test_a_session_is_not_resumed_on_another_simulated_lab(tmp_path: Path) -> None:
     """A session begun on the rig's lab and resumed on a rig that changes the lab (or on the
     ideal one) would be one subject on two labs: refused in one line before anything is
     written, from the CLI with exit 1. An earlier version's records, which do not name their
     lab, are read by their logs' metadata; a lab this version cannot simulate is refused."""
+    from devices.sim.profiles import PROFILE_REVISION
     from study.rig import RigError, load_rig
     from study.session import _same_lab
 
@@ -635,14 +659,15 @@ def test_a_session_is_not_resumed_on_another_simulated_lab(tmp_path: Path) -> No
     before = _tree(data)
     result = run_study("run", "--subject", "S", "--data", str(data), "--rig", str(rig))
     assert result.returncode == 1, result
+    rev = PROFILE_REVISION
     assert result.stderr.strip() == (
-        f"error: subject S: the session was begun on the simulated lab as lab revision 3 "
-        f"({first}), and rig dry runs lab revision 3 with robot.traction_std=0.0: resume it on "
-        "the rig it began on (--rig)"
+        f"error: subject S: the session was begun on the simulated lab as lab revision {rev} "
+        f"({first}), and rig dry runs lab revision {rev} with robot.traction_std=0.0: resume it "
+        "on the rig it began on (--rig)"
     )
     result = run_study("run", "--subject", "S", "--data", str(data), "--rig", "sim-ideal")
     assert result.returncode == 1, result
-    assert "and rig sim-ideal runs ideal revision 3: resume it on" in result.stderr
+    assert f"and rig sim-ideal runs ideal revision {rev}: resume it on" in result.stderr
     assert _tree(data) == before  # nothing written
     assert _same_lab(data / "S", "S", load_rig("sim-lab"), print) == "lab"
     # An earlier version's records, without "lab": their logs say which.
@@ -650,8 +675,12 @@ def test_a_session_is_not_resumed_on_another_simulated_lab(tmp_path: Path) -> No
         rec = json.loads(rec_path.read_text())
         del rec["lab"], rec["lab_revision"]
         rec_path.write_text(json.dumps(rec))
-    with pytest.raises(RigError, match="and rig dry runs lab revision 3 with"):
+    with pytest.raises(RigError, match=f"and rig dry runs lab revision {rev} with"):
         _same_lab(data / "S", "S", load_rig(rig), print)
+    assert _same_lab(data / "S", "S", load_rig("sim-lab"), print) == "lab"
+    # A record edited by hand: its log says too.
+    rec_path = data / "S" / first
+    rec_path.write_text(json.dumps({**json.loads(rec_path.read_text()), "lab_revision": "x"}))
     assert _same_lab(data / "S", "S", load_rig("sim-lab"), print) == "lab"
     # A revision this version does not know (a later version's).
     rec_path = data / "S" / first
