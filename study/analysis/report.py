@@ -24,7 +24,7 @@ from typing import Any
 
 import pandas as pd
 
-from devices.sim.profiles import PROFILE_REVISION
+from devices.sim.profiles import EARLIER_PROFILES, PROFILE_REVISION
 from study import __version__
 from study.analysis import stats
 from study.analysis.collect import Study, code_hash, collect, fork_is_safe
@@ -577,11 +577,11 @@ def _grasp_note(measured: pd.DataFrame) -> str:
             f" The attempts ran on the simulated lab as the rig changed it: {counts.index[0]}"
             " (docs/protocols.md, the rig)."
         )
-    if len(counts) == 1:
-        found = re.search(r" revision (\d+)", counts.index[0])
-        if found is not None and int(found.group(1)) != PROFILE_REVISION:
+    if len(counts) == 1:  # one lab, changed since (one unchanged since ran as it is now)
+        found = re.match(r"(\S+) revision (\d+)", counts.index[0])
+        if found is not None and (found.group(1), int(found.group(2))) in EARLIER_PROFILES:
             text += (
-                f" They ran on revision {found.group(1)} of the simulated lab, an earlier one "
+                f" They ran on revision {found.group(2)} of the simulated lab, an earlier one "
                 f"than this version's ({PROFILE_REVISION}; docs/simulated-lab.md, Profile "
                 "revisions): a study run now would not draw the same lab."
             )

@@ -122,6 +122,7 @@ def test_the_grasp_note_says_when_the_attempts_ran_on_different_labs() -> None:
     assert "an earlier one than" not in note([f"lab revision {PROFILE_REVISION}"] * 8)
     assert "an earlier one than" not in mixed  # said by the count of each lab instead
     assert "an earlier one than" not in note([""] * 8)
+    assert "an earlier one than" not in note(["ideal revision 1"] * 8)  # unchanged since
 
 
 def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> None:
