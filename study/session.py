@@ -61,7 +61,7 @@ from study.store import (
     sha256_file,
     write_new,
 )
-from study.subjects import Plan, make_plan, plural, subject_dir
+from study.subjects import Plan, make_plan, plural, same_named_file, subject_dir
 from study.trial import TrialResult, TrialSetup, run_trial
 
 
@@ -149,6 +149,10 @@ def run_session(
     try:
         seat.open()  # a window that cannot open is refused before anything is written
         plan = make_plan(data, subject, protocol)  # written first, or the existing one
+        if seat.synthetic:  # the pool it is drawn from (a person's session does not use it)
+            same_named_file(
+                plan, protocol, "pool", plan.population_sha256, protocol.population.sha256
+            )
         _sweep_manifest(sdir)
         seat.params = synthetic_params(plan, protocol.population)
         return _conditions(data, subject, protocol, plan, seat)

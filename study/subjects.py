@@ -130,6 +130,10 @@ class Plan:
     order_seed: int | None  #: for a random order
     subject_index: int | None  #: for a Latin square: the row used
     trial_seeds: tuple[int, ...]  #: one per condition, for the simulated lab
+    #: the SHA-256 of the course and of the synthetic participants' pool the protocol named
+    #: (None in a plan written before plans recorded them)
+    course_sha256: str | None = None
+    population_sha256: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -141,6 +145,8 @@ class Plan:
             "order_seed": self.order_seed,
             "subject_index": self.subject_index,
             "trial_seeds": list(self.trial_seeds),
+            "course_sha256": self.course_sha256,
+            "population_sha256": self.population_sha256,
         }
 
 
@@ -215,6 +221,7 @@ def make_plan(
                 "a subject's protocol does not change; put the file back as it was, or save the "
                 "change as a new protocol (another file and name) for new subjects"
             )
+        same_named_file(plan, protocol, "course", plan.course_sha256, protocol.course.sha256)
         return plan
     names = [c.name for c in protocol.conditions]
     order_seed = secrets.randbits(32) if seed is None else seed
@@ -234,12 +241,36 @@ def make_plan(
         order_seed=order_seed if protocol.order_policy == "random" else None,
         subject_index=index,
         trial_seeds=tuple(derived_seeds(order_seed, len(names))),
+        course_sha256=protocol.course.sha256,
+        population_sha256=protocol.population.sha256,
     )
     write_new(path, plan.as_dict())
     from study.store import append_manifest
 
     append_manifest(path.parent, path)
     return plan
+
+
+def same_named_file(plan: Plan, protocol: Protocol, what: str, then: str | None, now: str) -> None:
+    """Refuse (SubjectError) a subject whose protocol names another ``what`` file (its
+    ``course``, or the ``pool`` of synthetic participants) than the one it was planned with:
+    the protocol's own hash does not cover the files it names, and a subject's trials are all
+    on one course, by one participant. A plan from before plans recorded them (``then`` None)
+    is not checked."""
+    if then is None or then == now:
+        return
+    planned = f"plan: {plan.subject} was planned with protocol {plan.protocol}'s {what}"
+    if _built_in(protocol):
+        raise SubjectError(
+            f"{planned} ({then[:12]}) as another version of this software had it, not as this "
+            f"one has it ({now[:12]}): a subject's {what} does not change; finish the subject "
+            "with that version, or plan new subjects in another data folder (--data)"
+        )
+    raise SubjectError(
+        f"{planned} ({then[:12]}), not this one ({now[:12]}): a subject's {what} does not "
+        f"change; put the {what} file back as it was, or name the changed one in a new protocol "
+        "(another file and name) for new subjects"
+    )
 
 
 def derived_seeds(seed: int, n: int) -> list[int]:
@@ -258,6 +289,8 @@ def load_plan(data: Path, subject: str) -> Plan:
         order_seed=raw["order_seed"],
         subject_index=raw["subject_index"],
         trial_seeds=tuple(raw["trial_seeds"]),
+        course_sha256=raw.get("course_sha256"),
+        population_sha256=raw.get("population_sha256"),
     )
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from study.protocol import load_protocol
 from study.store import StoreError, write_new
-from study.subjects import SubjectError, add_subject, check_id, make_plan
+from study.subjects import SubjectError, add_subject, check_id, load_plan, make_plan
 
 
 def study(tmp: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -188,6 +188,73 @@ def test_a_plan_is_tied_to_its_protocol(tmp_path: Path) -> None:
         f"({paper.sha256[:12]}): a subject's protocol does not change; finish the subject with "
         "that version, or plan new subjects in another data folder (--data)"
     )
+
+
+def test_a_plan_is_tied_to_its_course_and_pool(tmp_path: Path) -> None:
+    """A study folder's protocol names its course and pool by path; the protocol's hash does
+    not cover them. A plan records theirs: a subject resumed after the course file changed is
+    refused, as is a synthetic participant's after its pool file changed (it would be another
+    participant), before anything is written; a person's session does not use the pool."""
+    import shutil
+
+    from study.session import run_session
+
+    data = tmp_path / "data"
+    folder = tmp_path / "study1"
+    (folder / "courses").mkdir(parents=True)
+    (folder / "populations").mkdir()
+    paper = load_protocol("paper")
+    assert paper.path is not None
+    built = paper.path.resolve().parent
+    shutil.copy(built / "courses" / "s-corridor.toml", folder / "courses" / "s-corridor.toml")
+    shutil.copy(built / "populations" / "default.toml", folder / "populations" / "pool.toml")
+    pool_table = '\n[participants]\npopulation = "populations/pool.toml"\n'
+    (folder / "paper.toml").write_text(paper.source_text + pool_table)
+    proto = load_protocol(folder / "paper.toml")
+    assert proto.population.path is not None
+    assert proto.population.path.parent == folder / "populations"
+    add_subject(data, "A", consent_given=True, form_version="v1")
+    plan = make_plan(data, "A", proto)
+    saved = json.loads((data / "A" / "plan.json").read_text())
+    assert saved["course_sha256"] == proto.course.sha256 == plan.course_sha256
+    assert saved["population_sha256"] == proto.population.sha256
+    assert load_plan(data, "A") == plan
+    course = folder / "courses" / "s-corridor.toml"
+    course.write_text(course.read_text() + "\n# moved nothing, but changed\n")
+    changed = load_protocol(folder / "paper.toml")
+    assert changed.sha256 == proto.sha256  # the protocol's own file is unchanged
+    before = _tree(data)
+    with pytest.raises(SubjectError) as err:
+        make_plan(data, "A", changed)
+    assert str(err.value) == (
+        f"plan: A was planned with protocol paper's course ({proto.course.sha256[:12]}), not "
+        f"this one ({changed.course.sha256[:12]}): a subject's course does not change; put the "
+        "course file back as it was, or name the changed one in a new protocol (another file "
+        "and name) for new subjects"
+    )
+    shutil.copy(built / "courses" / "s-corridor.toml", course)  # put back
+    pool = folder / "populations" / "pool.toml"
+    pool.write_text(pool.read_text() + "\n# changed\n")
+    with pytest.raises(SubjectError, match=r"planned with protocol paper's pool \("):
+        run_session(data, "A", load_protocol(folder / "paper.toml"))
+    assert _tree(data) == before
+    # the built-in protocol's course as another version of the software had it
+    add_subject(data, "B", consent_given=True, form_version="v1")
+    make_plan(data, "B", paper)
+    other = {**json.loads((data / "B" / "plan.json").read_text()), "course_sha256": "ab" * 32}
+    (data / "B" / "plan.json").write_text(json.dumps(other))
+    with pytest.raises(SubjectError) as err:
+        make_plan(data, "B", paper)
+    assert str(err.value) == (
+        f"plan: B was planned with protocol paper's course (abababababab) as another version of "
+        f"this software had it, not as this one has it ({paper.course.sha256[:12]}): a "
+        "subject's course does not change; finish the subject with that version, or plan new "
+        "subjects in another data folder (--data)"
+    )
+    # a plan written before plans recorded them is not checked
+    del saved["course_sha256"], saved["population_sha256"]
+    (data / "A" / "plan.json").write_text(json.dumps(saved))
+    assert make_plan(data, "A", load_protocol(folder / "paper.toml")).course_sha256 is None
 
 
 def test_records_are_never_overwritten(tmp_path: Path) -> None:
