@@ -247,6 +247,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "log": _rel(data, rec_path.with_name(str(rec.get("log", "")))),
                 "kh": None,
                 "lab": "",
+                "course_sha256": "",
                 "line2_s": None,
                 "segment": None,
             }
@@ -388,6 +389,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
                 "segment": s.segment,
                 "kh": m["kh"],
                 "lab": m.get("lab", ""),
+                "course_sha256": m.get("course_sha256", ""),
                 "usable": True,
             }
         )
@@ -415,6 +417,7 @@ def collect(data: Path, cache: Path | None = None, jobs: int = 2) -> Study:
         "segment",
         "kh",
         "lab",
+        "course_sha256",
         "synthetic",
         "operator",
         "haptic_display",

@@ -235,6 +235,9 @@ def write_report(
         n_versions, versions = _versions(subjects, study.planned_with)
         if n_versions > 1:
             console.append(f"{protocol}: {n_versions} versions of this protocol's file, pooled")
+        n_courses, courses = _courses(measured)
+        if n_courses > 1:
+            console.append(f"{protocol}: {n_courses} versions of its course's file, pooled")
         notes = [
             f"No measured attempt (left out of that condition's table): {unmeasured}."
             if unmeasured
@@ -242,6 +245,7 @@ def write_report(
             _kh_line(measured),
             _demographics_line(subjects, study.demographics),
             versions,
+            courses,
         ]
         for note in filter(None, notes):  # each its own paragraph
             md += ["", note]
@@ -696,6 +700,27 @@ def _versions(subjects: list[str], planned_with: dict[str, tuple[str, str]]) -> 
         f"**{len(by)} versions of this protocol's file**: its subjects were planned with files of "
         f"different SHA-256 ({parts}). Their attempts are pooled in every table and test below; "
         "a changed protocol is best saved under another name."
+    )
+
+
+def _courses(measured: pd.DataFrame) -> tuple[int, str]:
+    """How many versions of the course file the measured attempts ran on (their logs' SHA-256;
+    a protocol's own hash does not cover the course it names), and when more than one, the
+    warning that says whose attempts ran on which."""
+    shas = measured.get("course_sha256", pd.Series(dtype=str)).fillna("").astype(str)
+    by: dict[str, list[str]] = {}
+    for sha, subject in zip(shas, measured["subject"], strict=True):
+        if sha and subject not in by.setdefault(sha, []):
+            by[sha].append(subject)
+    if len(by) < 2:
+        return len(by), ""
+    parts = "; ".join(
+        f"{', '.join(ss)} on {sha[:12]}" for sha, ss in sorted(by.items(), key=lambda kv: kv[1])
+    )
+    return len(by), (
+        f"**{len(by)} versions of the course's file**: the measured attempts ran on course files "
+        f"of different SHA-256 ({parts}). They are pooled in every table and test below; a "
+        "changed course is best named by a new protocol."
     )
 
 

@@ -125,6 +125,27 @@ def test_the_grasp_note_says_when_the_attempts_ran_on_different_labs() -> None:
     assert "an earlier one than" not in note(["ideal revision 1"] * 8)  # unchanged since
 
 
+def test_the_report_says_when_the_attempts_ran_on_versions_of_the_course() -> None:
+    """Measured attempts whose logs name course files of different SHA-256 (a course edited
+    between subjects, which a protocol's own hash does not see) are said to be pooled, with
+    whose ran on which; one course (or logs that name none) says nothing."""
+    from study.analysis.report import _courses
+
+    one, two = "a" * 64, "b" * 64
+    frame = pd.DataFrame(
+        {"subject": ["S01", "S01", "S02", "S03"], "course_sha256": [one, one, two, one]}
+    )
+    n, text = _courses(frame)
+    assert n == 2
+    assert text == (
+        "**2 versions of the course's file**: the measured attempts ran on course files of "
+        f"different SHA-256 (S01, S03 on {one[:12]}; S02 on {two[:12]}). They are pooled in "
+        "every table and test below; a changed course is best named by a new protocol."
+    )
+    assert _courses(frame.assign(course_sha256=one)) == (1, "")
+    assert _courses(frame.assign(course_sha256="")) == (0, "")
+
+
 def test_a_constructed_log_gives_the_hand_computed_metrics(tmp_path: Path) -> None:
     path = tmp_path / "a.mcap"
     _write_log(path, subject="A", condition="H/V", e=0.002, ev=0.01, d=0.005, end_s=3.0)
@@ -660,6 +681,10 @@ def test_export_writes_one_tidy_row_per_attempt(demo_study: DemoStudy, tmp_path:
 
         usable = frame[frame["usable"].astype(bool)]
         assert set(usable["lab"]) == {f"lab revision {PROFILE_REVISION}"}  # from each log
+        from study.protocol import load_protocol
+
+        course = load_protocol("paper").course.sha256
+        assert set(usable["course_sha256"]) == {course}  # each log's course
         for sid, sha in frame.groupby("subject")["protocol_sha256"]:  # the plan's protocol file
             plan = json.loads((demo_study.data / str(sid) / "plan.json").read_text())
             assert set(sha) == {plan["protocol_sha256"]}
