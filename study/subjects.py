@@ -289,9 +289,14 @@ def load_plan(data: Path, subject: str) -> Plan:
         order_seed=raw["order_seed"],
         subject_index=raw["subject_index"],
         trial_seeds=tuple(raw["trial_seeds"]),
-        course_sha256=raw.get("course_sha256"),
-        population_sha256=raw.get("population_sha256"),
+        course_sha256=_sha(raw.get("course_sha256")),
+        population_sha256=_sha(raw.get("population_sha256")),
     )
+
+
+def _sha(value: object) -> str | None:
+    """A plan's recorded SHA-256, or None: none recorded (or not one, as a hand edit may leave)."""
+    return value if isinstance(value, str) else None
 
 
 def plural(n: int, thing: str) -> str:
