@@ -15,7 +15,7 @@ import json
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from functools import partial
 from multiprocessing import get_context
@@ -687,19 +687,13 @@ def _synthetic_note(a: pd.DataFrame) -> str:
 def _versions(subjects: list[str], planned_with: dict[str, tuple[str, str]]) -> tuple[int, str]:
     """How many versions of a protocol's file its subjects were planned with (its name kept, its
     text changed between them), and when more than one, the warning that says which."""
-    by: dict[str, list[str]] = {}
-    for s in subjects:
-        if s in planned_with:
-            by.setdefault(planned_with[s][1], []).append(s)
-    if len(by) < 2:
-        return len(by), ""
-    parts = "; ".join(
-        f"{', '.join(ss)} with {sha[:12]}" for sha, ss in sorted(by.items(), key=lambda kv: kv[1])
-    )
-    return len(by), (
-        f"**{len(by)} versions of this protocol's file**: its subjects were planned with files of "
+    n, parts = _by_sha(((planned_with[s][1], s) for s in subjects if s in planned_with), "with")
+    return n, (
+        f"**{n} versions of this protocol's file**: its subjects were planned with files of "
         f"different SHA-256 ({parts}). Their attempts are pooled in every table and test below; "
         "a changed protocol is best saved under another name."
+        if n > 1
+        else ""
     )
 
 
@@ -708,20 +702,25 @@ def _courses(measured: pd.DataFrame) -> tuple[int, str]:
     a protocol's own hash does not cover the course it names), and when more than one, the
     warning that says whose attempts ran on which."""
     shas = measured.get("course_sha256", pd.Series(dtype=str)).fillna("").astype(str)
+    n, parts = _by_sha(zip(shas, measured["subject"], strict=True), "on")
+    return n, (
+        f"**{n} versions of the course's file**: the measured attempts ran on course files of "
+        f"different SHA-256 ({parts}). They are pooled in every table and test below; a changed "
+        "course is best named by a new protocol."
+        if n > 1
+        else ""
+    )
+
+
+def _by_sha(pairs: Iterable[tuple[str, str]], word: str) -> tuple[int, str]:
+    """How many SHA-256 the (SHA-256, subject) pairs hold (an empty one counts for none), and
+    whose is which: ``S01, S03 {word} 0123456789ab; S02 {word} ...``, in order of subject."""
     by: dict[str, list[str]] = {}
-    for sha, subject in zip(shas, measured["subject"], strict=True):
+    for sha, subject in pairs:
         if sha and subject not in by.setdefault(sha, []):
             by[sha].append(subject)
-    if len(by) < 2:
-        return len(by), ""
-    parts = "; ".join(
-        f"{', '.join(ss)} on {sha[:12]}" for sha, ss in sorted(by.items(), key=lambda kv: kv[1])
-    )
-    return len(by), (
-        f"**{len(by)} versions of the course's file**: the measured attempts ran on course files "
-        f"of different SHA-256 ({parts}). They are pooled in every table and test below; a "
-        "changed course is best named by a new protocol."
-    )
+    listed = sorted(by.items(), key=lambda kv: kv[1])
+    return len(by), "; ".join(f"{', '.join(ss)} {word} {sha[:12]}" for sha, ss in listed)
 
 
 def _declared_analysis(name: str, planned: set[str]) -> tuple[Any, str]:
