@@ -300,6 +300,17 @@ def unrevised_name(name: str) -> str:
     return base.partition("@")[0] + plus + items
 
 
+def same_as_revision(name: str, revision: int) -> int:
+    """The revision whose lab a log of ``revision`` ran on, for telling labs apart: its own
+    where that revision's profile is not today's (one kept in ``EARLIER_PROFILES``), else the
+    current one, since a profile unchanged since (the ideal one) is the same lab (a later
+    version's revision is its own)."""
+    base = name.partition("+")[0].partition("@")[0]
+    if revision > PROFILE_REVISION or (base, revision) in EARLIER_PROFILES:
+        return revision
+    return PROFILE_REVISION
+
+
 def lab_label(name: str, revision: int) -> str:
     """What a study calls the lab a log ran on: the profile's name (``NAME@1`` is ``NAME``) and
     the revision, such as ``lab revision 2``, and a rig's changes to it, such as ``lab

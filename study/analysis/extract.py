@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from controller.metrics import grasp_distance_error, rms, trial_metrics
-from devices.sim.profiles import lab_label, logged_revision
+from devices.sim.profiles import lab_label, logged_revision, same_as_revision
 from study.log import LogError
 from study.logread import read_log
 from study.store import replace_whole
@@ -186,7 +186,10 @@ def summarize_log(path: Path) -> LogSummary:
             "course_sha256": meta.get("course_sha256", ""),
             # which simulated lab it ran on (a log from before revisions: revision 1)
             "lab": (
-                lab_label(meta.get("profile", ""), logged_revision(meta))
+                lab_label(
+                    meta.get("profile", ""),
+                    same_as_revision(meta.get("profile", ""), logged_revision(meta)),
+                )
                 if meta.get("kind", "") == "simulation"
                 else ""
             ),

@@ -510,6 +510,26 @@ def test_a_log_of_an_earlier_lab_revision_re_runs_on_the_lab_as_it_was(tmp_path:
     assert not verify(claimed).ok
 
 
+def test_a_profile_unchanged_since_a_revision_is_named_as_today(tmp_path: Path) -> None:
+    """The ideal lab has not changed with the revisions: a log of it from revision 1 is the
+    same lab as today's, and the report's label says so (no "2 versions of the simulated lab"
+    for ideal logs of two revisions); the lab of revision 1 keeps its own."""
+    from devices.sim.profiles import PROFILE_REVISION, same_as_revision
+    from study.analysis.extract import summarize_log
+
+    path = tmp_path / "now.mcap"
+    record_trial(TrialSetup(condition="H/V", seed=2, profile="ideal", time_limit=2.0), path)
+    old = tmp_path / "old.mcap"
+    _alter_one_command(path, old, alter=False, meta={"profile_revision": "1"})
+    assert verify(old).ok  # it re-runs on today's ideal lab: the same
+    label = f"ideal revision {PROFILE_REVISION}"
+    assert summarize_log(old).meta["lab"] == summarize_log(path).meta["lab"] == label
+    assert same_as_revision("lab", 1) == 1  # changed since: its own
+    assert same_as_revision("lab+robot.mass=2.0", 2) == 2
+    assert same_as_revision("ideal+robot.mass=2.0", 2) == PROFILE_REVISION
+    assert same_as_revision("lab", PROFILE_REVISION + 1) == PROFILE_REVISION + 1  # a later one's
+
+
 def test_a_log_of_revision_2_re_runs_on_the_traction_it_had(tmp_path: Path) -> None:
     """Revision 3 raised the lab's traction variation (6 % to 6.5 %): a log of revision 2 says so
     in its metadata, re-runs on revision 2's lab and verifies; claiming the current revision, it
