@@ -598,7 +598,7 @@ def test_a_session_begun_on_an_earlier_lab_finishes_on_it(tmp_path: Path) -> Non
 
     data = tmp_path / "data"
     _begun(data, "E", profile="lab@2")
-    before = {p.name for p in (data / "E").glob("*/*.mcap")}
+    before = len(list((data / "E").glob("*/*-*.json")))
     said: list[str] = []
     run_session(data, "E", load_protocol("paper"), on_event=said.append)
     assert said[0] == (
@@ -608,7 +608,7 @@ def test_a_session_begun_on_an_earlier_lab_finishes_on_it(tmp_path: Path) -> Non
     runs = sorted((data / "E").glob("*/attempt-*.json")) + sorted(
         (data / "E").glob("*/practice-*.json")
     )
-    assert len(runs) > len(before)  # the session went on
+    assert len(runs) > before  # the session went on
     for rec_path in runs:
         rec = json.loads(rec_path.read_text())
         assert (rec["lab"], rec["lab_revision"]) == ("lab@2", 2), rec_path

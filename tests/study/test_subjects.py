@@ -194,7 +194,8 @@ def test_a_plan_is_tied_to_its_course_and_pool(tmp_path: Path) -> None:
     """A study folder's protocol names its course and pool by path; the protocol's hash does
     not cover them. A plan records theirs: a subject resumed after the course file changed is
     refused, as is a synthetic participant's after its pool file changed (it would be another
-    participant), before anything is written; a person's session does not use the pool."""
+    participant), before anything is written (a person's session, which does not use the pool,
+    is not checked for it)."""
     import shutil
 
     from study.session import run_session
@@ -251,9 +252,10 @@ def test_a_plan_is_tied_to_its_course_and_pool(tmp_path: Path) -> None:
         "subject's course does not change; finish the subject with that version, or plan new "
         "subjects in another data folder (--data)"
     )
-    # a plan written before plans recorded them is not checked
+    # a plan written before plans recorded them is not checked (the course changed again)
     del saved["course_sha256"], saved["population_sha256"]
     (data / "A" / "plan.json").write_text(json.dumps(saved))
+    course.write_text(course.read_text() + "\n# changed again\n")
     assert make_plan(data, "A", load_protocol(folder / "paper.toml")).course_sha256 is None
 
 
