@@ -171,8 +171,9 @@ def _who(synthetic: bool, kind: str) -> str:
 def _same_participant(sdir: Path, subject: str, rig: Rig) -> None:
     """A session is one participant's on one lab: a person's session resumed on a rig that
     seats a synthetic participant would be finished by it (and the reverse, or the simulated
-    lab's on the real rig), one session of two. Its runs' records say who ran them; refused
-    before anything is written."""
+    lab's on the real rig), one session of two; so would a person's resumed with another input
+    (a mouse, then a gamepad: another task, and another display of the haptic cue). Its runs'
+    records say who ran them, with which input; refused before anything is written."""
     now = _who(not rig.person, rig.kind)
     for path, record in _run_records(sdir):
         then = _who(bool(record.get("synthetic", True)), str(record.get("rig", "simulated")))
@@ -181,6 +182,13 @@ def _same_participant(sdir: Path, subject: str, rig: Rig) -> None:
                 f"subject {subject}: the session was begun by {then} "
                 f"({path.relative_to(sdir)}), and rig {rig.name} seats {now}: resume it on "
                 "the rig it began on (--rig)"
+            )
+        used = record.get("input")
+        if rig.person and isinstance(used, str) and used != rig.input:  # one person, one input
+            raise RigError(
+                f"subject {subject}: the session was begun with input {used} "
+                f"({path.relative_to(sdir)}), and rig {rig.name} takes {rig.input}: resume it "
+                "on the rig it began on (--rig)"
             )
 
 

@@ -120,6 +120,32 @@ def test_a_synthetic_session_is_not_resumed_by_a_person_nor_on_the_real_rig(sess
         )
 
 
+def test_a_persons_session_is_not_resumed_with_another_input(tmp_path: Path) -> None:
+    """A person's runs recorded with the mouse: the rig with the mouse resumes them, one with
+    the Omega 3 (or another input at the screen) is refused in one line, naming both."""
+    from study.rig import RigError, load_rig
+    from study.session import _same_participant
+
+    sdir = tmp_path / "data" / "P"
+    (sdir / "H-V").mkdir(parents=True)
+    record = {"condition": "H/V", "run": 1, "outcome": "aborted", "synthetic": False,
+              "operator": "person", "input": "mouse", "haptic_display": "pad-spring",
+              "rig": "simulated"}  # fmt: skip
+    (sdir / "H-V" / "practice-01.json").write_text(json.dumps(record))
+    _same_participant(sdir, "P", load_rig("sim-person"))  # the mouse: resumed
+    with pytest.raises(RigError) as caught:
+        _same_participant(sdir, "P", load_rig("sim-omega"))
+    assert str(caught.value) == (
+        "subject P: the session was begun with input mouse (H-V/practice-01.json), and rig "
+        "sim-omega takes omega: resume it on the rig it began on (--rig)"
+    )
+    gamepad = tmp_path / "pad.toml"
+    gamepad.write_text('kind = "simulated"\nprofile = "lab"\nparticipant = "person"\n'
+                       'input = "gamepad"\n')  # fmt: skip
+    with pytest.raises(RigError, match="rig pad takes gamepad: resume it on the rig"):
+        _same_participant(sdir, "P", load_rig(gamepad))
+
+
 def test_failures_are_redone_until_the_ultimate_failure(tmp_path: Path) -> None:
     proto = dataclasses.replace(load_protocol("paper"), time_limit_s=4.0)  # nobody finishes in 4 s
     data = tmp_path / "data"
