@@ -208,19 +208,12 @@ def make_plan(
                     f"plan: {subject} was planned with protocol {plan.protocol}, not "
                     f"{protocol.name}: give it (--protocol {plan.protocol}, the file or the name)"
                 )
-            planned = f"plan: {subject} was planned with protocol {plan.protocol}"
-            if _built_in(protocol):  # the file is the software's: another version planned it
-                raise SubjectError(
-                    f"{planned} ({plan.protocol_sha256[:12]}) as another version of this software "
-                    f"had it, not as this one has it ({protocol.sha256[:12]}): a subject's "
-                    "protocol does not change; finish the subject with that version, or plan new "
-                    "subjects in another data folder (--data)"
-                )
-            raise SubjectError(
-                f"{planned} ({plan.protocol_sha256[:12]}), not this one ({protocol.sha256[:12]}): "
-                "a subject's protocol does not change; put the file back as it was, or save the "
-                "change as a new protocol (another file and name) for new subjects"
-            )
+            _refuse_changed(
+                f"plan: {subject} was planned with protocol {plan.protocol}", "protocol",
+                plan.protocol_sha256, protocol.sha256, _built_in(protocol),
+                "put the file back as it was, or save the change as a new protocol (another "
+                "file and name) for new subjects",
+            )  # fmt: skip
         same_named_file(plan, protocol, "course", plan.course_sha256, protocol.course.sha256)
         return plan
     names = [c.name for c in protocol.conditions]
@@ -259,8 +252,21 @@ def same_named_file(plan: Plan, protocol: Protocol, what: str, then: str | None,
     is not checked."""
     if then is None or then == now:
         return
-    planned = f"plan: {plan.subject} was planned with protocol {plan.protocol}'s {what}"
-    if _built_in(protocol):
+    _refuse_changed(
+        f"plan: {plan.subject} was planned with protocol {plan.protocol}'s {what}", what, then,
+        now, _built_in(protocol),
+        f"put the {what} file back as it was, or name the changed one in a new protocol "
+        "(another file and name) for new subjects",
+    )  # fmt: skip
+
+
+def _refuse_changed(
+    planned: str, what: str, then: str, now: str, built_in: bool, remedy: str
+) -> None:
+    """SubjectError: the ``what`` file ``planned`` names had SHA-256 ``then`` and has ``now``.
+    A built-in file changed with the software (another version planned the subject); a study's
+    own file was edited, and ``remedy`` says what to do."""
+    if built_in:
         raise SubjectError(
             f"{planned} ({then[:12]}) as another version of this software had it, not as this "
             f"one has it ({now[:12]}): a subject's {what} does not change; finish the subject "
@@ -268,8 +274,7 @@ def same_named_file(plan: Plan, protocol: Protocol, what: str, then: str | None,
         )
     raise SubjectError(
         f"{planned} ({then[:12]}), not this one ({now[:12]}): a subject's {what} does not "
-        f"change; put the {what} file back as it was, or name the changed one in a new protocol "
-        "(another file and name) for new subjects"
+        f"change; {remedy}"
     )
 
 
